@@ -105,7 +105,7 @@ class Level:
         bad = ~np.isin(grid, list(_CELL_CHARS))
         if bad.any():
             y, x = map(int, np.argwhere(bad)[0])
-            raise LevelError(f"unknown character {grid[y, x]!r} at (x={x}, y={y}); allowed: {' '.join(_CELL_CHARS)}")
+            raise LevelError(f"unknown character {str(grid[y, x])!r} at (x={x}, y={y}); allowed: {' '.join(_CELL_CHARS)}")
         goals = np.argwhere(grid == "G")
         agent_mask = np.isin(grid, ["A", *DIR_ARROWS])
         agents = np.argwhere(agent_mask)
