@@ -1,0 +1,15 @@
+"""Level variation operators (installed as ``evo_ued.operators``).
+
+Operators follow DEAP's mutation contract, ``op(individual, rng, **kw) -> (individual,)``, in place,
+never touching the fitness; editors apply several of them. Both are looked up by name or
+``module:function`` through :data:`OPERATORS` / :data:`EDITORS`.
+"""
+
+from .editors import DEFAULT_OPERATORS, EDITORS, edit, edit_original, get_editor, resolve_operators
+from .mutation import (OPERATORS, add, add_lava, get_operator, move_agent, move_goal, remove,
+                       remove_lava)
+
+__all__ = [
+    "OPERATORS", "EDITORS", "DEFAULT_OPERATORS", "get_operator", "get_editor", "resolve_operators",
+    "add", "remove", "move_goal", "move_agent", "add_lava", "remove_lava", "edit", "edit_original",
+]

@@ -1,0 +1,54 @@
+"""DEAP framing of a level: ``creator.LevelIndividual`` (a :class:`Level` with a regret fitness) and lineage.
+
+The DEAP classes are created here, once, and nowhere else. Lineage attributes on every individual:
+``uid`` (stable int id), ``parent`` (the parent's uid, None for a generator level), ``generation``
+(edits since the generator made the root: 0 for generator levels, parent's + 1 for a child) and
+``born`` (the student update count when it was created).
+"""
+
+from __future__ import annotations
+
+from deap import base, creator
+
+from .level import Level
+
+# Guarded: re-creating a creator class warns and would orphan instances of the old class.
+if not hasattr(creator, "FitnessRegret"):
+    creator.create("FitnessRegret", base.Fitness, weights=(1.0,))
+if not hasattr(creator, "LevelIndividual"):
+    creator.create("LevelIndividual", Level, fitness=creator.FitnessRegret)
+
+FitnessRegret = creator.FitnessRegret
+LevelIndividual = creator.LevelIndividual
+
+LINEAGE_FIELDS = ("uid", "parent", "generation", "born")
+
+
+def make_individual(level: Level, uid: int, parent: int | None = None, generation: int = 0,
+                    born: int = 0) -> "LevelIndividual":
+    """A new individual with ``level``'s content (arrays copied), an invalid fitness and the given lineage."""
+    if generation < 0:
+        raise ValueError(f"generation must be >= 0, got {generation}")
+    ind = LevelIndividual(level.walls, level.goal, level.agent, level.agent_dir, level.lava, level.meta)
+    ind.uid = int(uid)
+    ind.parent = None if parent is None else int(parent)
+    ind.generation = int(generation)
+    ind.born = int(born)
+    return ind
+
+
+def clone_child(parent: "LevelIndividual", uid: int, born: int) -> "LevelIndividual":
+    """An independent copy of ``parent`` to be edited: fitness invalidated, lineage pointing at ``parent``."""
+    child = parent.copy()
+    if child.fitness.valid:
+        del child.fitness.values
+    child.uid = int(uid)
+    child.parent = int(parent.uid)
+    child.generation = int(parent.generation) + 1
+    child.born = int(born)
+    return child
+
+
+def lineage(individual: Level) -> dict:
+    """The lineage attributes as a plain dict (for logs and checkpoints)."""
+    return {k: getattr(individual, k, None) for k in LINEAGE_FIELDS}

@@ -1,0 +1,113 @@
+"""Editors: several edits in one call, ``editor(individual, rng, num_edits=5, **kw) -> (individual,)``.
+
+``random_ops`` (the default) applies ``num_edits`` operators drawn uniformly from an enabled set;
+``original`` is the paper authors' cell editor (dcd ``mutate_level``), kept as a faithful alternative.
+Both change the level in place and never touch its fitness.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from evo_ued.level import Level
+from evo_ued.plugins import Registry
+
+from .mutation import get_operator
+
+EDITORS = Registry("editor")
+
+DEFAULT_OPERATORS = ("add", "remove", "move_goal", "move_agent")
+
+# The original editor's cell actions, each with probability 1/3.
+_WALL, _EMPTY, _GOAL = 0, 1, 2
+
+
+def resolve_operators(operators: Sequence[str | Callable] | str | None) -> list[Callable]:
+    """Operator callables from names, ``module:function`` specs, callables, or a comma-separated string."""
+    if operators is None:
+        operators = DEFAULT_OPERATORS
+    if isinstance(operators, str):
+        operators = [s for s in operators.split(",") if s.strip()]
+    ops = [get_operator(op) for op in operators]
+    if not ops:
+        raise ValueError("the editor needs at least one operator")
+    return ops
+
+
+@EDITORS.register("random_ops")
+def edit(individual: Level, rng: np.random.Generator,
+         operators: Sequence[str | Callable] | str | None = None, num_edits: int = 5, **kw) -> tuple[Level]:
+    """Apply ``num_edits`` operators, each drawn uniformly (with replacement) from ``operators``."""
+    if num_edits < 0:
+        raise ValueError(f"num_edits must be >= 0, got {num_edits}")
+    ops = resolve_operators(operators)
+    for i in rng.integers(len(ops), size=num_edits):
+        ops[i](individual, rng)
+    return (individual,)
+
+
+@EDITORS.register("original")
+def edit_original(individual: Level, rng: np.random.Generator, num_edits: int = 5, **kw) -> tuple[Level]:
+    """The original's editor: ``num_edits`` interior cells with replacement, kept as a unique (sorted) set;
+    each set to wall, empty or goal (prob. 1/3 each) in order, after clearing it (wall/lava removed,
+    agent or goal on it forgotten); then a lost goal, then a lost agent, is re-placed on a uniformly
+    random free cell. The start direction is kept. Unsolvable children are possible, as in the original.
+    """
+    if num_edits < 0:
+        raise ValueError(f"num_edits must be >= 0, got {num_edits}")
+    h, w = individual.walls.shape
+    iw = w - 2
+    locs = np.unique(rng.integers(iw * (h - 2), size=num_edits))
+    actions = rng.integers(3, size=locs.size)
+    walls, lava = individual.walls, individual.lava
+    free = individual.free_cells()
+    goal: tuple[int, int] | None = individual.goal
+    agent: tuple[int, int] | None = individual.agent
+    for loc, action in zip(locs.tolist(), actions.tolist()):
+        cell = (loc % iw + 1, loc // iw + 1)
+        x, y = cell
+        walls[y, x] = lava[y, x] = False
+        if cell == goal:
+            goal = None
+        if cell == agent:
+            agent = None
+        if action == _WALL:
+            walls[y, x] = True
+            free[y, x] = False
+        elif action == _EMPTY:
+            free[y, x] = True
+        else:
+            if goal is not None:
+                free[goal[1], goal[0]] = True
+            goal = cell
+            free[y, x] = False
+    if goal is None:
+        goal = _place(free, walls, lava, agent, rng)
+        free[goal[1], goal[0]] = False
+    if agent is None:
+        agent = _place(free, walls, lava, goal, rng)
+    individual.goal, individual.agent = goal, agent
+    return (individual,)
+
+
+def _place(free: np.ndarray, walls: np.ndarray, lava: np.ndarray, other: tuple[int, int] | None,
+           rng: np.random.Generator) -> tuple[int, int]:
+    """A uniformly random free cell; on a level with none left (only tiny grids), any interior cell but
+    ``other``, cleared, so the result is always a valid level."""
+    cells = np.flatnonzero(free)
+    if cells.size == 0:
+        interior = np.zeros_like(free)
+        interior[1:-1, 1:-1] = True
+        if other is not None:
+            interior[other[1], other[0]] = False
+        cells = np.flatnonzero(interior)
+    y, x = divmod(int(cells[rng.integers(cells.size)]), free.shape[1])
+    walls[y, x] = lava[y, x] = False
+    return x, y
+
+
+def get_editor(spec):
+    """A registered editor name (``random_ops``, ``original``), ``module:function``, or a callable."""
+    return EDITORS.get(spec)

@@ -1,0 +1,90 @@
+"""Single-tile mutation operators on a :class:`~evo_ued.level.Level` (DEAP contract).
+
+``op(individual, rng, **kw) -> (individual,)``: the level is changed in place and its fitness is never
+touched (the caller invalidates it, as DEAP's ``varAnd`` does). The agent and goal cells are never
+overwritten, the outer wall is never edited, and an operator with nothing to do (no free cell, no
+wall, no lava) leaves the level unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from evo_ued.level import Level
+from evo_ued.plugins import Registry
+
+OPERATORS = Registry("operator")
+
+
+def _pick(mask: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
+    """A uniformly random ``(x, y)`` among the True cells of a ``[y, x]`` mask; None if there is none."""
+    cells = np.flatnonzero(mask)
+    if cells.size == 0:
+        return None
+    y, x = divmod(int(cells[rng.integers(cells.size)]), mask.shape[1])
+    return x, y
+
+
+def _interior(mask: np.ndarray) -> np.ndarray:
+    inner = np.zeros_like(mask)
+    inner[1:-1, 1:-1] = mask[1:-1, 1:-1]
+    return inner
+
+
+@OPERATORS.register("add")
+def add(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """A wall on a uniformly random free floor cell."""
+    cell = _pick(individual.free_cells(), rng)
+    if cell is not None:
+        individual.walls[cell[1], cell[0]] = True
+    return (individual,)
+
+
+@OPERATORS.register("remove")
+def remove(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """A uniformly random interior wall becomes floor."""
+    cell = _pick(_interior(individual.walls), rng)
+    if cell is not None:
+        individual.walls[cell[1], cell[0]] = False
+    return (individual,)
+
+
+@OPERATORS.register("move_goal")
+def move_goal(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """The goal moves to a uniformly random free cell (its old cell becomes floor)."""
+    cell = _pick(individual.free_cells(), rng)
+    if cell is not None:
+        individual.goal = cell
+    return (individual,)
+
+
+@OPERATORS.register("move_agent")
+def move_agent(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """The agent start moves to a uniformly random free cell; its direction is kept."""
+    cell = _pick(individual.free_cells(), rng)
+    if cell is not None:
+        individual.agent = cell
+    return (individual,)
+
+
+@OPERATORS.register("add_lava")
+def add_lava(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """Lava on a uniformly random free floor cell."""
+    cell = _pick(individual.free_cells(), rng)
+    if cell is not None:
+        individual.lava[cell[1], cell[0]] = True
+    return (individual,)
+
+
+@OPERATORS.register("remove_lava")
+def remove_lava(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """A uniformly random lava cell becomes floor."""
+    cell = _pick(individual.lava, rng)
+    if cell is not None:
+        individual.lava[cell[1], cell[0]] = False
+    return (individual,)
+
+
+def get_operator(spec):
+    """A registered operator name, ``module:function``, or a callable."""
+    return OPERATORS.get(spec)
