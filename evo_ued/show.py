@@ -11,14 +11,11 @@ from .render import render_level, save_png
 
 __all__ = ["show", "describe"]
 
-# BatchedMaze's default horizon: what a level file without a max_steps header is played under.
-DEFAULT_MAX_STEPS = 250
-
-
 def _horizon(level: Level) -> tuple[int, bool]:
     raw = level.meta.get("max_steps")
     if raw is None:
-        return DEFAULT_MAX_STEPS, False
+        # The held-out convention, which `evo-ued eval` also applies to a level file without a header.
+        return 2 * level.width * level.height, False
     try:
         value = int(raw)
     except ValueError:
@@ -44,7 +41,7 @@ def describe(level: Level) -> str:
         f"lava: {level.num_lava()}",
         f"shortest path: {'unsolvable' if path is None else f'{path} moves'}",
         f"optimal steps: {'unsolvable' if steps is None else f'{steps} actions (turns included)'}",
-        f"max_steps: {max_steps}{'' if from_header else ' (default: no max_steps header)'}",
+        f"max_steps: {max_steps}{'' if from_header else ' (default 2*W*H: no max_steps header)'}",
     ]
     ret = level.optimal_return(max_steps)
     late = steps is not None and steps > max_steps

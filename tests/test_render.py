@@ -156,8 +156,8 @@ def test_show_file_default_output_and_default_horizon(tmp_path, monkeypatch):
     (tmp_path / "tiny.txt").write_text("#####\n#>.G#\n#...#\n#####\n")
     text = show("tiny.txt")
     assert "shortest path: 2 moves" in text and "optimal steps: 2 actions (turns included)" in text
-    assert "max_steps: 250 (default: no max_steps header)" in text
-    assert f"optimal return: {1 - 0.9 * 2 / 250:.4f}" in text
+    assert "max_steps: 40 (default 2*W*H: no max_steps header)" in text
+    assert f"optimal return: {1 - 0.9 * 2 / 40:.4f}" in text
     assert "image: tiny.png (80x64 px)" in text
     assert Image.open(tmp_path / "tiny.png").size == (80, 64)
 
