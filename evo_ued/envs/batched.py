@@ -69,14 +69,17 @@ class BatchedMaze:
         self._ph = self.height + 2 * self._pad
         n = self.num_envs
         self._cells = np.full((n, self._ph * self._pw), K.WALL, dtype=np.uint8)
-        self._pos = np.zeros(n, dtype=np.int64)
-        self._dir = np.zeros(n, dtype=np.int64)
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._start_pos = np.zeros(n, dtype=np.int64)
-        self._start_dir = np.zeros(n, dtype=np.int64)
-        self._fwd = np.array([1, self._pw, -1, -self._pw], dtype=np.int64)
+        self._state = np.zeros((5, n), dtype=np.int64)  # rows: kernels.POS, DIR, STEPS, START_POS, START_DIR
+        self._pos, self._dir, self._steps = self._state[K.POS], self._state[K.DIR], self._state[K.STEPS]
+        self._start_pos, self._start_dir = self._state[K.START_POS], self._state[K.START_DIR]
+        self._params = np.zeros(K.NUM_PARAMS, dtype=np.int64)
+        self._params[K.P_FWD:K.P_FWD + 4] = (1, self._pw, -1, -self._pw)
+        self._params[K.P_MAX_STEPS] = self.max_steps
+        self._params[K.P_LAVA_PAPER] = reward == "lava_paper"
+        self._params[K.P_SEE_THROUGH] = self.see_through_walls
+        self._params[K.P_PAD] = self._pad
+        self._params[K.P_WIDTH] = self._pw
         self._view_off = K.view_offsets(self.view_size, self._pw)
-        self._lava_paper = reward == "lava_paper"
         if observation == "view":
             self._img_shape = (n, self.view_size, self.view_size, 3)
         else:
@@ -135,10 +138,9 @@ class BatchedMaze:
         image = np.empty(self._img_shape, dtype=np.uint8)
         direction = np.empty(self.num_envs, dtype=np.int64)
         if self.observation == "view":
-            K.observe_view(self._cells, self._pos, self._dir, self._view_off, self.see_through_walls,
-                           image, direction)
+            K.observe_view(self._cells, self._state, self._params, self._view_off, image, direction)
         else:
-            K.observe_full(self._cells, self._pos, self._dir, self._pad, self._pw, image, direction)
+            K.observe_full(self._cells, self._state, self._params, image, direction)
         return {"image": image, "direction": direction}
 
     def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
@@ -157,13 +159,11 @@ class BatchedMaze:
         terminated = np.empty(n, dtype=np.bool_)
         truncated = np.empty(n, dtype=np.bool_)
         if self.observation == "view":
-            bad = K.step_view(self._cells, self._pos, self._dir, self._steps, self._start_pos, self._start_dir,
-                              acts, self.max_steps, self._lava_paper, self._fwd, self._view_off,
-                              self.see_through_walls, image, direction, reward, terminated, truncated)
-        else:
-            bad = K.step_full(self._cells, self._pos, self._dir, self._steps, self._start_pos, self._start_dir,
-                              acts, self.max_steps, self._lava_paper, self._fwd, self._pad, self._pw,
+            bad = K.step_view(self._cells, self._state, self._params, self._view_off, acts,
                               image, direction, reward, terminated, truncated)
+        else:
+            bad = K.step_full(self._cells, self._state, self._params, acts, image, direction, reward,
+                              terminated, truncated)
         if bad >= 0:
             raise ValueError(f"action {int(acts[bad])} for env {bad} is not a MiniGrid action: allowed 0..6 "
                              "(left, right, forward, pickup, drop, toggle, done)")

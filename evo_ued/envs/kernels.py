@@ -47,11 +47,21 @@ def view_offsets(view_size: int, padded_width: int) -> np.ndarray:
     return table
 
 
+# Rows of the int64 state array [5, N] and slots of the int64 params array; packing keeps the
+# numba dispatch (a per-argument cost paid on every step call) small.
+POS, DIR, STEPS, START_POS, START_DIR = 0, 1, 2, 3, 4
+P_FWD, P_MAX_STEPS, P_LAVA_PAPER, P_SEE_THROUGH, P_PAD, P_WIDTH = 0, 4, 5, 6, 7, 8
+NUM_PARAMS = 9
+
+
 @njit(cache=True)
-def _dynamics(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps, lava_paper, fwd,
-              reward, terminated, truncated):
+def _dynamics(cells, state, params, actions, reward, terminated, truncated):
     """Advance every env one step in place; auto-reset the finished ones. Returns the index of the
     first invalid action, or -1."""
+    pos, dirs, steps, start_pos, start_dir = state[POS], state[DIR], state[STEPS], state[START_POS], state[START_DIR]
+    fwd = params[P_FWD:P_FWD + 4]
+    max_steps = params[P_MAX_STEPS]
+    lava_paper = params[P_LAVA_PAPER] != 0
     n = pos.shape[0]
     for e in range(n):
         a = actions[e]
@@ -95,8 +105,10 @@ def _dynamics(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps,
 
 
 @njit(cache=True)
-def _observe_view(cells, pos, dirs, view_off, see_through, image, direction):
+def _observe_view(cells, state, params, view_off, image, direction):
     """Egocentric ``[N, V, V, 3]`` view as MiniGrid's gen_obs (occlusion = Grid.process_vis)."""
+    pos, dirs = state[POS], state[DIR]
+    see_through = params[P_SEE_THROUGH] != 0
     n = pos.shape[0]
     v = view_off.shape[1]
     ax, ay = v // 2, v - 1
@@ -139,8 +151,11 @@ def _observe_view(cells, pos, dirs, view_off, see_through, image, direction):
 
 
 @njit(cache=True)
-def _observe_full(cells, pos, dirs, pad, padded_width, image, direction):
+def _observe_full(cells, state, params, image, direction):
     """Whole grid ``[N, W, H, 3]`` indexed [x, y] as MiniGrid's FullyObsWrapper; agent = (10, 0, dir)."""
+    pos, dirs = state[POS], state[DIR]
+    pad = params[P_PAD]
+    padded_width = params[P_WIDTH]
     n = pos.shape[0]
     w = image.shape[1]
     h = image.shape[2]
@@ -161,24 +176,20 @@ def _observe_full(cells, pos, dirs, pad, padded_width, image, direction):
 
 
 @njit(cache=True)
-def step_view(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps, lava_paper, fwd,
-              view_off, see_through, image, direction, reward, terminated, truncated):
+def step_view(cells, state, params, view_off, actions, image, direction, reward, terminated, truncated):
     """One batched step plus the egocentric observation, in one call (one dispatch per step)."""
-    bad = _dynamics(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps, lava_paper, fwd,
-                    reward, terminated, truncated)
+    bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
     if bad < 0:
-        _observe_view(cells, pos, dirs, view_off, see_through, image, direction)
+        _observe_view(cells, state, params, view_off, image, direction)
     return bad
 
 
 @njit(cache=True)
-def step_full(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps, lava_paper, fwd,
-              pad, padded_width, image, direction, reward, terminated, truncated):
+def step_full(cells, state, params, actions, image, direction, reward, terminated, truncated):
     """One batched step plus the full-grid observation."""
-    bad = _dynamics(cells, pos, dirs, steps, start_pos, start_dir, actions, max_steps, lava_paper, fwd,
-                    reward, terminated, truncated)
+    bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
     if bad < 0:
-        _observe_full(cells, pos, dirs, pad, padded_width, image, direction)
+        _observe_full(cells, state, params, image, direction)
     return bad
 
 
