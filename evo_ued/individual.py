@@ -12,11 +12,30 @@ from deap import base, creator
 
 from .level import Level
 
+
+
+def _reduce(self):
+    # DEAP pickles creator classes by value and re-creates them (overwriting ``creator.<name>``) on
+    # every load, so unpickled individuals would each get a fresh class and fail isinstance checks.
+    # Instances pickle through this module instead: they come back as the one LevelIndividual.
+    state = {k: v for k, v in self.__dict__.items() if k != "fitness"}
+    return (_rebuild, (state, self.fitness.values if self.fitness.valid else None))
+
+
+def _rebuild(state: dict, values: tuple | None) -> "LevelIndividual":
+    ind = LevelIndividual.__new__(LevelIndividual)
+    ind.__dict__.update(state)
+    ind.fitness = FitnessRegret()
+    if values is not None:
+        ind.fitness.values = values
+    return ind
+
+
 # Guarded: re-creating a creator class warns and would orphan instances of the old class.
 if not hasattr(creator, "FitnessRegret"):
     creator.create("FitnessRegret", base.Fitness, weights=(1.0,))
 if not hasattr(creator, "LevelIndividual"):
-    creator.create("LevelIndividual", Level, fitness=creator.FitnessRegret)
+    creator.create("LevelIndividual", Level, fitness=creator.FitnessRegret, __reduce__=_reduce)
 
 FitnessRegret = creator.FitnessRegret
 LevelIndividual = creator.LevelIndividual
