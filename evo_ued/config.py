@@ -1,0 +1,248 @@
+"""The one run configuration: flags, --help, logged params and checkpoints all come from `RunConfig`.
+
+Presets set the paper's Table 6 settings; a TOML file and then command-line flags override them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any
+
+from .student.ppo import PPOConfig
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message is one line naming the key and what is allowed."""
+
+
+@dataclass
+class RunConfig:
+    """An ACCEL / Robust PLR / PLR / DR training run. Defaults are ACCEL with the paper's settings."""
+
+    preset: str = "accel"
+    """Algorithm preset: accel, plr-robust, plr, dr (the paper's Table 6 settings; flags override them)."""
+    updates: int = 20000
+    """Budget in student gradient updates (one update = one PPO update of 5 epochs; the paper's 20k)."""
+    seed: int = 0
+    """Seed of every random stream (levels, editing, sampling, network init)."""
+    num_envs: int = 32
+    """Parallel environments, i.e. levels per batch."""
+    num_steps: int = 256
+    """Rollout length per environment (steps)."""
+    generator: str = "empty"
+    """Level generator for new levels: empty, dr (0-59 random blocks), or module:function."""
+    operators: str = "add,remove,move_goal"
+    """Comma-separated mutation operators the editor draws from (add, remove, move_goal, move_agent, add_lava, remove_lava, or module:function)."""
+    editor: str = "random_ops"
+    """Editor: random_ops (num_edits operators drawn from --operators; the paper's edits) or original (the original code's 5 random cells set to wall/floor/goal)."""
+    num_edits: int = 5
+    """Edits applied to make one child."""
+    edit_levels: bool = True
+    """Mutate replayed levels into children after each replay update (ACCEL); off for PLR and DR."""
+    parents: str = "easy"
+    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition) or batch (every replayed level)."""
+    fitness: str = "pvl"
+    """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
+    replay_prob: float = 0.8
+    """Replay probability p: once the population is min_fill full, replay with probability min(fill, p); 0 never replays (DR)."""
+    train_on_new: bool = False
+    """Apply a PPO update on rollouts of newly generated levels (PLR, DR); off for Robust PLR and ACCEL."""
+    capacity: int = 4000
+    """Population (level buffer) capacity K."""
+    min_fill: float = 0.5
+    """Fill fraction of the population below which no replay happens (the paper's Table 6 'rho 0.5')."""
+    rank_temperature: float = 0.3
+    """Rank prioritisation temperature beta: h_i = rank_i^(-1/beta)."""
+    staleness_coef: float = 0.3
+    """Staleness mix: P = (1 - c) * P_score + c * P_staleness (0.3 as in the original code)."""
+    grid_size: int = 15
+    """Training grid size, outer wall included."""
+    view_size: int = 5
+    """Egocentric view size of the student (5 in the paper's code, 7 in the paper's text)."""
+    max_steps: int = 250
+    """Episode horizon on training levels."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO settings."""
+    threads: int = 2
+    """Torch CPU threads (set deliberately: 2 cores on a laptop)."""
+    eval_interval: int = 250
+    """Evaluate on held-out mazes every this many updates (0: never during training)."""
+    eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
+    """Held-out mazes evaluated during training (comma-separated names)."""
+    eval_episodes: int = 10
+    """Episodes per held-out maze during training."""
+    image_interval: int = 1000
+    """Log an image grid of the highest-fitness levels every this many updates (0: never)."""
+    image_count: int = 16
+    """Levels in each logged image grid."""
+    checkpoint_interval: int = 100
+    """Write a checkpoint every this many updates (and at a clean stop)."""
+    keep_checkpoints: int = 3
+    """How many recent checkpoints to keep on disk."""
+    tracking_uri: str | None = None
+    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
+    experiment: str | None = None
+    """MLflow experiment name (default: evo-ued-<preset>)."""
+    run_name: str | None = None
+    """MLflow run name (default: <preset>-s<seed>)."""
+
+
+# Keys that may differ when a run is resumed: budgets, intervals and where things are written.
+RESUMABLE_KEYS = frozenset({
+    "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
+    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "experiment", "run_name",
+})
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # ACCEL, Table 6: empty-room generator, replay p 0.8, 5 edits, easy parents, PVL.
+    "accel": dict(generator="empty", edit_levels=True, replay_prob=0.8, train_on_new=False),
+    # Robust PLR (PLR-perp): DR generator, p 0.5, no gradient on new levels, no editing.
+    "plr-robust": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=False),
+    # PLR: as Robust PLR but trains on new levels too.
+    "plr": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=True),
+    # DR: trains on every generated batch, never replays.
+    "dr": dict(generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+}
+
+
+def field_names(cls: type = RunConfig) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunConfig:
+    """Return a copy of ``cfg`` with ``values`` set; unknown keys and wrong types are ConfigError."""
+    changes: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in field_names():
+            raise ConfigError(f"{source}: unknown config key '{key}'; allowed: {', '.join(field_names())}")
+        if key == "ppo":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{source}: 'ppo' must be a table of PPO settings")
+            unknown = set(value) - set(field_names(PPOConfig))
+            if unknown:
+                raise ConfigError(f"{source}: unknown config key 'ppo.{sorted(unknown)[0]}'; allowed: "
+                                  + ", ".join(f"ppo.{n}" for n in field_names(PPOConfig)))
+            value = dataclasses.replace(cfg.ppo, **{k: _coerce(f"ppo.{k}", getattr(cfg.ppo, k), v, source)
+                                                    for k, v in value.items()})
+        else:
+            value = _coerce(key, getattr(cfg, key), value, source)
+        changes[key] = value
+    return dataclasses.replace(cfg, **changes)
+
+
+def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if isinstance(current, int) and not isinstance(current, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        return float(value)
+    if current is None or isinstance(current, str):
+        if isinstance(value, (list, tuple)) and key in ("operators", "eval_mazes"):
+            value = ",".join(map(str, value))
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    return value
+
+
+def preset_config(name: str) -> RunConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}'; allowed: {', '.join(PRESETS)}")
+    return apply_overrides(RunConfig(preset=name), PRESETS[name], f"preset {name}")
+
+
+def load_toml(path: str) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def split_list(value: str) -> list[str]:
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
+def validate(cfg: RunConfig) -> RunConfig:
+    """Check every value before any work starts; resolves names through the registries."""
+    from .fitness import get_fitness
+    from .generators import get_generator
+    from .operators import EDITORS, get_operator
+    from . import heldout
+
+    if cfg.preset not in PRESETS:
+        raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
+    positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
+                "num_edits", "image_count", "keep_checkpoints")
+    for key in positive:
+        if getattr(cfg, key) < 1:
+            raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes"):
+        if getattr(cfg, key) < 0:
+            raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
+    for key in ("replay_prob", "min_fill", "staleness_coef"):
+        v = getattr(cfg, key)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(f"'{key}' must be in [0, 1], got {v}")
+    if cfg.rank_temperature <= 0:
+        raise ConfigError(f"'rank_temperature' must be > 0, got {cfg.rank_temperature}")
+    if cfg.view_size % 2 == 0 or cfg.view_size < 3:
+        raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
+    if cfg.grid_size < 4:
+        raise ConfigError(f"'grid_size' must be >= 4, got {cfg.grid_size}")
+    if cfg.parents not in ("easy", "batch"):
+        raise ConfigError(f"unknown parents '{cfg.parents}'; allowed: easy, batch")
+    if cfg.editor not in EDITORS:
+        raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}")
+    ops = split_list(cfg.operators)
+    if cfg.edit_levels and cfg.editor == "random_ops" and not ops:
+        raise ConfigError("'operators' is empty; give at least one, e.g. add,remove,move_goal")
+    for op in ops:
+        get_operator(op)
+    get_fitness(cfg.fitness)
+    get_generator(cfg.generator)
+    for name in split_list(cfg.eval_mazes):
+        heldout.get(name)
+    p = cfg.ppo
+    if p.epochs < 1 or p.minibatches < 1 or cfg.num_envs % p.minibatches:
+        raise ConfigError(f"'ppo.epochs' and 'ppo.minibatches' must be >= 1 and minibatches must divide num_envs ({cfg.num_envs})")
+    if not (p.lr > 0 and 0 < p.gamma <= 1 and 0 <= p.gae_lambda <= 1 and p.clip > 0):
+        raise ConfigError("'ppo.lr' and 'ppo.clip' must be > 0, 'ppo.gamma' in (0, 1], 'ppo.gae_lambda' in [0, 1]")
+    return cfg
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(values: dict[str, Any]) -> RunConfig:
+    values = dict(values)
+    ppo = values.pop("ppo", {})
+    return apply_overrides(RunConfig(), {**values, "ppo": ppo}, "checkpoint config")
+
+
+def diff(a: RunConfig, b: RunConfig) -> list[str]:
+    """Dotted keys whose values differ."""
+    da, db = _flatten(to_dict(a)), _flatten(to_dict(b))
+    return sorted(k for k in da if da[k] != db.get(k))
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out

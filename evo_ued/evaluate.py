@@ -1,0 +1,97 @@
+"""Zero-shot evaluation on held-out mazes, with the paper's protocol.
+
+Actions are sampled (not argmax), an episode is solved when its return is > 0, and every maze uses
+its own horizon. Each of the ``episodes`` episodes runs in its own env and is counted once, so unlike
+the original (first 100 episodes to finish over 2 workers) there is no bias toward short episodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import heldout
+from .envs import BatchedMaze
+from .level import Level
+from .student.network import LeanActor, Student
+
+
+@dataclass(frozen=True)
+class FileMaze:
+    """A user's level file evaluated like a held-out maze (horizon from its max_steps header, else 2*W*H)."""
+
+    name: str
+    level: Level
+    max_steps: int
+    see_through_walls: bool = True
+
+    def levels(self, n: int, seed: int) -> list[Level]:
+        return [self.level.copy() for _ in range(n)]
+
+
+def resolve_maze(spec: str) -> "heldout.HeldoutMaze | FileMaze":
+    """A held-out maze by name, or a level file; LevelError / ValueError name what is allowed."""
+    try:
+        return heldout.get(spec)
+    except ValueError:
+        pass
+    level = heldout.load_level(spec)
+    raw = level.meta.get("max_steps", str(2 * level.width * level.height))
+    try:
+        max_steps = int(raw)
+    except ValueError:
+        raise ValueError(f"{spec}: max_steps header {raw!r} is not an integer") from None
+    return FileMaze(level.meta.get("name", spec), level, max_steps)
+
+
+@dataclass(frozen=True)
+class MazeResult:
+    name: str
+    solved_rate: float
+    mean_return: float
+    episodes: int
+
+
+def play_episodes(student: Student, levels: list[Level], max_steps: int, see_through_walls: bool = True,
+                  generator: torch.Generator | None = None) -> np.ndarray:
+    """One episode per level, all in parallel; returns each episode's return."""
+    actor = LeanActor(student)
+    env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps)
+    obs = env.reset()
+    n = len(levels)
+    state = student.initial_state(n)
+    returns = np.zeros(n, dtype=np.float64)
+    running = np.ones(n, dtype=bool)
+    with torch.no_grad():
+        while running.any():
+            actions, _, _, state = actor.act(torch.from_numpy(obs["image"]), torch.from_numpy(obs["direction"]),
+                                             state, generator=generator)
+            obs, reward, terminated, truncated = env.step(actions.numpy())
+            returns[running] += reward[running]
+            running &= ~(terminated | truncated)
+    return returns
+
+
+def evaluate(student: Student, mazes: list[str], episodes: int, seed: int = 0) -> list[MazeResult]:
+    """Solved rate and mean return per held-out maze (names as :func:`evo_ued.heldout.names`) or level file."""
+    gen = torch.Generator().manual_seed(seed)
+    results = []
+    for spec in mazes:
+        maze = resolve_maze(spec)
+        levels = maze.levels(episodes, seed)
+        rets = play_episodes(student, levels, maze.max_steps, maze.see_through_walls, gen)
+        results.append(MazeResult(maze.name, float((rets > 0).mean()), float(rets.mean()), len(rets)))
+    return results
+
+
+def results_metrics(results: list[MazeResult], prefix: str = "eval") -> dict[str, float]:
+    out: dict[str, float] = {}
+    for r in results:
+        out[f"{prefix}/{r.name}/solved_rate"] = r.solved_rate
+        out[f"{prefix}/{r.name}/return"] = r.mean_return
+    if results:
+        out[f"{prefix}/mean/solved_rate"] = float(np.mean([r.solved_rate for r in results]))
+        out[f"{prefix}/mean/return"] = float(np.mean([r.mean_return for r in results]))
+    return out

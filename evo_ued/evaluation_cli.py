@@ -1,0 +1,85 @@
+"""`evo-ued eval`: evaluate runs or checkpoints, log `eval/final/*` back into each run, print a table."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+
+from . import checkpoint as ckpt
+from . import heldout
+from .config import from_dict, split_list
+from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
+from .run import algorithm_name, find_checkpoint
+from .stats import iqm_ci, mean_stderr
+from .student import Student
+
+
+def maze_list(spec: str) -> list[str]:
+    if spec.strip().lower() == "all":
+        return heldout.names()
+    mazes = split_list(spec)
+    for m in mazes:
+        resolve_maze(m)  # fail before any work on a bad name or file
+    return mazes
+
+
+def load_student(state: dict) -> Student:
+    cfg = from_dict(state["config"])
+    student = Student(view_size=cfg.view_size)
+    student.load_state_dict(state["loop"]["student"])
+    student.eval()
+    return student
+
+
+def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, tracking_uri: str | None,
+             log: bool = True) -> str:
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    mazes = maze_list(mazes_spec)
+    loaded = []
+    for t in targets:
+        path = find_checkpoint(t)
+        loaded.append((t, path, ckpt.load(path)))
+    by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
+    lines = []
+    for target, path, state in loaded:
+        cfg = from_dict(state["config"])
+        results = evaluate(load_student(state), mazes, episodes, seed)
+        method = algorithm_name(cfg)
+        by_method[method].append(results)
+        updates = int(state["loop"]["counters"]["updates"])
+        if log and state.get("run_id"):
+            _log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
+        lines.append(f"{method} run {state.get('run_id', '?')} ({path}, {updates} updates)")
+        lines.append(f"  {'maze':<22} {'solved':>7} {'return':>7}")
+        for r in results:
+            lines.append(f"  {r.name:<22} {r.solved_rate:>7.2f} {r.mean_return:>7.3f}")
+        lines.append(f"  {'mean':<22} {np.mean([r.solved_rate for r in results]):>7.2f} "
+                     f"{np.mean([r.mean_return for r in results]):>7.3f}")
+    if len(loaded) > 1:
+        lines.append("")
+        lines.append("per method: solved rate mean ± standard error over runs; IQM over runs x mazes [95% bootstrap CI]")
+        for method, runs in by_method.items():
+            solved = np.array([[r.solved_rate for r in res] for res in runs])  # [runs, mazes]
+            lines.append(f"{method} ({len(runs)} runs)")
+            for j, name in enumerate(r.name for r in runs[0]):
+                m, se = mean_stderr(solved[:, j])
+                lines.append(f"  {name:<22} {m:.2f} ± {se:.2f}")
+            m, se = mean_stderr(solved.mean(axis=1))
+            iqm, lo, hi = iqm_ci(solved, seed=seed)
+            lines.append(f"  {'mean':<22} {m:.2f} ± {se:.2f}   IQM {iqm:.2f} [{lo:.2f}, {hi:.2f}]")
+    return "\n".join(lines)
+
+
+def _log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], step: int) -> None:
+    import time
+
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    from .tracking import resolve_tracking_uri
+
+    client = MlflowClient(resolve_tracking_uri(tracking_uri))
+    now = int(time.time() * 1000)
+    client.log_batch(run_id, metrics=[Metric(k, float(v), now, step) for k, v in metrics.items()])

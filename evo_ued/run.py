@@ -1,0 +1,208 @@
+"""`evo_ued.run(config)`: a whole tracked training run (the CLI's `evo-ued run` wraps it).
+
+Tracking: params = the resolved config, tags = algorithm / operators / fitness / generator /
+versions / git commit, metrics every cycle at ``step`` = student gradient updates, held-out
+evaluation every ``eval_interval`` updates, an image grid of the fittest levels every
+``image_interval`` updates, checkpoints every ``checkpoint_interval`` updates and at a clean stop,
+and at the end the population (level files + lineage table) and the DEAP logbook.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import checkpoint as ckpt
+from .config import RunConfig, RESUMABLE_KEYS, diff, from_dict, split_list, to_dict, validate
+from .evaluate import evaluate, results_metrics
+from .loop import Loop
+from .tracking import Tracker, resolve_tracking_uri, standard_tags
+
+CHECKPOINT_ROOT = Path("runs") / "checkpoints"
+
+
+@dataclass
+class RunResult:
+    student: Any
+    population: Any
+    logbook: Any
+    run_id: str
+    updates: int
+    status: str
+    checkpoint: Path | None
+
+
+def algorithm_name(cfg: RunConfig) -> str:
+    if cfg.edit_levels:
+        return "ACCEL"
+    if cfg.replay_prob == 0:
+        return "DR"
+    return "PLR" if cfg.train_on_new else "PLR-robust"
+
+
+def checkpoint_dir(run_id: str) -> Path:
+    return CHECKPOINT_ROOT / run_id
+
+
+def find_checkpoint(spec: str) -> Path:
+    """A checkpoint file path, or an MLflow run id whose newest local checkpoint is used."""
+    p = Path(spec)
+    if p.is_file():
+        return p
+    folder = checkpoint_dir(spec)
+    found = ckpt.latest(folder) if folder.is_dir() else None
+    if found is None:
+        raise ckpt.CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
+    return found
+
+
+class _Progress:
+    """tqdm bar over updates; silent when stderr is not a terminal."""
+
+    def __init__(self, total: int, initial: int, enabled: bool | None) -> None:
+        from tqdm import tqdm
+
+        enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.bar = tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, disable=not enabled)
+
+    def update(self, updates: int, metrics: dict[str, float]) -> None:
+        self.bar.n = updates
+        ret = metrics.get("student/replay_return", metrics.get("student/new_return", float("nan")))
+        self.bar.set_postfix({
+            "sps": f"{metrics.get('perf/env_steps_per_s', 0):.0f}",
+            "ret": f"{ret:.3f}",
+            "pop": int(metrics.get("population/size", 0)),
+            "fit": f"{metrics.get('population/fitness_mean', float('nan')):.4f}",
+        }, refresh=True)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None) -> RunResult:
+    """Train as configured; returns the student, the population and the DEAP logbook."""
+    state = None
+    run_id = None
+    if resume is not None:
+        path = find_checkpoint(resume)
+        state = ckpt.load(path)
+        saved = from_dict(state["config"])
+        changed = [k for k in diff(saved, cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
+        if changed:
+            raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
+                                       f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
+        run_id = state["run_id"]
+    validate(cfg)
+    loop = Loop(cfg)
+    if state is not None:
+        loop.load_state_dict(state["loop"])
+
+    tracking_uri = resolve_tracking_uri(cfg.tracking_uri)
+    experiment = cfg.experiment or f"evo-ued-{cfg.preset}"
+    tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    tracker = Tracker.start(tracking_uri, experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
+                            params=to_dict(cfg), tags=tags, resume_run_id=run_id)
+    run_id = tracker.run_id
+    if state is None:
+        tracker.log_dict(to_dict(cfg), "config.json")
+    folder = checkpoint_dir(run_id)
+    bar = _Progress(cfg.updates, loop.updates, progress)
+    last_ckpt: Path | None = None
+    status = "FINISHED"
+    marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
+    due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
+    t_start, u_start = time.perf_counter(), loop.updates
+
+    def write_checkpoint() -> Path:
+        payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict()}
+        path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
+        ckpt.rotate(folder, cfg.keep_checkpoints)
+        tracker.log_artifact(str(path), "checkpoints")
+        return path
+
+    try:
+        while loop.updates < cfg.updates:
+            before = loop.updates
+            stats = loop.cycle()
+            m = stats.metrics
+            if loop.updates > u_start:
+                m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
+            tracker.log_metrics(m, step=loop.updates)
+            bar.update(loop.updates, m)
+            if loop.updates == before:
+                continue
+            if due["eval"] and loop.updates >= due["eval"]:
+                res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes, seed=cfg.seed + loop.updates)
+                tracker.log_metrics(results_metrics(res), step=loop.updates)
+                due["eval"] = _next_mark(loop.updates, marks["eval"])
+            if due["image"] and loop.updates >= due["image"]:
+                _log_top_levels(tracker, loop, cfg.image_count)
+                due["image"] = _next_mark(loop.updates, marks["image"])
+            if due["ckpt"] and loop.updates >= due["ckpt"]:
+                last_ckpt = write_checkpoint()
+                due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
+    except KeyboardInterrupt:
+        status = "KILLED"
+    except FloatingPointError as exc:
+        bar.close()
+        tracker.set_tags({"evo_ued.failure": str(exc)})
+        tracker.finish("FAILED")
+        raise RuntimeError(f"run {run_id} stopped: {exc}; the last good checkpoint is {last_ckpt or 'none'}") from None
+    except BaseException:
+        bar.close()
+        tracker.finish("FAILED")
+        raise
+    bar.close()
+    try:
+        last_ckpt = write_checkpoint()
+        _log_final(tracker, loop)
+    finally:
+        tracker.finish(status)
+    if status == "KILLED":
+        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
+    return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
+
+
+def _next_mark(updates: int, interval: int) -> int:
+    return 0 if interval <= 0 else (updates // interval + 1) * interval
+
+
+def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
+    from .render import render_grid
+
+    top = loop.top_levels(k)
+    if top:
+        labels = [f"{ind.fitness.values[0]:.3f}" if ind.fitness.valid else "" for ind in top]
+        tracker.log_image(render_grid(top, labels=labels), key="levels/top_fitness", step=loop.updates)
+
+
+def _log_final(tracker: Tracker, loop: Loop) -> None:
+    """The population as level files plus a lineage table, and the DEAP logbook."""
+    pop = loop.population
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["slot", "uid", "parent", "generation", "born", "score", "staleness", "max_return",
+                     "last_scored", "walls", "shortest_path", "solvable"])
+    files: dict[str, str] = {}
+    for slot in np.flatnonzero(pop.filled):
+        ind = pop.individuals[slot]
+        writer.writerow([int(slot), ind.uid, "" if ind.parent is None else ind.parent, ind.generation, ind.born,
+                         f"{pop.scores[slot]:.6g}", int(pop.staleness[slot]), f"{pop.max_returns[slot]:.6g}",
+                         getattr(ind, "scored_at", ""), *ind.metrics])
+        files[f"{ind.uid}.txt"] = ind.to_text()
+    tracker.log_text(buf.getvalue(), "population/lineage.csv")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, text in files.items():
+            Path(tmp, name).write_text(text, encoding="utf-8")
+        tracker.log_artifact(tmp, "population/levels")
+    tracker.log_text(json.dumps([dict(r) for r in loop.logbook], default=float), "logbook.json")
+    tracker.log_text(str(loop.logbook), "logbook.txt")
