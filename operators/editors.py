@@ -43,7 +43,8 @@ def edit(individual: Level, rng: np.random.Generator,
     if num_edits < 0:
         raise ValueError(f"num_edits must be >= 0, got {num_edits}")
     ops = resolve_operators(operators)
-    for i in rng.integers(len(ops), size=num_edits):
+    picks = np.minimum((rng.random(num_edits) * len(ops)).astype(np.intp), len(ops) - 1)
+    for i in picks.tolist():
         ops[i](individual, rng)
     return (individual,)
 

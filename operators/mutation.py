@@ -21,7 +21,9 @@ def _pick(mask: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
     cells = np.flatnonzero(mask)
     if cells.size == 0:
         return None
-    y, x = divmod(int(cells[rng.integers(cells.size)]), mask.shape[1])
+    # rng.random is several times cheaper than rng.integers for one draw; min() guards round-up.
+    i = min(int(rng.random() * cells.size), cells.size - 1)
+    y, x = divmod(int(cells[i]), mask.shape[1])
     return x, y
 
 
