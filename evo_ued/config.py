@@ -22,7 +22,7 @@ class RunConfig:
     """An ACCEL / Robust PLR / PLR / DR training run. Defaults are ACCEL with the paper's settings."""
 
     preset: str = "accel"
-    """Algorithm preset: accel, plr-robust, plr, dr (the paper's Table 6 settings; flags override them)."""
+    """Algorithm preset: accel, plr-robust, plr, dr, or the lava setting's lava-accel, lava-plr, lava-dr, lava-dr-uniform (the paper's Table 6 settings; flags override them)."""
     updates: int = 20000
     """Budget in student gradient updates (one update = one PPO update of 5 epochs; the paper's 20k)."""
     seed: int = 0
@@ -63,6 +63,10 @@ class RunConfig:
     """Egocentric view size of the student (5 in the paper's code, 7 in the paper's text)."""
     max_steps: int = 250
     """Episode horizon on training levels."""
+    observation: str = "view"
+    """Student observation: view (egocentric view_size x view_size, the mazes) or full (the whole grid, the lava setting)."""
+    reward: str = "minigrid"
+    """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
     threads: int = 2
@@ -95,6 +99,9 @@ RESUMABLE_KEYS = frozenset({
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "experiment", "run_name",
 })
 
+_LAVA: dict[str, Any] = dict(grid_size=9, observation="full", reward="lava_paper", max_steps=100,
+                             eval_mazes="LavaEmpty,Lava10Tiles,Lava20Tiles,LavaCrossingS9N1")
+
 PRESETS: dict[str, dict[str, Any]] = {
     # ACCEL, Table 6: empty-room generator, replay p 0.8, 5 edits, easy parents, PVL.
     "accel": dict(generator="empty", edit_levels=True, replay_prob=0.8, train_on_new=False),
@@ -104,6 +111,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     "plr": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=True),
     # DR: trains on every generated batch, never replays.
     "dr": dict(generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+    # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), full view.
+    "lava-accel": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
+                       operators="add_lava,remove_lava", parents="batch", capacity=10000, **_LAVA),
+    "lava-plr": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.9, train_on_new=False,
+                     capacity=10000, **_LAVA),
+    "lava-dr": dict(generator="lava_binomial", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
+    "lava-dr-uniform": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
 }
 
 
@@ -201,6 +215,10 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
     if cfg.grid_size < 4:
         raise ConfigError(f"'grid_size' must be >= 4, got {cfg.grid_size}")
+    if cfg.observation not in ("view", "full"):
+        raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full")
+    if cfg.reward not in ("minigrid", "lava_paper"):
+        raise ConfigError(f"unknown reward '{cfg.reward}'; allowed: minigrid, lava_paper")
     if cfg.parents not in ("easy", "batch"):
         raise ConfigError(f"unknown parents '{cfg.parents}'; allowed: easy, batch")
     if cfg.editor not in EDITORS:

@@ -55,10 +55,12 @@ class MazeResult:
 
 
 def play_episodes(student: Student, levels: list[Level], max_steps: int, see_through_walls: bool = True,
-                  generator: torch.Generator | None = None) -> np.ndarray:
+                  generator: torch.Generator | None = None, reward: str = "minigrid") -> np.ndarray:
     """One episode per level, all in parallel; returns each episode's return."""
     actor = LeanActor(student)
-    env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps)
+    observation = "full" if student.observation == "full" else "view"
+    env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps,
+                      observation=observation, reward=reward)
     obs = env.reset()
     n = len(levels)
     state = student.initial_state(n)
@@ -74,14 +76,16 @@ def play_episodes(student: Student, levels: list[Level], max_steps: int, see_thr
     return returns
 
 
-def evaluate(student: Student, mazes: list[str], episodes: int, seed: int = 0) -> list[MazeResult]:
+def evaluate(student: Student, mazes: list[str], episodes: int, seed: int = 0,
+             reward: str = "minigrid") -> list[MazeResult]:
     """Solved rate and mean return per held-out maze (names as :func:`evo_ued.heldout.names`) or level file."""
     gen = torch.Generator().manual_seed(seed)
     results = []
     for spec in mazes:
         maze = resolve_maze(spec)
         levels = maze.levels(episodes, seed)
-        rets = play_episodes(student, levels, maze.max_steps, maze.see_through_walls, gen)
+        rets = play_episodes(student, levels, maze.max_steps, maze.see_through_walls, gen, reward)
+        # Solved = return > 0 (the paper's protocol); under the lava reward a failure's return is <= 0 too.
         results.append(MazeResult(maze.name, float((rets > 0).mean()), float(rets.mean()), len(rets)))
     return results
 

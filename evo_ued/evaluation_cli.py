@@ -12,6 +12,7 @@ from .config import from_dict, split_list
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
 from .run import algorithm_name, find_checkpoint
 from .stats import iqm_ci, mean_stderr
+from .loop import make_student
 from .student import Student
 
 
@@ -25,8 +26,7 @@ def maze_list(spec: str) -> list[str]:
 
 
 def load_student(state: dict) -> Student:
-    cfg = from_dict(state["config"])
-    student = Student(view_size=cfg.view_size)
+    student = make_student(from_dict(state["config"]))
     student.load_state_dict(state["loop"]["student"])
     student.eval()
     return student
@@ -45,7 +45,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     lines = []
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
-        results = evaluate(load_student(state), mazes, episodes, seed)
+        results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
         method = algorithm_name(cfg)
         by_method[method].append(results)
         updates = int(state["loop"]["counters"]["updates"])

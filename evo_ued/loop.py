@@ -40,6 +40,13 @@ class CycleStats:
     metrics: dict[str, float] = field(default_factory=dict)
 
 
+def make_student(cfg: RunConfig) -> Student:
+    """The student for a config: egocentric view (mazes) or the whole grid (lava setting)."""
+    if cfg.observation == "full":
+        return Student(observation="full", grid_shape=(cfg.grid_size, cfg.grid_size))
+    return Student(view_size=cfg.view_size)
+
+
 def level_metrics(level: Level) -> tuple[int, float, bool]:
     """(interior walls, shortest path or NaN, solvable); cached on individuals at birth."""
     sp = level.shortest_path()
@@ -56,7 +63,7 @@ class Loop:
         random.seed(cfg.seed)  # DEAP's tools use Python's global random
         torch.manual_seed(cfg.seed)
         self.torch_gen = torch.Generator().manual_seed(cfg.seed)
-        self.student = Student(view_size=cfg.view_size)
+        self.student = make_student(cfg)
         self.optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
         self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
@@ -71,7 +78,8 @@ class Loop:
         self.halloffame = tools.HallOfFame(64)
         self.stats = self._statistics()
         first = [self.toolbox.generate() for _ in range(cfg.num_envs)]
-        self.env = BatchedMaze(first, view_size=cfg.view_size, max_steps=cfg.max_steps, seed=cfg.seed)
+        self.env = BatchedMaze(first, view_size=cfg.view_size, max_steps=cfg.max_steps, seed=cfg.seed,
+                               observation=cfg.observation, reward=cfg.reward)
 
     # ----------------------------------------------------------------- DEAP wiring
     def _toolbox(self) -> base.Toolbox:

@@ -141,7 +141,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
             if loop.updates == before:
                 continue
             if due["eval"] and loop.updates >= due["eval"]:
-                res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes, seed=cfg.seed + loop.updates)
+                res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
+                               seed=cfg.seed + loop.updates, reward=cfg.reward)
                 tracker.log_metrics(results_metrics(res), step=loop.updates)
                 due["eval"] = _next_mark(loop.updates, marks["eval"])
             if due["image"] and loop.updates >= due["image"]:
