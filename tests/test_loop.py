@@ -1,0 +1,134 @@
+"""The generational loop: which cycles train, how updates count, editing lineage, reproducibility,
+exact continuation from a checkpoint."""
+
+import numpy as np
+import pytest
+import torch
+
+from evo_ued import checkpoint as ckpt
+from evo_ued.config import apply_overrides, preset_config
+from evo_ued.loop import Loop
+
+SMALL = dict(num_envs=4, num_steps=48, capacity=8, grid_size=7, max_steps=20, threads=1,
+             eval_interval=0, image_interval=0)
+
+
+def small(preset: str, **kw) -> Loop:
+    return Loop(apply_overrides(preset_config(preset), {**SMALL, **kw}, "test"))
+
+
+def run_cycles(loop: Loop, n: int) -> list:
+    return [loop.cycle() for _ in range(n)]
+
+
+@pytest.mark.parametrize("preset", ["accel", "plr-robust", "plr", "dr"])
+def test_each_algorithm_runs_and_counts_updates(preset):
+    loop = small(preset)
+    before = [p.detach().clone() for p in loop.student.parameters()]
+    stats = []
+    for _ in range(10):
+        u0 = loop.updates
+        st = loop.cycle()
+        # Exactly one gradient update on a training cycle, none otherwise.
+        assert loop.updates - u0 == int(st.trained)
+        stats.append(st)
+    kinds = [s.kind for s in stats]
+    trained = [s.trained for s in stats]
+    if preset == "dr":
+        assert kinds == ["new"] * 10 and all(trained)
+    elif preset == "plr":
+        assert all(trained)  # new and replay cycles both train
+    else:  # accel, plr-robust: only replay cycles train
+        assert trained == [k == "replay" for k in kinds]
+    # No replay before the population is min_fill (half) full: the first cycle fills 4 of 8.
+    assert kinds[0] == "new"
+    if preset != "dr":
+        assert "replay" in kinds
+    changed = any(not torch.equal(a, b) for a, b in zip(before, loop.student.parameters()))
+    assert changed == (loop.updates > 0)
+    assert loop.env_steps == loop.cfg.num_envs * loop.cfg.num_steps * (
+        len(kinds) + (sum(k == "replay" for k in kinds) if preset == "accel" else 0))
+    assert 0 < len(loop.population) <= 8
+    assert len(loop.logbook) == 10
+
+
+def test_accel_children_lineage_and_parents():
+    loop = small("accel", capacity=8)
+    seen_edit = False
+    for _ in range(12):
+        st = loop.cycle()
+        if st.kind == "replay":
+            seen_edit = True
+            assert "levels/edited/walls" in st.metrics
+    assert seen_edit
+    pop = loop.population
+    inds = [pop.individuals[s] for s in pop.filled_slots()]
+    uids = {ind.uid for ind in inds}
+    assert len(uids) == len(inds)
+    children = [ind for ind in inds if ind.parent is not None]
+    assert children, "no edited level entered the population"
+    for c in children:
+        assert c.generation >= 1 and c.parent < c.uid
+        assert not c.walls[c.agent[1], c.agent[0]] and not c.walls[c.goal[1], c.goal[0]]
+
+
+def test_easy_parents_are_highest_return_minus_score():
+    loop = small("accel")
+    run_cycles(loop, 2)
+    batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
+    rollout, owners = loop._rollout(batch, replay=True)
+    scores = np.linspace(0.1, 0.9, len(owners))
+    ret = rollout.level_returns()
+    parents = loop._parents(rollout, owners, scores)
+    ok = np.isfinite(ret)
+    expect = sorted(np.flatnonzero(ok), key=lambda i: -(ret[i] - scores[i]))[:4]
+    assert len(parents) == loop.cfg.num_envs
+    assert [id(p) for p in parents[:len(expect)]] == [id(owners[i]) for i in expect]
+    # Tiled to the batch.
+    assert all(parents[i] is parents[i % len(expect)] for i in range(len(parents)))
+
+
+def _metric_trace(loop: Loop, n: int) -> list:
+    out = []
+    for _ in range(n):
+        m = loop.cycle().metrics
+        out.append({k: v for k, v in m.items() if not k.startswith("perf/")})
+    return out
+
+
+def _same(a: list, b: list) -> bool:
+    return all(x.keys() == y.keys() and all((np.isnan(x[k]) and np.isnan(y[k])) or x[k] == y[k] for k in x)
+               for x, y in zip(a, b))
+
+
+def test_same_seed_same_metrics_bit_for_bit():
+    a = _metric_trace(small("accel", seed=3), 6)
+    b = _metric_trace(small("accel", seed=3), 6)
+    c = _metric_trace(small("accel", seed=4), 6)
+    assert _same(a, b)
+    assert not _same(a, c)
+
+
+def test_resume_from_checkpoint_continues_exactly(tmp_path):
+    ref = small("accel", seed=5)
+    run_cycles(ref, 4)
+    path = ckpt.save({"loop": ref.state_dict()}, tmp_path / "ckpt-x.pt")
+    tail_ref = _metric_trace(ref, 5)
+
+    resumed = small("accel", seed=999)  # a different seed: everything must come from the checkpoint
+    resumed.load_state_dict(ckpt.load(path)["loop"])
+    tail = _metric_trace(resumed, 5)
+    assert _same(tail_ref, tail)
+    for p, q in zip(ref.student.parameters(), resumed.student.parameters()):
+        assert torch.equal(p, q)
+    assert np.array_equal(ref.population.scores, resumed.population.scores)
+    assert [i.key() if i is not None else None for i in ref.population.individuals] == \
+           [i.key() if i is not None else None for i in resumed.population.individuals]
+
+
+def test_nonfinite_loss_stops_with_clear_error():
+    loop = small("dr")
+    with torch.no_grad():
+        loop.student.critic_out.bias.fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match="non-finite PPO"):
+        loop.cycle()
