@@ -395,10 +395,12 @@ class Tracker:
             self._queue.put(("stop", done))
             done.wait()
             self._thread.join()
-        _with_retry(self.client.set_terminated, self.run_id, status)
-        # A write failure nobody has seen yet must not vanish with the run.
-        if self._error is not None and not self._error_raised:
-            self._check_error()
+        try:
+            _with_retry(self.client.set_terminated, self.run_id, status)
+        finally:
+            # A write failure nobody has seen yet must not vanish with the run.
+            if self._error is not None and not self._error_raised:
+                self._check_error()
 
     close = finish
 

@@ -1,0 +1,138 @@
+"""evo_ued.ui: a real `mlflow server` over a temporary SQLite store, started and fully stopped."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from evo_ued.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _experiments(port: int) -> list[str]:
+    url = f"http://127.0.0.1:{port}/api/2.0/mlflow/experiments/search?max_results=100"
+    with urllib.request.urlopen(url, timeout=10) as r:
+        return [e["name"] for e in json.load(r)["experiments"]]
+
+
+def _server_pids(port: int) -> list[int]:
+    """Live processes whose command line is an mlflow server on `port`."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if b"mlflow" in b" ".join(cmd) and str(port).encode() in cmd and state != "Z":
+            pids.append(int(d.name))
+    return pids
+
+
+def _listen_addresses(port: int) -> list[str]:
+    """Hex IPv4 addresses listening on `port` (from /proc/net/tcp, state 0A = LISTEN)."""
+    rows = [ln.split() for ln in Path("/proc/net/tcp").read_text().splitlines()[1:]]
+    return sorted({r[1].split(":")[0] for r in rows if r[3] == "0A" and r[1].endswith(f":{port:04X}")})
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    # The server creates and migrates the db itself: no second migration in the test process.
+    root = tmp_path_factory.mktemp("ui")
+    return f"sqlite:///{root}/mlflow.db", root
+
+
+def _post(port: int, endpoint: str, body: dict) -> dict:
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{port}/api/2.0/mlflow/{endpoint}",
+        data=json.dumps(body).encode(), headers={"Content-Type": "application/json"}, method="POST",
+    )
+    with urllib.request.urlopen(req, timeout=10) as r:
+        return json.load(r)
+
+
+def test_command_and_env_for_a_local_store(tmp_path):
+    cmd = ui_command(f"sqlite:///{tmp_path}/m.db", port=5123)
+    assert cmd[1:4] == ["-m", "mlflow", "server"]
+    assert cmd[cmd.index("--host") + 1] == "127.0.0.1" and cmd[cmd.index("--port") + 1] == "5123"
+    assert cmd[cmd.index("--default-artifact-root") + 1] == (tmp_path / "artifacts").as_uri()
+    assert ui_env()["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] == "false"
+
+
+def test_busy_port_is_a_clear_error(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ValueError, match=f"cannot serve the UI on 127.0.0.1:{port}"):
+            start_ui(f"sqlite:///{tmp_path}/m.db", port=port)
+    with pytest.raises(ValueError, match="port must be"):
+        start_ui(f"sqlite:///{tmp_path}/m.db", port=70000)
+
+
+def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
+    uri, root = store
+    port = _free_port()
+    with open(tmp_path / "server.log", "wb") as log:
+        proc = start_ui(uri, port=port, output=log)
+        pgid = os.getpgid(proc.pid)
+        try:
+            assert pgid == proc.pid != os.getpgid(0)  # its own group, not ours
+            exp_id = _post(port, "experiments/create", {"name": "maze13-accel"})["experiment_id"]
+            assert sorted(_experiments(port)) == ["Default", "maze13-accel"]
+            with urllib.request.urlopen(
+                f"http://127.0.0.1:{port}/api/2.0/mlflow/experiments/get?experiment_id={exp_id}", timeout=10
+            ) as r:
+                exp = json.load(r)["experiment"]
+            # --default-artifact-root: UI-created experiments keep artifacts beside the db.
+            assert exp["artifact_location"] == f"{(root / 'artifacts').as_uri()}/{exp_id}"
+            assert _listen_addresses(port) == ["0100007F"]  # 127.0.0.1 only, not 0.0.0.0
+        finally:
+            stop_ui(proc)
+    assert proc.returncode is not None
+    assert _group_members(pgid) == []
+    with pytest.raises(ProcessLookupError):
+        os.killpg(pgid, 0)
+    assert _server_pids(port) == []
+
+
+SERVE = "import sys; from evo_ued.ui import serve_ui; sys.exit(serve_ui(sys.argv[1], port=int(sys.argv[2])))"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_serve_ui_stops_everything_on_signal(store, sig):
+    uri, _ = store
+    port = _free_port()
+    p = subprocess.Popen(
+        [sys.executable, "-c", SERVE, uri, str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True,
+    )
+    try:
+        line = p.stdout.readline()  # printed once the server answers
+        assert f"http://127.0.0.1:{port}" in line
+        assert "Default" in _experiments(port)
+        assert _server_pids(port)
+        p.send_signal(sig)
+        assert p.wait(timeout=60) == 0
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    while _server_pids(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _server_pids(port) == []
