@@ -7,6 +7,13 @@ and FourRooms come from MiniGrid's own generators; PerfectMaze is a Kruskal span
 Observation settings follow the original evaluation: every env uses the student's 5x5 view; the
 MultiGrid mazes see through walls, the two MiniGrid envs (SimpleCrossing, FourRooms) are occluded.
 Horizons are the originals' (2*size^2; 4*11^2 = 484 for SimpleCrossing; 100 for FourRooms).
+
+The lava setting (paper section 4.1, Table 2) has its own sets, listed by ``names("lava")``:
+LavaEmpty, Lava10Tiles and Lava20Tiles are 9x9 rooms (7x7 inside) with exactly 0 / 10 / 20 lava tiles
+on distinct random cells, random goal, agent and direction, horizon 100 as the training preset; a draw
+with no lava-free path to the goal is thrown away and redrawn whole (so each set is the uniform
+distribution over *solvable* layouts). LavaCrossingS9N1 is MiniGrid's own generator (horizon 4*9^2 = 324).
+The lava student sees the whole 9x9 grid, so every lava set is 9x9.
 """
 
 from __future__ import annotations
@@ -20,12 +27,19 @@ import numpy as np
 
 from .level import Level, LevelError
 
-__all__ = ["HeldoutMaze", "TRAINING_EVAL", "names", "get", "load_level", "perfect_maze", "level_from_minigrid", "goal_candidates"]
+__all__ = ["HeldoutMaze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "get", "load_level", "perfect_maze",
+           "lava_room", "level_from_minigrid", "goal_candidates"]
 
 # The mazes evaluated periodically during training.
 TRAINING_EVAL = ("SixteenRooms", "Maze", "Labyrinth")
+# The lava setting's test sets (Table 2), in the table's order.
+LAVA_EVAL = ("LavaEmpty", "Lava10Tiles", "Lava20Tiles", "LavaCrossingS9N1")
+# Held-out suites: the maze setting (Table 3) and the lava setting (Table 2).
+SETTINGS = ("maze", "lava")
 
-_KINDS = ("fixed", "corridor", "minigrid", "perfect")
+_KINDS = ("fixed", "corridor", "minigrid", "perfect", "lava")
+# Redraws allowed for one solvable lava room; 20 tiles in a 7x7 room fail well under half the time.
+_LAVA_TRIES = 10_000
 
 
 @dataclass(frozen=True)
@@ -33,7 +47,9 @@ class HeldoutMaze:
     """One held-out test environment: its episode settings and a seeded level source.
 
     ``kind`` is ``fixed`` (one level file), ``corridor`` (a level file with goal candidates),
-    ``minigrid`` (``source`` is a MiniGrid env id) or ``perfect`` (a ``size`` x ``size`` perfect maze).
+    ``minigrid`` (``source`` is a MiniGrid env id), ``perfect`` (a ``size`` x ``size`` perfect maze) or
+    ``lava`` (a ``size`` x ``size`` room with exactly ``num_lava`` lava tiles, solvable).
+    ``setting`` is the suite it belongs to: ``maze`` or ``lava``.
     """
 
     name: str
@@ -45,6 +61,8 @@ class HeldoutMaze:
     kind: str
     source: str
     size: int
+    num_lava: int = 0
+    setting: str = "maze"
 
     def levels(self, n: int, seed: int) -> list[Level]:
         """``n`` levels for ``n`` evaluation episodes (independent copies).
@@ -73,6 +91,9 @@ class HeldoutMaze:
             return out
         if self.kind == "minigrid":
             return self._minigrid_levels(n, seed)
+        if self.kind == "lava":
+            rng = np.random.default_rng(seed)
+            return [self._tag(lava_room(self.size, self.num_lava, rng), seed, i) for i in range(n)]
         rng = np.random.default_rng(seed)
         return [self._tag(perfect_maze(self.size, rng), seed, i) for i in range(n)]
 
@@ -123,6 +144,22 @@ _MAZES: dict[str, HeldoutMaze] = {m.name: m for m in (
     _maze("PerfectMazeXL", "PerfectMaze101x101", "perfect", "", 101, 20402, procedural=True),
 )}
 
+
+def _lava(name: str, paper: str, kind: str, source: str, num_lava: int, max_steps: int) -> HeldoutMaze:
+    # view_size is MiniGrid's make() argument only: the lava student sees the whole grid.
+    return HeldoutMaze(name=name, max_steps=max_steps, see_through_walls=True, view_size=5, procedural=True,
+                       paper_name=paper, kind=kind, source=source, size=9, num_lava=num_lava, setting="lava")
+
+
+_LAVA_SETS: dict[str, HeldoutMaze] = {m.name: m for m in (
+    _lava("LavaEmpty", "Empty", "lava", "", 0, 100),
+    _lava("Lava10Tiles", "10 Tiles", "lava", "", 10, 100),
+    _lava("Lava20Tiles", "20 Tiles", "lava", "", 20, 100),
+    # MiniGrid's CrossingEnv horizon, 4 * size^2 (env.unwrapped.max_steps).
+    _lava("LavaCrossingS9N1", "LavaCrossing S9N1", "minigrid", "MiniGrid-LavaCrossingS9N1-v0", 0, 324),
+)}
+_ALL: dict[str, HeldoutMaze] = {**_MAZES, **_LAVA_SETS}
+
 # Extra spellings: the paper's and the original code's names (matched case-insensitively).
 _ALIASES = {
     "16rooms": "SixteenRooms", "16rooms2": "SixteenRooms2", "sixteenroomsfewerdoors": "SixteenRooms2",
@@ -130,8 +167,10 @@ _ALIASES = {
     "perfectmazem": "PerfectMazeMedium", "perfectmaze21": "PerfectMazeMedium",
     "perfectmazel": "PerfectMazeLarge", "perfectmaze51": "PerfectMazeLarge", "perfectmaze51x51": "PerfectMazeLarge",
     "perfectmaze101": "PerfectMazeXL", "perfectmaze101x101": "PerfectMazeXL",
+    "lava0tiles": "LavaEmpty", "lava10": "Lava10Tiles", "10tiles": "Lava10Tiles", "lava20": "Lava20Tiles",
+    "20tiles": "Lava20Tiles", "lavacrossing": "LavaCrossingS9N1",
 }
-_LOOKUP = {**{k.lower(): k for k in _MAZES}, **_ALIASES}
+_LOOKUP = {**{k.lower(): k for k in _ALL}, **_ALIASES}
 
 
 def _canonical(name: str) -> str | None:
@@ -145,18 +184,25 @@ def _canonical(name: str) -> str | None:
     return _LOOKUP.get(key)
 
 
-def names() -> list[str]:
-    """The canonical names of all held-out mazes, in the paper's table order."""
-    return list(_MAZES)
+def names(setting: str = "maze") -> list[str]:
+    """The canonical names of one setting's held-out sets, in the paper's table order: ``maze`` (the
+    default; Table 3) or ``lava`` (Table 2)."""
+    if setting == "maze":
+        return list(_MAZES)
+    if setting == "lava":
+        return list(_LAVA_SETS)
+    raise ValueError(f"unknown held-out setting {setting!r}; allowed: {', '.join(SETTINGS)}")
 
 
 def get(name: str) -> HeldoutMaze:
-    """The held-out maze called ``name`` (canonical name, paper alias or original env id; any case)."""
+    """The held-out set called ``name`` (canonical name, paper alias or original env id; any case), of
+    either setting."""
     canon = _canonical(name) if isinstance(name, str) else None
     if canon is None:
         raise ValueError(f"unknown held-out maze {name!r}; known: {', '.join(names())} "
-                         f"(aliases: 16Rooms, 16Rooms2, SimpleCrossing, PerfectMaze, PerfectMaze51, PerfectMaze101)")
-    return _MAZES[canon]
+                         f"(aliases: 16Rooms, 16Rooms2, SimpleCrossing, PerfectMaze, PerfectMaze51, PerfectMaze101); "
+                         f"lava setting: {', '.join(names('lava'))}")
+    return _ALL[canon]
 
 
 def load_level(spec: str) -> Level:
@@ -168,11 +214,12 @@ def load_level(spec: str) -> Level:
     if not looks_like_path:
         canon = _canonical(spec)
         if canon is not None:
-            return _MAZES[canon].levels(1, 0)[0]
+            return _ALL[canon].levels(1, 0)[0]
     if os.path.isdir(spec):
         raise LevelError(f"{spec}: is a directory, not a level file")
     if not os.path.exists(spec):
-        raise LevelError(f"{spec!r} is neither a held-out maze ({', '.join(names())}) nor an existing level file")
+        raise LevelError(f"{spec!r} is neither a held-out maze ({', '.join(names() + names('lava'))}) "
+                         "nor an existing level file")
     return Level.from_file(spec)
 
 
@@ -238,6 +285,32 @@ def perfect_maze(size: int, rng: np.random.Generator) -> Level:
     corners = [(1, 1), (size - 2, 1), (1, size - 2), (size - 2, size - 2)]
     start, goal = rng.choice(4, size=2, replace=False)
     return Level(walls, goal=corners[int(goal)], agent=corners[int(start)], agent_dir=0).validate()
+
+
+def lava_room(size: int, num_lava: int, rng: np.random.Generator) -> Level:
+    """A ``size`` x ``size`` walled room with exactly ``num_lava`` lava tiles on distinct interior cells,
+    goal and agent on two other distinct cells, uniform direction, and a lava-free path to the goal.
+
+    An unsolvable draw is discarded and the whole room redrawn from ``rng`` (rejection sampling), so
+    the result is uniform over the solvable layouts.
+    """
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 4:
+        raise ValueError(f"lava room size must be an int >= 4, got {size!r}")
+    cells = (size - 2) ** 2
+    if isinstance(num_lava, bool) or not isinstance(num_lava, (int, np.integer)) or not 0 <= num_lava <= cells - 2:
+        raise ValueError(f"num_lava must be an int in [0, {cells - 2}] for a {size}x{size} room, got {num_lava!r}")
+    inner = size - 2
+    for _ in range(_LAVA_TRIES):
+        # Goal, agent, then the lava: num_lava + 2 distinct interior cells, row-major.
+        picks = rng.choice(cells, size=num_lava + 2, replace=False)
+        gy, gx = divmod(int(picks[0]), inner)
+        ay, ax = divmod(int(picks[1]), inner)
+        level = Level.empty(size, goal=(gx + 1, gy + 1), agent=(ax + 1, ay + 1), agent_dir=int(rng.integers(4)))
+        lava = picks[2:]
+        level.lava[lava // inner + 1, lava % inner + 1] = True
+        if level.solvable():
+            return level.validate()
+    raise LevelError(f"no solvable {size}x{size} room with {num_lava} lava tiles in {_LAVA_TRIES} draws")
 
 
 def level_from_minigrid(env) -> Level:
