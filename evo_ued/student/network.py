@@ -1,0 +1,216 @@
+"""The paper's MiniGrid student: 3x3 conv (16) + direction embedding + LSTM(256) + 32-unit tanh heads.
+
+Images come as the environment gives them, uint8 ``[..., A, B, 3]`` indexed ``[view_x, view_y, c]``
+(or ``[x, y, c]`` for the fully observed grid); the network divides by 10 and moves channels first,
+as the original's preprocessing wrapper did.
+
+:class:`LeanActor` is the no-grad acting path: the same function as :meth:`Student.step`, written as
+a handful of fused matrix products, rebuilt from the live parameters with :meth:`LeanActor.refresh`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .lstm import BucketPlan, lstm_bucketed, plan_buckets
+
+NUM_ACTIONS = 7
+NUM_DIRECTIONS = 4
+DIR_FEATURES = 5
+CONV_FILTERS = 16
+HEAD_HIDDEN = 32
+OBSERVATIONS = ("partial", "full")
+
+State = tuple[torch.Tensor, torch.Tensor]
+
+
+class Student(nn.Module):
+    """The MiniGrid agent of the ACCEL paper (433,953 parameters for view 5).
+
+    ``observation="partial"``: egocentric ``view_size`` x ``view_size`` view plus direction.
+    ``observation="full"``: the whole ``grid_shape`` = (A, B) grid (image ``[A, B, 3]``) plus direction.
+    """
+
+    def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "partial",
+                 grid_shape: tuple[int, int] | None = None) -> None:
+        super().__init__()
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
+        if observation == "partial":
+            if view_size < 3:
+                raise ValueError(f"view_size {view_size} too small: the 3x3 valid conv needs view_size >= 3")
+            spatial = (int(view_size), int(view_size))
+        else:
+            if grid_shape is None or len(grid_shape) != 2 or min(grid_shape) < 3:
+                raise ValueError(f"observation='full' needs grid_shape=(A, B) with both >= 3, got {grid_shape!r}")
+            spatial = (int(grid_shape[0]), int(grid_shape[1]))
+        if hidden < 1:
+            raise ValueError(f"hidden {hidden} must be >= 1")
+        self.observation = observation
+        self.view_size = int(view_size)
+        self.spatial = spatial
+        self.hidden = int(hidden)
+        self.conv_out = CONV_FILTERS * (spatial[0] - 2) * (spatial[1] - 2)
+
+        self.conv = nn.Conv2d(3, CONV_FILTERS, 3)
+        self.dir_embed = nn.Linear(NUM_DIRECTIONS, DIR_FEATURES)
+        self.lstm = nn.LSTM(self.conv_out + DIR_FEATURES, hidden)
+        self.actor_hidden = nn.Linear(hidden, HEAD_HIDDEN)
+        self.actor_out = nn.Linear(HEAD_HIDDEN, NUM_ACTIONS)
+        self.critic_hidden = nn.Linear(hidden, HEAD_HIDDEN)
+        self.critic_out = nn.Linear(HEAD_HIDDEN, 1)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """The original's initialisation (the direction Linear keeps PyTorch's default)."""
+        nn.init.xavier_uniform_(self.conv.weight, gain=1.0)
+        nn.init.zeros_(self.conv.bias)
+        self.dir_embed.reset_parameters()
+        for name, p in self.lstm.named_parameters():
+            if name.startswith("weight"):
+                nn.init.orthogonal_(p, gain=1.0)
+            else:
+                nn.init.zeros_(p)
+        for layer, gain in ((self.actor_hidden, math.sqrt(2)), (self.actor_out, 0.01),
+                            (self.critic_hidden, math.sqrt(2)), (self.critic_out, 1.0)):
+            nn.init.orthogonal_(layer.weight, gain=gain)
+            nn.init.zeros_(layer.bias)
+
+    # ------------------------------------------------------------------ pieces
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return (*self.spatial, 3)
+
+    def initial_state(self, batch: int) -> State:
+        z = torch.zeros(batch, self.hidden, device=self.conv.weight.device)
+        return z, z.clone()
+
+    def _check_image(self, image: torch.Tensor) -> None:
+        if tuple(image.shape[-3:]) != self.image_shape:
+            raise ValueError(f"image shape {tuple(image.shape)} does not end in {self.image_shape} "
+                             f"(expected [..., {self.spatial[0]}, {self.spatial[1]}, 3])")
+
+    def features(self, image: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+        """LSTM input [..., conv_out + 5] from uint8 images [..., A, B, 3] and directions [...]."""
+        self._check_image(image)
+        lead = image.shape[:-3]
+        x = image.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float() / 10.0
+        conv = F.relu(self.conv(x)).flatten(1)
+        # A per-sample one-hot times the Linear is the Linear's column plus its bias.
+        d = direction.reshape(-1).long()
+        emb = self.dir_embed.weight.t()[d] + self.dir_embed.bias
+        return torch.cat([conv, emb], dim=1).reshape(*lead, -1)
+
+    def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits [..., 7], value [...]) from LSTM outputs [..., hidden]."""
+        logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
+        value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
+        return logits, value
+
+    # ------------------------------------------------------------------ forward
+    def step(self, image: torch.Tensor, direction: torch.Tensor,
+             state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
+        """One step for a batch: (logits [N, 7], value [N], new state). The caller zeroes ``state``
+        for envs that start a new episode."""
+        x = self.features(image, direction)
+        out, (h, c) = self.lstm(x.unsqueeze(0), (state[0].unsqueeze(0), state[1].unsqueeze(0)))
+        logits, value = self.heads(out[0])
+        return logits, value, (h[0], c[0])
+
+    forward = step
+
+    def evaluate(self, images: torch.Tensor, directions: torch.Tensor, starts: torch.Tensor,
+                 plan: BucketPlan | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Whole sequences, time-major: images [T, N, A, B, 3], directions/starts [T, N] ->
+        (logits [T, N, 7], values [T, N]). Exact BPTT with the state zeroed at every start (and at t=0)."""
+        T, N = directions.shape
+        x = self.features(images, directions)
+        if plan is None:
+            plan = plan_buckets(starts)
+        h = lstm_bucketed(self.lstm, x, plan)
+        return self.heads(h)
+
+
+class LeanActor:
+    """Exact no-grad acting path for a :class:`Student`.
+
+    The conv on a small view is one matrix (rows in the env's raw ``[x, y, c]`` byte order, the /10
+    folded in), the direction embedding is a per-direction gate offset, the gates are one ``addmm`` on
+    ``[conv, h]`` and the two heads are two ``addmm``s. Call :meth:`refresh` after the weights change.
+    """
+
+    # Above this many matrix entries the dense conv matrix costs more than the conv itself.
+    MAX_DENSE_CONV = 400_000
+
+    def __init__(self, student: Student) -> None:
+        self.student = student
+        self.refresh()
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        """Rebuild the folded matrices from the student's current parameters."""
+        s = self.student
+        A, B, _ = s.image_shape
+        n_in = A * B * 3
+        H = s.hidden
+        w_ih, w_hh = s.lstm.weight_ih_l0, s.lstm.weight_hh_l0
+        b = s.lstm.bias_ih_l0 + s.lstm.bias_hh_l0
+        # Gate order i, f, o, g so one sigmoid covers the first 3H columns.
+        perm = torch.cat([torch.arange(0, 2 * H), torch.arange(3 * H, 4 * H), torch.arange(2 * H, 3 * H)])
+        self.dense_conv = n_in * s.conv_out <= self.MAX_DENSE_CONV
+        if self.dense_conv:
+            basis = torch.eye(n_in).reshape(n_in, A, B, 3).permute(0, 3, 1, 2)
+            self.conv_w = ((s.conv(basis) - s.conv.bias.view(1, -1, 1, 1)).flatten(1) / 10.0).contiguous()
+            self.conv_b = s.conv.bias.repeat_interleave((A - 2) * (B - 2)).contiguous()
+        emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
+        self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b)[:, perm].contiguous()   # [4, 4H]
+        self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1)[perm].t().contiguous()
+        self.w_head1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).t().contiguous()
+        self.b_head1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
+        w2 = torch.zeros(2 * HEAD_HIDDEN, NUM_ACTIONS + 1)
+        w2[:HEAD_HIDDEN, :NUM_ACTIONS] = s.actor_out.weight.t()
+        w2[HEAD_HIDDEN:, NUM_ACTIONS] = s.critic_out.weight[0]
+        self.w_head2 = w2
+        self.b_head2 = torch.cat([s.actor_out.bias, s.critic_out.bias]).contiguous()
+
+    @torch.no_grad()
+    def forward(self, image: torch.Tensor, direction: torch.Tensor,
+                state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
+        """(logits [N, 7], value [N], new state), equal to :meth:`Student.step`."""
+        s = self.student
+        N = image.shape[0]
+        H = s.hidden
+        h, c = state
+        if self.dense_conv:
+            conv = torch.addmm(self.conv_b, image.reshape(N, -1).float(), self.conv_w).relu_()
+        else:
+            x = image.permute(0, 3, 1, 2).float() / 10.0
+            conv = F.relu(s.conv(x)).flatten(1)
+        gates = torch.addmm(self.gate_offset[direction], torch.cat([conv, h], 1), self.w_gates)
+        sig = gates[:, :3 * H].sigmoid_()
+        g = gates[:, 3 * H:].tanh_()
+        c = torch.addcmul(sig[:, H:2 * H] * c, sig[:, :H], g)
+        h = sig[:, 2 * H:3 * H] * c.tanh()
+        out = torch.addmm(self.b_head2, torch.addmm(self.b_head1, h, self.w_head1).tanh_(), self.w_head2)
+        return out[:, :NUM_ACTIONS], out[:, NUM_ACTIONS], (h, c)
+
+    __call__ = forward
+
+    @torch.no_grad()
+    def act(self, image: torch.Tensor, direction: torch.Tensor, state: State,
+            generator: torch.Generator | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, State]:
+        """Sample actions: (actions int64 [N], log-probs [N], values [N], new state).
+
+        Gumbel-max sampling, i.e. an exact draw from the softmax, with the caller's generator."""
+        logits, value, state = self.forward(image, direction, state)
+        logp_all = logits.log_softmax(1)
+        u = torch.rand(logits.shape, generator=generator)
+        # argmax(logp - log(-log u)) == argmax(logp + Gumbel noise)
+        actions = (logp_all - u.log_().neg_().log_()).argmax(1)
+        logp = logp_all.gather(1, actions.unsqueeze(1)).squeeze(1)
+        return actions, logp, value, state

@@ -1,0 +1,134 @@
+"""PPO with clipped value loss on whole recurrent sequences, as in the original's ``PPO.update``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..rollout import Rollout
+from .lstm import plan_buckets
+from .network import Student
+
+
+@dataclass
+class PPOConfig:
+    """The paper's PPO settings."""
+
+    gamma: float = 0.995
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    value_clip: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    lr: float = 1e-4
+    adam_eps: float = 1e-5
+    max_grad_norm: float = 0.5
+    epochs: int = 5
+    minibatches: int = 1
+
+    def validate(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"epochs {self.epochs} must be >= 1")
+        if self.minibatches < 1:
+            raise ValueError(f"minibatches {self.minibatches} must be >= 1")
+        for name in ("clip", "value_clip", "lr", "adam_eps", "max_grad_norm"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} {getattr(self, name)} must be > 0")
+
+
+def make_optimizer(student: Student, cfg: PPOConfig) -> torch.optim.Adam:
+    """Adam with the config's learning rate and epsilon."""
+    return torch.optim.Adam(student.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+
+
+def normalize_advantages(adv: torch.Tensor) -> torch.Tensor:
+    """(A - mean) / (unbiased std + 1e-5) over the whole batch."""
+    return (adv - adv.mean()) / (adv.std() + 1e-5)
+
+
+def ppo_losses(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, old_log_probs: torch.Tensor,
+               old_values: torch.Tensor, returns: torch.Tensor, advantages: torch.Tensor,
+               cfg: PPOConfig) -> dict[str, torch.Tensor]:
+    """The loss terms on flat (or any matching) tensors; ``advantages`` already normalised.
+
+    ``value_loss`` is 0.5 * mean(max(unclipped, clipped squared error)), weighted by ``value_coef``
+    in ``loss``."""
+    logp_all = logits.log_softmax(-1)
+    logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
+    log_ratio = logp - old_log_probs
+    ratio = log_ratio.exp()
+    surr1 = ratio * advantages
+    surr2 = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * advantages
+    policy_loss = -torch.min(surr1, surr2).mean()
+    v_clipped = old_values + (values - old_values).clamp(-cfg.value_clip, cfg.value_clip)
+    value_loss = 0.5 * torch.max((values - returns) ** 2, (v_clipped - returns) ** 2).mean()
+    loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+    with torch.no_grad():
+        # The low-variance estimator of KL(old || new): E[(r - 1) - log r].
+        approx_kl = ((ratio - 1.0) - log_ratio).mean()
+        clip_frac = ((ratio - 1.0).abs() > cfg.clip).float().mean()
+    return {"loss": loss, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
+            "approx_kl": approx_kl, "clip_frac": clip_frac}
+
+
+def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: PPOConfig,
+               generator: torch.Generator | None = None) -> dict[str, float]:
+    """``cfg.epochs`` passes over the rollout, each split into ``cfg.minibatches`` groups of whole env
+    sequences; exact BPTT restarting at episode starts. Returns the stats averaged over all steps:
+    policy_loss, value_loss, entropy, approx_kl, clip_frac, grad_norm (before clipping)."""
+    cfg.validate()
+    if rollout.advantages is None or rollout.returns is None:
+        raise ValueError("rollout has no advantages/returns: run evo_ued.rollout.compute_gae first")
+    T, N = rollout.num_steps, rollout.num_envs
+    if N % cfg.minibatches != 0:
+        raise ValueError(f"minibatches {cfg.minibatches} must divide the number of envs {N}")
+    images = torch.from_numpy(rollout.images)
+    directions = torch.from_numpy(rollout.directions)
+    actions = torch.from_numpy(rollout.actions)
+    old_logp = torch.from_numpy(rollout.log_probs)
+    old_values = torch.from_numpy(rollout.values)
+    returns = torch.from_numpy(rollout.returns)
+    advantages = normalize_advantages(torch.from_numpy(rollout.advantages))
+    starts = rollout.starts
+
+    per_mb = N // cfg.minibatches
+    if cfg.minibatches == 1:
+        plans = {None: plan_buckets(starts)}
+    else:
+        plans = {}
+    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm")
+    totals = dict.fromkeys(keys, 0.0)
+    count = 0
+    student.train()
+    for _ in range(cfg.epochs):
+        if cfg.minibatches == 1:
+            groups = [None]
+        else:
+            perm = torch.randperm(N, generator=generator).numpy()
+            groups = [np.sort(perm[i * per_mb:(i + 1) * per_mb]) for i in range(cfg.minibatches)]
+        for envs in groups:
+            if envs is None:
+                sel = slice(None)
+                plan = plans[None]
+            else:
+                sel = torch.from_numpy(envs)
+                key = envs.tobytes()
+                if key not in plans:
+                    plans[key] = plan_buckets(starts[:, envs])
+                plan = plans[key]
+            mb = (lambda a: a) if envs is None else (lambda a: a[:, sel])
+            logits, values = student.evaluate(mb(images), mb(directions), None, plan=plan)
+            terms = ppo_losses(logits, values, mb(actions), mb(old_logp), mb(old_values), mb(returns),
+                               mb(advantages), cfg)
+            optimizer.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(student.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+            for k in keys[:-1]:
+                totals[k] += float(terms[k])
+            totals["grad_norm"] += float(grad_norm)
+            count += 1
+    return {k: v / count for k, v in totals.items()}
