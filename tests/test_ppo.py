@@ -1,0 +1,186 @@
+"""Exact recurrent pass, GAE, PPO loss terms and the PPO update."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from evo_ued.level import Level
+from evo_ued.rollout import Rollout, compute_gae
+from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_bucketed, lstm_reference, plan_buckets, ppo_update
+from evo_ued.student.lstm import episode_segments
+from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
+
+
+# --------------------------------------------------------------------------- recurrent pass
+def _random_starts(T, N, seed, mean_len):
+    rng = np.random.default_rng(seed)
+    starts = rng.random((T, N)) < 1.0 / mean_len
+    starts[0, : N // 2] = True          # t = 0 must count as a start whether flagged or not
+    starts[5, 0] = starts[6, 0] = True  # a length-1 episode
+    starts[T - 1, 1] = True             # an episode of length 1 at the very end
+    return starts
+
+
+def test_episode_segments_hand_case():
+    starts = np.array([[1, 0], [0, 0], [1, 1], [1, 0]], dtype=bool)
+    env, start, length = episode_segments(starts)
+    assert list(zip(env, start, length)) == [(0, 0, 2), (0, 2, 1), (0, 3, 1), (1, 0, 2), (1, 2, 2)]
+
+
+@pytest.mark.parametrize("max_buckets", [1, 3, 16, None])
+def test_bucketed_lstm_equals_reference_outputs_and_grads(max_buckets):
+    torch.manual_seed(0)
+    T, N, I = 64, 6, 149
+    lstm = Student().lstm
+    with torch.no_grad():
+        lstm.bias_ih_l0.normal_(0, 0.2)
+        lstm.bias_hh_l0.normal_(0, 0.2)
+    starts = _random_starts(T, N, seed=1, mean_len=9)
+    x = torch.randn(T, N, I, requires_grad=True)
+    w_out = torch.randn(T, N, 256)
+    params = [lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0]
+
+    def run(fn):
+        lstm.zero_grad()
+        x.grad = None
+        y = fn()
+        (y * w_out).sum().backward()
+        return [y.detach(), x.grad.clone(), *[p.grad.clone() for p in params]]
+
+    ref = run(lambda: lstm_reference(x, torch.from_numpy(starts), *params))
+    plan = plan_buckets(starts, max_buckets=max_buckets)
+    assert plan.num_buckets >= 1 and (max_buckets is None or plan.num_buckets <= max_buckets)
+    got = run(lambda: lstm_bucketed(lstm, x, plan))
+    for a, b in zip(ref, got):
+        scale = max(1.0, float(a.abs().max()))
+        assert float((a - b).abs().max()) <= 1e-5 * scale
+    # The resets matter: without them the reference differs (the check can fail).
+    no_reset = lstm_reference(x, torch.zeros(T, N, dtype=torch.bool), *params).detach()
+    assert float((no_reset - ref[0]).abs().max()) > 1e-2
+
+
+def test_bucket_plan_covers_every_step_once():
+    starts = _random_starts(256, 32, seed=2, mean_len=40)
+    plan = plan_buckets(starts)
+    assert sorted(plan.inverse.tolist()) == list(range(256 * 32))
+    assert plan.padded_steps >= 256 * 32
+    assert sum(plan.sizes) == len(episode_segments(starts)[0])
+
+
+# --------------------------------------------------------------------------- GAE
+def _rollout(rewards, values, dones, cut=None):
+    T, N = rewards.shape
+    z = np.zeros((T, N), dtype=np.int64)
+    return Rollout(images=np.zeros((T, N, 5, 5, 3), np.uint8), directions=z, actions=z,
+                   log_probs=np.zeros((T, N), np.float32), values=np.asarray(values, np.float32),
+                   rewards=np.asarray(rewards, np.float32), dones=np.asarray(dones, bool),
+                   starts=np.zeros((T, N), bool), level_idx=z, levels=[], ep_env=z[0], ep_start=z[0],
+                   ep_len=z[0], ep_level=z[0], ep_return=np.zeros(N, np.float32), ep_complete=np.zeros(N, bool),
+                   extras={} if cut is None else {"cut_at_end": np.asarray(cut, bool)})
+
+
+def test_gae_hand_computed_with_a_done_and_the_cut():
+    # env 0: goal at t=1, then an episode cut by the rollout end; env 1: done exactly at the last step.
+    rewards = np.array([[0, 0], [1, 0], [0, 0], [0, 0.5]])
+    values = np.array([[0.5, 0.1], [0.6, 0.1], [0.2, 0.1], [0.3, 0.1]])
+    dones = np.array([[0, 0], [1, 0], [0, 0], [1, 1]], bool)
+    g, lam = 0.9, 0.8
+    r = compute_gae(_rollout(rewards, values, dones, cut=[True, False]), g, lam)
+    # Hand computation: delta_t = r_t + g V_{t+1} (1 - done_t) - V_t; A_t = delta_t + g lam (1 - done_t) A_{t+1}.
+    a0 = [0.04 + 0.72 * 0.4, 0.4, 0.07 + 0.72 * -0.3, -0.3]
+    a1_3 = 0.4
+    a1_2 = -0.01 + 0.72 * a1_3
+    a1_1 = -0.01 + 0.72 * a1_2
+    a1_0 = -0.01 + 0.72 * a1_1
+    expected = np.array([a0, [a1_0, a1_1, a1_2, a1_3]]).T
+    np.testing.assert_allclose(r.advantages, expected, atol=1e-6)
+    np.testing.assert_allclose(r.returns, expected + values, atol=1e-6)
+    # Bootstrapping the cut (value 1.0 after the last step) changes only env 0's cut episode.
+    rb = compute_gae(_rollout(rewards, values, dones, cut=[True, False]), g, lam, bootstrap=np.array([1.0, 7.0]))
+    exp_b = expected.copy()
+    exp_b[3, 0] = 0.9 * 1.0 - 0.3
+    exp_b[2, 0] = 0.07 + 0.72 * exp_b[3, 0]
+    np.testing.assert_allclose(rb.advantages, exp_b, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- loss terms
+def test_ppo_losses_hand_computed():
+    cfg = PPOConfig(entropy_coef=0.01)
+    logits = torch.tensor([[0.0, 0.0], [0.0, math.log(3.0)], [0.0, 0.0]])
+    actions = torch.tensor([0, 1, 1])
+    old_logp = torch.log(torch.tensor([0.4, 0.75, 1.0]))      # ratios 1.25, 1, 0.5
+    adv = torch.tensor([1.0, -0.5, -1.0])
+    values = torch.tensor([1.0, 0.0, 0.3])
+    old_values = torch.tensor([0.5, 0.1, 0.3])
+    returns = torch.tensor([2.0, 0.05, 0.3])
+    t = ppo_losses(logits, values, actions, old_logp, old_values, returns, adv, cfg)
+    # min(r A, clip(r) A): 1.2 (upper clip), -0.5, -0.8 (lower clip binds for a negative advantage).
+    policy = -(1.2 - 0.5 - 0.8) / 3
+    # max of unclipped and clipped squared errors: 1.69 (clipped to 0.7), 0.0025, 0.
+    value = 0.5 * (1.69 + 0.0025 + 0.0) / 3
+    ent = (math.log(2) + -(0.25 * math.log(0.25) + 0.75 * math.log(0.75)) + math.log(2)) / 3
+    kl = ((0.25 - math.log(1.25)) + 0.0 + (-0.5 - math.log(0.5))) / 3
+    assert float(t["policy_loss"]) == pytest.approx(policy, abs=1e-6)
+    assert float(t["value_loss"]) == pytest.approx(value, abs=1e-6)
+    assert float(t["entropy"]) == pytest.approx(ent, abs=1e-6)
+    assert float(t["loss"]) == pytest.approx(policy + 0.5 * value - 0.01 * ent, abs=1e-6)
+    assert float(t["clip_frac"]) == pytest.approx(2 / 3)
+    assert float(t["approx_kl"]) == pytest.approx(kl, abs=1e-6)
+
+
+def test_advantage_normalisation_uses_unbiased_std():
+    out = normalize_advantages(torch.tensor([1.0, 2.0, 3.0, 4.0]))
+    std = math.sqrt(5.0 / 3.0)
+    torch.testing.assert_close(out, (torch.tensor([1.0, 2.0, 3.0, 4.0]) - 2.5) / (std + 1e-5))
+
+
+# --------------------------------------------------------------------------- the update
+def _real_rollout(student, n=8, steps=48, seed=0):
+    from evo_ued.envs import BatchedMaze
+    rng = np.random.default_rng(seed)
+    levels = []
+    for _ in range(n):
+        lv = Level.empty(6)
+        free = [(x, y) for x in range(1, 5) for y in range(1, 5)]
+        i, j = rng.choice(len(free), 2, replace=False)
+        levels.append(Level(lv.walls, free[i], free[j], int(rng.integers(4))))
+    env = BatchedMaze(levels, max_steps=20)
+    return collect_rollout(env, student, steps, generator=torch.Generator().manual_seed(seed))
+
+
+def test_first_epoch_terms_match_the_collected_rollout():
+    torch.manual_seed(0)
+    s = Student()
+    r = _real_rollout(s)
+    before = [p.detach().clone() for p in s.parameters()]
+    cfg = PPOConfig(epochs=1)
+    stats = ppo_update(s, make_optimizer(s, cfg), r, cfg)
+    # On the first pass the policy is the one that acted: ratio 1, so no clipping, no KL, and the
+    # surrogate is -mean(normalised advantages) = 0; V = V_old, so the value loss is 0.5 mean((V - R)^2).
+    assert stats["approx_kl"] == pytest.approx(0.0, abs=1e-6)
+    assert stats["clip_frac"] == 0.0
+    assert stats["policy_loss"] == pytest.approx(0.0, abs=1e-5)
+    assert stats["value_loss"] == pytest.approx(0.5 * np.mean((r.values - r.returns) ** 2), rel=1e-4)
+    assert stats["grad_norm"] > 0
+    assert any(float((p - q).abs().max()) > 0 for p, q in zip(s.parameters(), before))
+
+
+def test_update_moves_the_policy_and_clips_the_gradient():
+    torch.manual_seed(1)
+    s = Student()
+    r = _real_rollout(s, seed=1)
+    cfg = PPOConfig(epochs=3, minibatches=4, lr=1e-3)
+    opt = make_optimizer(s, cfg)
+    stats = ppo_update(s, opt, r, cfg, generator=torch.Generator().manual_seed(0))
+    assert set(stats) == {"policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm"}
+    assert all(np.isfinite(v) for v in stats.values())
+    assert stats["approx_kl"] > 0
+    # Adam took epochs * minibatches steps.
+    assert opt.state[next(iter(s.parameters()))]["step"] == 12
+    with pytest.raises(ValueError, match="minibatches"):
+        ppo_update(s, opt, r, PPOConfig(minibatches=3))
+    with pytest.raises(ValueError, match="compute_gae"):
+        r.advantages = None
+        ppo_update(s, opt, r, cfg)
