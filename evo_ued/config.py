@@ -121,6 +121,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+_OPTIONAL = frozenset(f.name for f in dataclasses.fields(RunConfig) if "None" in str(f.type))
+
+
 def field_names(cls: type = RunConfig) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 
@@ -140,6 +143,8 @@ def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunC
                                   + ", ".join(f"ppo.{n}" for n in field_names(PPOConfig)))
             value = dataclasses.replace(cfg.ppo, **{k: _coerce(f"ppo.{k}", getattr(cfg.ppo, k), v, source)
                                                     for k, v in value.items()})
+        elif value is None and key in _OPTIONAL:
+            pass
         else:
             value = _coerce(key, getattr(cfg, key), value, source)
         changes[key] = value

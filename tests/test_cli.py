@@ -1,0 +1,163 @@
+"""`evo-ued` as a user runs it: a subprocess against a temporary SQLite MLflow store."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SMALL = ["--num-envs", "4", "--num-steps", "48", "--capacity", "8", "--grid-size", "7", "--max-steps", "20",
+         "--threads", "1", "--eval-interval", "1", "--eval-episodes", "2", "--eval-mazes", "SixteenRooms,Maze",
+         "--image-interval", "1", "--checkpoint-interval", "1", "--image-count", "4"]
+
+
+def evo(args, cwd, timeout=300):
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    return subprocess.run([sys.executable, "-m", "evo_ued.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    uri = f"sqlite:///{tmp}/store.db"
+    proc = evo(["run", "--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", "--tracking-uri", uri,
+                *SMALL], cwd=tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_id = proc.stdout.split("run ")[1].split(":")[0]
+    return tmp, uri, run_id
+
+
+def test_run_records_params_tags_metrics_artifacts(finished_run):
+    from mlflow.tracking import MlflowClient
+
+    tmp, uri, run_id = finished_run
+    client = MlflowClient(uri)
+    run = client.get_run(run_id)
+    assert run.info.status == "FINISHED"
+    p = run.data.params
+    assert p["operators"] == "add,remove,move_goal" and p["updates"] == "2" and p["ppo.lr"] == "0.0001"
+    assert p["preset"] == "accel" and p["fitness"] == "pvl" and p["num_envs"] == "4"
+    t = run.data.tags
+    assert t["algorithm"] == "ACCEL" and t["fitness"] == "pvl" and t["generator"] == "empty"
+    assert t["operators"] == "add,remove,move_goal" and "torch.version" in t and "evo_ued.version" in t
+    assert len(t["git.commit"]) >= 7
+    hist = client.get_metric_history(run_id, "student/policy_loss")
+    assert sorted(m.step for m in hist) == [1, 2]
+    sizes = client.get_metric_history(run_id, "population/size")
+    assert sizes and min(m.step for m in sizes) == 0  # cycles before the first update log at step 0
+    for name in ("eval/SixteenRooms/solved_rate", "eval/Maze/return", "eval/mean/solved_rate"):
+        assert sorted(m.step for m in client.get_metric_history(run_id, name)) == [1, 2]
+    assert client.get_metric_history(run_id, "perf/env_steps_per_s")
+
+    def names(path):
+        return [a.path for a in client.list_artifacts(run_id, path)]
+
+    images = names("images")
+    assert any("step+1+" in n for n in images) and any("step+2+" in n for n in images)
+    assert "config.json" in names("")
+    assert "population/lineage.csv" in names("population")
+    lineage = Path(client.download_artifacts(run_id, "population/lineage.csv", str(tmp))).read_text().splitlines()
+    assert lineage[0].startswith("slot,uid,parent,generation")
+    assert len(lineage) - 1 == len(names("population/levels"))
+    assert any(n.endswith(".pt") for n in names("checkpoints"))
+    assert "logbook.json" in names("")
+    ckpts = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
+    assert [c.name for c in ckpts][-1] == "ckpt-2.pt"
+
+
+def test_eval_logs_final_metrics_into_the_run(finished_run):
+    from mlflow.tracking import MlflowClient
+
+    tmp, uri, run_id = finished_run
+    proc = evo(["eval", run_id, "--mazes", "SixteenRooms,Labyrinth", "--episodes", "3", "--tracking-uri", uri], cwd=tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "SixteenRooms" in proc.stdout and "Labyrinth" in proc.stdout
+    client = MlflowClient(uri)
+    m = client.get_run(run_id).data.metrics
+    assert 0.0 <= m["eval/final/SixteenRooms/solved_rate"] <= 1.0
+    assert "eval/final/mean/return" in m
+    hist = client.get_metric_history(run_id, "eval/final/Labyrinth/solved_rate")
+    assert [h.step for h in hist] == [2]
+
+
+def test_eval_of_several_runs_prints_method_statistics(finished_run):
+    tmp, uri, run_id = finished_run
+    ck = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
+    proc = evo(["eval", str(ck[0]), str(ck[-1]), "--mazes", "Maze", "--episodes", "2", "--no-log"], cwd=tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "ACCEL (2 runs)" in proc.stdout and "IQM" in proc.stdout
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["run", "--operators", "add,teleport"], "unknown operator 'teleport'; known: add"),
+    (["run", "--preset", "paired"], "unknown preset 'paired'; allowed: accel, plr-robust, plr, dr"),
+    (["run", "--fitness", "regret"], "unknown fitness 'regret'; known:"),
+    (["run", "--generator", "nope"], "unknown generator 'nope'"),
+    (["run", "--updates", "0"], "'updates' must be >= 1"),
+    (["run", "--replay-prob", "1.5"], "'replay_prob' must be in [0, 1]"),
+    (["run", "--num-envs", "many"], "invalid int value: 'many'"),
+    (["run", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+    (["run", "--eval-mazes", "Atlantis"], "unknown held-out maze 'Atlantis'"),
+    (["run", "--resume", "no-such-run"], "no checkpoint for 'no-such-run'"),
+    (["run", "--config", "missing.toml"], "missing.toml: cannot read config file"),
+    (["eval", "no-such-run"], "no checkpoint for 'no-such-run'"),
+    (["eval", "x", "--mazes", "nowhere/level.txt"], "neither a held-out maze"),
+    (["show", "nowhere/level.txt"], "neither a held-out maze"),
+    (["frobnicate"], "unknown command 'frobnicate'; allowed: run, eval, ui, show"),
+])
+def test_bad_input_is_one_line_before_any_work(tmp_path, monkeypatch, capsys, args, fragment):
+    # In-process (the same main() the console script calls) to keep the suite fast.
+    from evo_ued.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert fragment in lines[0]
+    assert not (tmp_path / "runs").exists()  # nothing written
+
+
+def test_config_file_typo_and_precedence(tmp_path, capsys):
+    from evo_ued.cli import main, parse_run_args
+
+    (tmp_path / "bad.toml").write_text("updates = 5\nnum_env = 4\n")
+    assert main(["run", "--config", str(tmp_path / "bad.toml")]) == 2
+    assert "unknown config key 'num_env'; allowed: preset, updates" in capsys.readouterr().err
+    (tmp_path / "bad2.toml").write_text("[ppo]\nlearning_rate = 1\n")
+    assert main(["run", "--config", str(tmp_path / "bad2.toml")]) == 2
+    assert "unknown config key 'ppo.learning_rate'" in capsys.readouterr().err
+    (tmp_path / "bad3.toml").write_text("updates = \n")
+    assert main(["run", "--config", str(tmp_path / "bad3.toml")]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+    (tmp_path / "ok.toml").write_text('preset = "dr"\nupdates = 7\nseed = 3\n[ppo]\nlr = 0.0003\n')
+    cfg, resume, _ = parse_run_args(["--config", str(tmp_path / "ok.toml"), "--seed", "9"])
+    assert (cfg.preset, cfg.updates, cfg.seed, cfg.ppo.lr, cfg.replay_prob, cfg.train_on_new) == ("dr", 7, 9, 3e-4, 0.0, True)
+    cfg, _, _ = parse_run_args(["--preset", "plr-robust", "--no-train-on-new", "--ppo.entropy-coef", "0.01"])
+    assert cfg.generator == "dr" and cfg.replay_prob == 0.5 and cfg.ppo.entropy_coef == 0.01
+
+
+def test_help_documents_every_field(capsys):
+    from evo_ued.cli import main
+    from evo_ued.config import RunConfig, field_names
+    from evo_ued.student import PPOConfig
+
+    with pytest.raises(SystemExit) as info:
+        main(["run", "--help"])
+    assert info.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for name in field_names(RunConfig):
+        if name != "ppo":
+            assert "--" + name.replace("_", "-") in out
+    for name in field_names(PPOConfig):
+        assert "--ppo." + name.replace("_", "-") in out
+    assert "Budget in student gradient updates" in out
