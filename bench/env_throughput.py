@@ -3,7 +3,7 @@
 Same levels for both (15x15, about 60 random interior walls, random start pose and goal), random actions
 drawn up front, view 5, both see-through settings. Prints the median steps/s of several runs and the ratio.
 
-    python bench/env_throughput.py [--repeats 5] [--steps 2000] [--minigrid-steps 200] [--envs 32 256]
+    python bench/env_throughput.py [--repeats 5] [--steps 2000] [--minigrid-transitions 6400] [--envs 32 256]
 """
 
 from __future__ import annotations
@@ -66,7 +66,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="timed runs per configuration (median reported)")
     ap.add_argument("--steps", type=int, default=2000, help="BatchedMaze steps per run")
-    ap.add_argument("--minigrid-steps", type=int, default=200, help="SyncVectorEnv steps per run")
+    ap.add_argument("--minigrid-transitions", type=int, default=6400,
+                    help="SyncVectorEnv env steps per run, summed over the batch (MiniGrid is slow)")
     ap.add_argument("--envs", type=int, nargs="+", default=[32, 256], help="batch sizes")
     ap.add_argument("--size", type=int, default=15, help="grid size (border included)")
     ap.add_argument("--walls", type=int, default=60, help="random interior walls per level")
@@ -79,7 +80,7 @@ def main() -> None:
         levels = random_levels(n, args.size, args.walls, rng)
         for see in (True, False):
             fast = time_batched(levels, see, args.steps, args.repeats, rng)
-            ref = time_minigrid(levels, see, args.minigrid_steps, args.repeats, rng)
+            ref = time_minigrid(levels, see, max(1, args.minigrid_transitions // n), args.repeats, rng)
             print(f"{n:>5} {str(see):>11} {fast:>20,.0f} {ref:>23,.0f} {fast / ref:>6.0f}x", flush=True)
 
 
