@@ -78,10 +78,20 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre = _Parser(add_help=False, prog="evo-ued run")
     pre.add_argument("--preset")
     pre.add_argument("--config")
+    pre.add_argument("--resume")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
-    preset = known.preset or file_values.get("preset", "accel")
-    base = C.preset_config(str(preset))
+    if known.resume:
+        # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
+        from .checkpoint import load
+        from .run import find_checkpoint
+
+        base = C.from_dict(load(find_checkpoint(known.resume))["config"])
+        if known.preset:
+            base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
+    else:
+        preset = known.preset or file_values.get("preset", "accel")
+        base = C.preset_config(str(preset))
     if file_values:
         base = C.apply_overrides(base, file_values, known.config)
 
@@ -118,7 +128,7 @@ def cmd_run(argv: Sequence[str]) -> int:
     try:
         cfg, resume, progress = parse_run_args(argv)
         C.validate(cfg)
-    except (C.ConfigError, LevelError, ValueError) as exc:
+    except (C.ConfigError, LevelError, ValueError, CheckpointError) as exc:
         print(f"evo-ued run: error: {exc}", file=sys.stderr)
         return 2
     from .run import run

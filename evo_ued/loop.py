@@ -152,6 +152,12 @@ class Loop:
         ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
                              max_steps=self.cfg.max_steps, max_returns=max_returns)
         scores = np.asarray(self.toolbox.evaluate(rollout, ctx), dtype=np.float64)
+        if scores.shape != (len(rollout.levels),):
+            raise ValueError(f"fitness '{self.cfg.fitness}' returned shape {scores.shape}; "
+                             f"expected one score per played level ({len(rollout.levels)},)")
+        if np.isnan(scores).any() or np.isposinf(scores).any():
+            raise FloatingPointError(f"fitness '{self.cfg.fitness}' returned NaN or +inf at update {self.updates} "
+                                     "(-inf is the only allowed 'no score')")
         for ind, s in zip(owners, scores):
             if np.isfinite(s):
                 ind.fitness.values = (float(s),)

@@ -9,11 +9,14 @@ and at the end the population (level files + lineage table) and the DEAP logbook
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
+import signal
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,8 +112,13 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     tracking_uri = resolve_tracking_uri(cfg.tracking_uri)
     experiment = cfg.experiment or f"evo-ued-{cfg.preset}"
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    params = to_dict(cfg)
+    if state is not None:
+        # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
+        params = state["config"]
+        tags.update({f"resume.{k}": str(v) for k, v in _flat_changes(from_dict(params), cfg).items()})
     tracker = Tracker.start(tracking_uri, experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
-                            params=to_dict(cfg), tags=tags, resume_run_id=run_id)
+                            params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
@@ -123,36 +131,40 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     t_start, u_start = time.perf_counter(), loop.updates
 
     def write_checkpoint() -> Path:
+        tracker.flush()  # metrics up to the checkpoint are durable before it is
         payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict()}
         path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
         ckpt.rotate(folder, cfg.keep_checkpoints)
         tracker.log_artifact(str(path), "checkpoints")
         return path
 
+    stop = _StopRequest()
+    aborted = False
     try:
-        while loop.updates < cfg.updates:
-            before = loop.updates
-            stats = loop.cycle()
-            m = stats.metrics
-            if loop.updates > u_start:
-                m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
-            tracker.log_metrics(m, step=loop.updates)
-            bar.update(loop.updates, m)
-            if loop.updates == before:
-                continue
-            if due["eval"] and loop.updates >= due["eval"]:
-                res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
-                               seed=cfg.seed + loop.updates, reward=cfg.reward)
-                tracker.log_metrics(results_metrics(res), step=loop.updates)
-                due["eval"] = _next_mark(loop.updates, marks["eval"])
-            if due["image"] and loop.updates >= due["image"]:
-                _log_top_levels(tracker, loop, cfg.image_count)
-                due["image"] = _next_mark(loop.updates, marks["image"])
-            if due["ckpt"] and loop.updates >= due["ckpt"]:
-                last_ckpt = write_checkpoint()
-                due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
+        with stop.installed():
+            while loop.updates < cfg.updates and not stop.requested:
+                before = loop.updates
+                stats = loop.cycle()
+                m = stats.metrics
+                if loop.updates > u_start:
+                    m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
+                tracker.log_metrics(m, step=loop.updates)
+                bar.update(loop.updates, m)
+                if loop.updates == before:
+                    continue
+                if due["eval"] and loop.updates >= due["eval"]:
+                    res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
+                                   seed=cfg.seed + loop.updates, reward=cfg.reward)
+                    tracker.log_metrics(results_metrics(res), step=loop.updates)
+                    due["eval"] = _next_mark(loop.updates, marks["eval"])
+                if due["image"] and loop.updates >= due["image"]:
+                    _log_top_levels(tracker, loop, cfg.image_count)
+                    due["image"] = _next_mark(loop.updates, marks["image"])
+                if due["ckpt"] and loop.updates >= due["ckpt"]:
+                    last_ckpt = write_checkpoint()
+                    due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
     except KeyboardInterrupt:
-        status = "KILLED"
+        aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
     except FloatingPointError as exc:
         bar.close()
         tracker.set_tags({"evo_ued.failure": str(exc)})
@@ -163,14 +175,48 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
         tracker.finish("FAILED")
         raise
     bar.close()
+    if stop.requested or aborted:
+        status = "KILLED"
     try:
-        last_ckpt = write_checkpoint()
-        _log_final(tracker, loop)
+        if not aborted:
+            last_ckpt = write_checkpoint()
+            _log_final(tracker, loop)
     finally:
         tracker.finish(status)
     if status == "KILLED":
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
+
+
+def _flat_changes(old: RunConfig, new: RunConfig) -> dict[str, Any]:
+    flat = {**to_dict(new), **{f"ppo.{k}": v for k, v in to_dict(new)["ppo"].items()}}
+    return {k: flat[k] for k in diff(old, new)}
+
+
+class _StopRequest:
+    """First Ctrl-C (or SIGTERM): finish the current cycle, checkpoint, mark the run KILLED.
+    A second Ctrl-C aborts at once, keeping the last good checkpoint."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this cycle (Ctrl-C again to abort without a final checkpoint)", file=sys.stderr)
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
 
 
 def _next_mark(updates: int, interval: int) -> int:
