@@ -342,3 +342,47 @@ def test_full_view_student_on_a_lava_batch():
     for r, name in zip(results, heldout.names("lava")):
         horizon = heldout.get(name).max_steps
         assert r.episodes == 4 and -0.01 * horizon - 1e-6 <= r.mean_return <= 1.0
+
+
+# ----------------------------------------------------------------------------- acceptance (slow)
+ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, seed=0, eval_interval=0, image_interval=0,
+              ppo={"lr": 1e-3})
+ACCEPT_CYCLES = 60
+
+
+def population_lava(loop) -> float:
+    pop = loop.population
+    return float(np.mean([pop.individuals[i].num_lava() for i in np.flatnonzero(pop.filled)]))
+
+
+@pytest.mark.slow
+def test_lava_accel_grows_lava_while_the_student_keeps_solving():
+    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4 to learn within
+    ~50 updates): the population's mean lava count rises from 0 while replayed levels stay solved
+    and the student's held-out returns do not fall. Figures: docs/lava.md."""
+    from evo_ued.config import apply_overrides
+    from evo_ued.loop import Loop
+
+    loop = Loop(apply_overrides(preset_config("lava-accel"), ACCEPT, "test"))
+    sets = ["LavaEmpty", "Lava10Tiles"]
+    before = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")
+    lava, solved, returns = [], [], []
+    for _ in range(ACCEPT_CYCLES):
+        m = loop.cycle().metrics
+        if "student/replay_solved" in m:
+            lava.append(population_lava(loop))
+            solved.append(m["student/replay_solved"])
+            returns.append(m["student/replay_return"])
+    after = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")
+    figures = dict(updates=loop.updates, lava_first=lava[0], lava_last=lava[-1],
+                   solved_first5=np.mean(solved[:5]), solved_last10=np.mean(solved[-10:]),
+                   return_first5=np.mean(returns[:5]), return_last10=np.mean(returns[-10:]),
+                   before={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in before},
+                   after={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in after})
+    print(figures)
+    assert loop.updates >= 40
+    assert lava[-1] > lava[0] + 1.0, figures
+    assert np.mean(solved[-10:]) >= 0.4, figures
+    assert np.mean(returns[-10:]) > np.mean(returns[:5]), figures
+    for b, a in zip(before, after):
+        assert a.mean_return >= b.mean_return - 0.05, figures
