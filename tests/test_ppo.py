@@ -13,6 +13,16 @@ from evo_ued.student.lstm import episode_segments
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # Tiny GEMMs: a second thread buys nothing, and on a busy machine spinning OpenMP threads are
+    # 10-40x slower.
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 # --------------------------------------------------------------------------- recurrent pass
 def _random_starts(T, N, seed, mean_len):
     rng = np.random.default_rng(seed)
@@ -164,7 +174,7 @@ def test_first_epoch_terms_match_the_collected_rollout():
     assert stats["policy_loss"] == pytest.approx(0.0, abs=1e-5)
     assert stats["value_loss"] == pytest.approx(0.5 * np.mean((r.values - r.returns) ** 2), rel=1e-4)
     assert stats["grad_norm"] > 0
-    assert any(float((p - q).abs().max()) > 0 for p, q in zip(s.parameters(), before))
+    assert any(float((p.detach() - q).abs().max()) > 0 for p, q in zip(s.parameters(), before))
 
 
 def test_update_moves_the_policy_and_clips_the_gradient():

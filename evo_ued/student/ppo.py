@@ -128,7 +128,7 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
             grad_norm = torch.nn.utils.clip_grad_norm_(student.parameters(), cfg.max_grad_norm)
             optimizer.step()
             for k in keys[:-1]:
-                totals[k] += float(terms[k])
+                totals[k] += float(terms[k].detach())
             totals["grad_norm"] += float(grad_norm)
             count += 1
     return {k: v / count for k, v in totals.items()}
