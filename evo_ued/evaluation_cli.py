@@ -16,9 +16,10 @@ from .loop import make_student
 from .student import Student
 
 
-def maze_list(spec: str) -> list[str]:
+def maze_list(spec: str, setting: str = "maze") -> list[str]:
+    """``all`` is the whole suite of the run's setting (mazes, or the lava sets for full-view students)."""
     if spec.strip().lower() == "all":
-        return heldout.names()
+        return heldout.names(setting)
     mazes = split_list(spec)
     for m in mazes:
         resolve_maze(m)  # fail before any work on a bad name or file
@@ -36,7 +37,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
              log: bool = True) -> str:
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    mazes = maze_list(mazes_spec)
+    maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
     loaded = []
     for t in targets:
         path = find_checkpoint(t)
@@ -45,6 +46,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     lines = []
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
+        mazes = maze_list(mazes_spec, "lava" if cfg.observation == "full" else "maze")
         results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
         method = algorithm_name(cfg)
         by_method[method].append(results)

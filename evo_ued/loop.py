@@ -47,10 +47,10 @@ def make_student(cfg: RunConfig) -> Student:
     return Student(view_size=cfg.view_size)
 
 
-def level_metrics(level: Level) -> tuple[int, float, bool]:
-    """(interior walls, shortest path or NaN, solvable); cached on individuals at birth."""
+def level_metrics(level: Level) -> tuple[int, float, bool, int]:
+    """(interior walls, shortest path or NaN, solvable, lava tiles); cached on individuals at birth."""
     sp = level.shortest_path()
-    return level.num_walls(), float("nan") if sp is None else float(sp), sp is not None
+    return level.num_walls(), float("nan") if sp is None else float(sp), sp is not None, level.num_lava()
 
 
 class Loop:
@@ -267,6 +267,7 @@ class Loop:
             f"levels/{kind}/walls": float(m[:, 0].mean()),
             f"levels/{kind}/shortest_path": float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any() else float("nan"),
             f"levels/{kind}/solvable": float(m[:, 2].mean()),
+            f"levels/{kind}/lava": float(m[:, 3].mean()),
             f"levels/{kind}/score": float(scores[np.isfinite(scores)].mean()) if np.isfinite(scores).any() else float("nan"),
             f"student/{kind}_return": float(rets.mean()) if len(rets) else float("nan"),
             f"student/{kind}_solved": float((rets > 0).mean()) if len(rets) else float("nan"),
@@ -288,6 +289,7 @@ class Loop:
             out["population/walls_mean"] = float(m[:, 0].mean())
             out["population/shortest_path_mean"] = float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any() else float("nan")
             out["population/solvable"] = float(m[:, 2].mean())
+            out["population/lava_mean"] = float(m[:, 3].mean())
         return out
 
     def top_levels(self, k: int) -> list[Level]:

@@ -238,7 +238,7 @@ def _log_final(tracker: Tracker, loop: Loop) -> None:
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["slot", "uid", "parent", "generation", "born", "score", "staleness", "max_return",
-                     "last_scored", "walls", "shortest_path", "solvable"])
+                     "last_scored", "walls", "shortest_path", "solvable", "lava"])
     files: dict[str, str] = {}
     for slot in np.flatnonzero(pop.filled):
         ind = pop.individuals[slot]

@@ -1,0 +1,32 @@
+"""ACCEL compounds complexity: over a short run the population's levels get more walls and deeper
+lineages while the student keeps solving its replayed levels. Slow (about 10 minutes on 2 cores)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from evo_ued.config import apply_overrides, preset_config
+from evo_ued.loop import Loop
+
+
+@pytest.mark.slow
+def test_accel_population_complexity_rises_while_return_stays_high():
+    cfg = apply_overrides(preset_config("accel"), dict(num_envs=16, num_steps=128, capacity=200, grid_size=9,
+                                                       max_steps=60, threads=2, seed=0), "test")
+    # A higher learning rate than the paper's 1e-4 so the student masters empty rooms within the test.
+    cfg = replace(cfg, ppo=replace(cfg.ppo, lr=5e-4))
+    loop = Loop(cfg)
+    trace = []
+    while loop.updates < 150:
+        m = loop.cycle().metrics
+        trace.append((loop.updates, m.get("population/walls_mean", np.nan), m.get("population/generation_mean", np.nan),
+                      m.get("population/shortest_path_mean", np.nan), m.get("student/replay_solved", np.nan)))
+    t = np.array(trace)
+    full = t[t[:, 0] >= 1]  # once replay (and so editing) has started
+    early, late = full[: len(full) // 5], full[-len(full) // 5:]
+    print("updates, walls, generation, shortest path, replay solved rate")
+    print("early", np.nanmean(early, axis=0).round(3), "late", np.nanmean(late, axis=0).round(3))
+    assert np.nanmean(late[:, 1]) > np.nanmean(early[:, 1]) + 0.5   # walls accumulate
+    assert np.nanmean(late[:, 2]) > np.nanmean(early[:, 2]) + 0.5   # lineages deepen
+    assert np.nanmean(late[:, 4]) >= 0.8                            # the student still solves its levels
