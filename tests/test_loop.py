@@ -129,6 +129,6 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
 def test_nonfinite_loss_stops_with_clear_error():
     loop = small("dr")
     with torch.no_grad():
-        loop.student.critic_out.bias.fill_(float("nan"))
+        loop.student.actor_out.bias.fill_(float("nan"))
     with pytest.raises(FloatingPointError, match="non-finite PPO"):
         loop.cycle()
