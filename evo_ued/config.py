@@ -70,7 +70,9 @@ class RunConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
     threads: int = 2
-    """Torch CPU threads (set deliberately: 2 cores on a laptop)."""
+    """Torch CPU threads for the PPO update (set deliberately: 2 cores on a laptop)."""
+    act_threads: int = 1
+    """Torch CPU threads while acting (rollouts, evaluation): small latency-bound steps gain little from more."""
     eval_interval: int = 250
     """Evaluate on held-out mazes every this many updates (0: never during training)."""
     eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
@@ -96,7 +98,7 @@ class RunConfig:
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
-    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "experiment", "run_name",
+    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "experiment", "run_name",
 })
 
 _LAVA: dict[str, Any] = dict(grid_size=9, observation="full", reward="lava_paper", max_steps=100,
@@ -203,7 +205,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
     positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
-                "num_edits", "image_count", "keep_checkpoints")
+                "act_threads", "num_edits", "image_count", "keep_checkpoints")
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")

@@ -12,6 +12,7 @@ from .config import from_dict, split_list
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
 from .run import algorithm_name, find_checkpoint
 from .stats import iqm_ci, mean_stderr
+from .threads import torch_threads
 from .loop import make_student
 from .student import Student
 
@@ -47,7 +48,8 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
         mazes = maze_list(mazes_spec, "lava" if cfg.observation == "full" else "maze")
-        results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
+        with torch_threads(cfg.act_threads):
+            results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
         method = algorithm_name(cfg)
         by_method[method].append(results)
         updates = int(state["loop"]["counters"]["updates"])

@@ -31,6 +31,7 @@ from .operators import EDITORS, get_operator
 from .population import Population, sel_replay
 from .rollout import Rollout
 from .student import Student, collect_rollout, ppo_update
+from .threads import torch_threads
 
 
 @dataclass
@@ -138,8 +139,9 @@ class Loop:
                     owner[id(p)] = ind
                     out.append(p)
                 return out
-        rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
-                                  generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda)
+        with torch_threads(self.cfg.act_threads):
+            rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
+                                      generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [owner[id(lv)] for lv in rollout.levels]
 

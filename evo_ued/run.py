@@ -28,6 +28,7 @@ from . import checkpoint as ckpt
 from .config import RunConfig, RESUMABLE_KEYS, diff, from_dict, split_list, to_dict, validate
 from .evaluate import evaluate, results_metrics
 from .loop import Loop
+from .threads import torch_threads
 from .tracking import Tracker, resolve_tracking_uri, standard_tags
 
 CHECKPOINT_ROOT = Path("runs") / "checkpoints"
@@ -153,8 +154,9 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                 if loop.updates == before:
                     continue
                 if due["eval"] and loop.updates >= due["eval"]:
-                    res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
-                                   seed=cfg.seed + loop.updates, reward=cfg.reward)
+                    with torch_threads(cfg.act_threads):
+                        res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
+                                       seed=cfg.seed + loop.updates, reward=cfg.reward)
                     tracker.log_metrics(results_metrics(res), step=loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
