@@ -31,6 +31,7 @@ from .operators import EDITORS, get_operator
 from .population import Population, sel_replay
 from .rollout import Rollout
 from .student import Student, collect_rollout, ppo_update
+from .student.ppo import make_optimizer
 from .threads import torch_threads
 
 
@@ -65,7 +66,7 @@ class Loop:
         torch.manual_seed(cfg.seed)
         self.torch_gen = torch.Generator().manual_seed(cfg.seed)
         self.student = make_student(cfg)
-        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
+        self.optimizer = make_optimizer(self.student, cfg.ppo)
         self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
                                      replay_prob=cfg.replay_prob)

@@ -17,16 +17,27 @@ class PPOConfig:
     """The paper's PPO settings."""
 
     gamma: float = 0.995
+    """Discount factor."""
     gae_lambda: float = 0.95
+    """GAE lambda."""
     clip: float = 0.2
+    """Clip range of the surrogate objective."""
     value_clip: float = 0.2
+    """Clip range of the value prediction around the rollout's value."""
     value_coef: float = 0.5
+    """Weight of the clipped value loss."""
     entropy_coef: float = 0.0
+    """Weight of the entropy bonus (0 in the paper)."""
     lr: float = 1e-4
+    """Adam learning rate."""
     adam_eps: float = 1e-5
+    """Adam epsilon."""
     max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
     epochs: int = 5
+    """Epochs over the rollout per update."""
     minibatches: int = 1
+    """Minibatches per epoch, each of whole env sequences (must divide num_envs)."""
 
     def validate(self) -> None:
         if self.epochs < 1:
