@@ -328,7 +328,6 @@ print(tr.run_id)
 """
 
 
-@pytest.mark.slow  # two fresh interpreters importing mlflow: 13-20 s on 2 shared cores; threads cover the default run
 def test_two_processes_write_one_store(store, tmp_path):
     uri, client, _ = store
     go = tmp_path / "go"

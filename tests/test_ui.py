@@ -113,8 +113,7 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
 SERVE = "import sys; from evo_ued.ui import serve_ui; sys.exit(serve_ui(sys.argv[1], port=int(sys.argv[2])))"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_serve_ui_stops_everything_on_signal(store, sig):
     uri, _ = store
     port = _free_port()
