@@ -42,6 +42,18 @@ class CycleStats:
     metrics: dict[str, float] = field(default_factory=dict)
 
 
+def _finite_mean(values) -> float:
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def _finite_max(values) -> float:
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.max()) if x.size else float("nan")
+
+
 def make_student(cfg: RunConfig) -> Student:
     """The student for a config: egocentric view (mazes) or the whole grid (lava setting)."""
     if cfg.observation == "full":
@@ -101,15 +113,17 @@ class Loop:
 
     @staticmethod
     def _statistics() -> tools.MultiStatistics:
+        """DEAP statistics of the population, compiled every cycle into the logbook and the metrics."""
         ms = tools.MultiStatistics(
             fitness=tools.Statistics(lambda ind: ind.fitness.values[0] if ind.fitness.valid else np.nan),
             walls=tools.Statistics(lambda ind: ind.metrics[0]),
             shortest_path=tools.Statistics(lambda ind: ind.metrics[1]),
             solvable=tools.Statistics(lambda ind: float(ind.metrics[2])),
+            lava=tools.Statistics(lambda ind: ind.metrics[3]),
             generation=tools.Statistics(lambda ind: ind.generation),
         )
-        ms.register("mean", np.nanmean)
-        ms.register("max", np.nanmax)
+        ms.register("mean", _finite_mean)
+        ms.register("max", _finite_max)
         return ms
 
     def _new_individual(self, level: Level, parent=None) -> Level:
@@ -268,10 +282,10 @@ class Loop:
         m = np.array([o.metrics for o in owners], dtype=np.float64)
         out = {
             f"levels/{kind}/walls": float(m[:, 0].mean()),
-            f"levels/{kind}/shortest_path": float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any() else float("nan"),
+            f"levels/{kind}/shortest_path": _finite_mean(m[:, 1]),
             f"levels/{kind}/solvable": float(m[:, 2].mean()),
             f"levels/{kind}/lava": float(m[:, 3].mean()),
-            f"levels/{kind}/score": float(scores[np.isfinite(scores)].mean()) if np.isfinite(scores).any() else float("nan"),
+            f"levels/{kind}/score": _finite_mean(scores),
             f"student/{kind}_return": float(rets.mean()) if len(rets) else float("nan"),
             f"student/{kind}_solved": float((rets > 0).mean()) if len(rets) else float("nan"),
         }
@@ -279,20 +293,14 @@ class Loop:
 
     def _population_metrics(self) -> dict[str, float]:
         pop = self.population
-        filled = pop.filled
-        out = {"population/size": float(filled.sum())}
-        if filled.any():
-            sc = pop.scores[filled]
-            out["population/fitness_max"] = float(sc.max())
-            out["population/fitness_mean"] = float(sc.mean())
+        filled = np.flatnonzero(pop.filled)
+        out = {"population/size": float(len(filled))}
+        if len(filled):
+            record = self.stats.compile([pop.individuals[i] for i in filled])
+            for chapter, values in record.items():
+                for stat, v in values.items():
+                    out[f"population/{chapter}_{stat}"] = float(v)
             out["population/staleness_mean"] = float(pop.staleness[filled].mean())
-            inds = [pop.individuals[i] for i in np.flatnonzero(filled)]
-            m = np.array([ind.metrics for ind in inds], dtype=np.float64)
-            out["population/generation_mean"] = float(np.mean([ind.generation for ind in inds]))
-            out["population/walls_mean"] = float(m[:, 0].mean())
-            out["population/shortest_path_mean"] = float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any() else float("nan")
-            out["population/solvable"] = float(m[:, 2].mean())
-            out["population/lava_mean"] = float(m[:, 3].mean())
         return out
 
     def top_levels(self, k: int) -> list[Level]:
