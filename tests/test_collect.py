@@ -9,16 +9,6 @@ from evo_ued.level import Level
 from evo_ued.student import Student, collect_rollout
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # Tiny GEMMs: a second thread buys nothing, and on a busy machine spinning OpenMP threads are
-    # 10-40x slower.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def _levels(n, size=6, seed=0):
     rng = np.random.default_rng(seed)
     base = Level.empty(size)

@@ -25,16 +25,6 @@ CELLS = (SIZE - 2) ** 2  # 49 interior cells
 FORWARD, LEFT, RIGHT = 2, 0, 1
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # On a shared 2-core machine two torch threads spin against other processes: small acting
-    # batches ran 20x slower with 2 threads than with 1 (measured here under load).
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _goal_agent_never_lava(levels: list[Level]) -> None:
     for lv in levels:
         assert lv.goal != lv.agent

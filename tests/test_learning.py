@@ -17,16 +17,6 @@ from evo_ued.student.ppo import make_optimizer
 UPDATES = 30
 
 
-@pytest.fixture
-def one_thread():
-    # Small GEMMs gain little from a second thread, and on a busy machine spinning OpenMP threads
-    # make a step 10-40x slower.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def _rooms(n: int, size: int, seed: int) -> list[Level]:
     """``n`` empty ``size`` x ``size`` rooms, goal at least 3 moves from the start."""
     rng = np.random.default_rng(seed)
@@ -47,7 +37,7 @@ def _success(rollout) -> tuple[float, int]:
 
 
 @pytest.mark.slow
-def test_ppo_raises_success_rate_on_small_rooms(one_thread):
+def test_ppo_raises_success_rate_on_small_rooms():
     torch.manual_seed(0)
     env = BatchedMaze(_rooms(8, 6, seed=0) * 4, max_steps=30)     # 32 envs, 8 distinct rooms
     student = Student()

@@ -13,16 +13,6 @@ from evo_ued.student.lstm import episode_segments
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # Tiny GEMMs: a second thread buys nothing, and on a busy machine spinning OpenMP threads are
-    # 10-40x slower.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 # --------------------------------------------------------------------------- recurrent pass
 def _random_starts(T, N, seed, mean_len):
     rng = np.random.default_rng(seed)

@@ -10,16 +10,6 @@ from evo_ued.student import LeanActor, Student
 from evo_ued.student.collect import lean_actor
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # Tiny GEMMs: a second thread buys nothing, and on a busy machine spinning OpenMP threads are
-    # 10-40x slower.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def _inputs(n, shape, seed=0):
     g = torch.Generator().manual_seed(seed)
     img = torch.randint(0, 11, (n, *shape, 3), dtype=torch.uint8, generator=g)
