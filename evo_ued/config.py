@@ -71,8 +71,8 @@ class RunConfig:
     """PPO settings."""
     threads: int = 2
     """Torch CPU threads for the PPO update (set deliberately: 2 cores on a laptop)."""
-    act_threads: int = 1
-    """Torch CPU threads while acting (rollouts, evaluation): small latency-bound steps gain little from more."""
+    act_threads: int = 2
+    """Torch CPU threads while acting (rollouts, evaluation); use 1 on a machine busy with other work, where a second thread waits on a descheduled one every step."""
     eval_interval: int = 250
     """Evaluate on held-out mazes every this many updates (0: never during training)."""
     eval_mazes: str = "SixteenRooms,Maze,Labyrinth"

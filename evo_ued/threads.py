@@ -12,9 +12,9 @@ import torch
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``n`` intra-op threads, then restore the previous count.
 
-    Acting on a 32-env batch is latency-bound: a second thread gains little on an idle machine and
-    loses badly (waiting on a descheduled thread every step) on a busy one, while the PPO update's
-    large GEMMs do use both cores.
+    Acting on a 32-env batch is latency-bound: a second thread gains ~25 % on a quiet 2-core machine
+    (0.97 vs 1.26 ms per step) but loses badly on an oversubscribed one (a thread waits on a
+    descheduled one every step), so acting has its own count, separate from the PPO update's.
     """
     before = torch.get_num_threads()
     if n == before:

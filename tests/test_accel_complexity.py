@@ -14,7 +14,7 @@ from evo_ued.loop import Loop
 @pytest.mark.slow
 def test_accel_population_complexity_rises_while_return_stays_high():
     cfg = apply_overrides(preset_config("accel"), dict(num_envs=16, num_steps=128, capacity=200, grid_size=9,
-                                                       max_steps=60, threads=1, seed=0), "test")
+                                                       max_steps=60, threads=1, act_threads=1, seed=0), "test")
     # A higher learning rate than the paper's 1e-4 so the student masters empty rooms within the test.
     cfg = replace(cfg, ppo=replace(cfg.ppo, lr=5e-4))
     loop = Loop(cfg)

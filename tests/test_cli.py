@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 SMALL = ["--num-envs", "4", "--num-steps", "48", "--capacity", "8", "--grid-size", "7", "--max-steps", "20",
-         "--threads", "1", "--eval-interval", "1", "--eval-episodes", "2", "--eval-mazes", "SixteenRooms,Maze",
+         "--threads", "1", "--act-threads", "1", "--eval-interval", "1", "--eval-episodes", "2", "--eval-mazes", "SixteenRooms,Maze",
          "--image-interval", "1", "--checkpoint-interval", "1", "--image-count", "4"]
 
 

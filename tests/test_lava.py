@@ -335,7 +335,7 @@ def test_full_view_student_on_a_lava_batch():
 
 
 # ----------------------------------------------------------------------------- acceptance (slow)
-ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, seed=0, eval_interval=0, image_interval=0,
+ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, act_threads=1, seed=0, eval_interval=0, image_interval=0,
               ppo={"lr": 1e-3})
 ACCEPT_CYCLES = 60
 

@@ -9,7 +9,7 @@ from evo_ued import checkpoint as ckpt
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.loop import Loop
 
-SMALL = dict(num_envs=4, num_steps=48, capacity=8, grid_size=7, max_steps=20, threads=1,
+SMALL = dict(num_envs=4, num_steps=48, capacity=8, grid_size=7, max_steps=20, threads=1, act_threads=1,
              eval_interval=0, image_interval=0)
 
 

@@ -18,7 +18,7 @@ from evo_ued import Level, LevelError
 from evo_ued import checkpoint as ckpt
 
 SMALL = ["--num-envs", "4", "--num-steps", "48", "--capacity", "8", "--grid-size", "7", "--max-steps", "20",
-         "--threads", "1", "--eval-interval", "0", "--image-interval", "0", "--checkpoint-interval", "1", "--seed", "2"]
+         "--threads", "1", "--act-threads", "1", "--eval-interval", "0", "--image-interval", "0", "--checkpoint-interval", "1", "--seed", "2"]
 
 
 def evo_cmd(*args):
