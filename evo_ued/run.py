@@ -253,5 +253,14 @@ def _log_final(tracker: Tracker, loop: Loop) -> None:
         for name, text in files.items():
             Path(tmp, name).write_text(text, encoding="utf-8")
         tracker.log_artifact(tmp, "population/levels")
+    # Blocks of level text (lineage and score as header lines) separated by blank lines.
+    blocks = []
+    for ind in loop.halloffame:
+        lv = ind.copy()
+        lv.meta = {"uid": str(ind.uid), "parent": str(ind.parent), "generation": str(ind.generation),
+                   "fitness": f"{ind.fitness.values[0]:.6g}", "scored_at_update": str(getattr(ind, "scored_at", "?"))}
+        blocks.append(lv.to_text())
+    hof = "\n".join(blocks)
+    tracker.log_text(hof, "halloffame.txt")
     tracker.log_text(json.dumps([dict(r) for r in loop.logbook], default=float), "logbook.json")
     tracker.log_text(str(loop.logbook), "logbook.txt")

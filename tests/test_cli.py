@@ -63,7 +63,12 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     assert lineage[0].startswith("slot,uid,parent,generation")
     assert len(lineage) - 1 == len(names("population/levels"))
     assert any(n.endswith(".pt") for n in names("checkpoints"))
-    assert "logbook.json" in names("")
+    assert "logbook.json" in names("") and "halloffame.txt" in names("")
+    hof = Path(client.download_artifacts(run_id, "halloffame.txt", str(tmp))).read_text()
+    first = hof.split("\n\n")[0]
+    from evo_ued import Level
+
+    assert Level.from_text(first).meta["scored_at_update"].isdigit() and "fitness: " in first
     ckpts = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
     assert [c.name for c in ckpts][-1] == "ckpt-2.pt"
 
