@@ -93,7 +93,7 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
         try:
             assert pgid == proc.pid != os.getpgid(0)  # its own group, not ours
             exp_id = _post(port, "experiments/create", {"name": "maze13-accel"})["experiment_id"]
-            assert sorted(_experiments(port)) == ["Default", "maze13-accel"]
+            assert sorted(_experiments(port)) == ["Default", "maze13-accel"]  # before the tracker adds one
             with urllib.request.urlopen(
                 f"http://127.0.0.1:{port}/api/2.0/mlflow/experiments/get?experiment_id={exp_id}", timeout=10
             ) as r:
@@ -101,6 +101,18 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
             # --default-artifact-root: UI-created experiments keep artifacts beside the db.
             assert exp["artifact_location"] == f"{(root / 'artifacts').as_uri()}/{exp_id}"
             assert _listen_addresses(port) == ["0100007F"]  # 127.0.0.1 only, not 0.0.0.0
+            # A tracking server URI works like the local store.
+            from evo_ued.tracking import Tracker
+
+            server = f"http://127.0.0.1:{port}"
+            tr = Tracker.start(server, "via-server", params={"ppo": {"lr": 1e-4}}, tags={"algorithm": "ACCEL"})
+            tr.log_metrics({"student/return": 0.5}, step=3)
+            tr.finish("FINISHED")
+            from mlflow.tracking import MlflowClient
+
+            run = MlflowClient(server).get_run(tr.run_id)
+            assert run.data.params["ppo.lr"] == "0.0001" and run.data.metrics["student/return"] == 0.5
+            assert run.info.status == "FINISHED"
         finally:
             stop_ui(proc)
     assert proc.returncode is not None
