@@ -42,7 +42,7 @@ class RunConfig:
     edit_levels: bool = True
     """Mutate replayed levels into children after each replay update (ACCEL); off for PLR and DR."""
     parents: str = "easy"
-    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition) or batch (every replayed level)."""
+    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), or batch (every replayed level)."""
     fitness: str = "pvl"
     """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
     replay_prob: float = 0.8
@@ -226,8 +226,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full")
     if cfg.reward not in ("minigrid", "lava_paper"):
         raise ConfigError(f"unknown reward '{cfg.reward}'; allowed: minigrid, lava_paper")
-    if cfg.parents not in ("easy", "batch"):
-        raise ConfigError(f"unknown parents '{cfg.parents}'; allowed: easy, batch")
+    if cfg.parents not in ("easy", "original", "batch"):
+        raise ConfigError(f"unknown parents '{cfg.parents}'; allowed: easy, original, batch")
     if cfg.editor not in EDITORS:
         raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}")
     ops = split_list(cfg.operators)

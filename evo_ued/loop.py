@@ -266,12 +266,19 @@ class Loop:
         if self.cfg.parents == "batch":
             base_levels = owners[:n]
         else:
-            # The paper's "easy" levels: the 4 replayed levels with the highest return minus score.
             ret = rollout.level_returns()
-            ok = np.isfinite(scores) & np.isfinite(ret)
-            ease = np.full(len(owners), -np.inf)
-            ease[ok] = ret[ok] - scores[ok]
-            order = np.argsort(-ease, kind="stable")[:4]
+            if self.cfg.parents == "easy":
+                # The paper's "easy" levels: the 4 replayed levels with the highest return minus score.
+                value, sign = scores, -1.0
+            else:
+                # The original code's choice ([HEAD]): the 4 with the *lowest* return minus L1 value
+                # loss (|advantage| clipped to [-1, 1]), i.e. the hardest.
+                l1 = rollout.per_level_mean(np.abs(rollout.advantages))
+                value, sign = np.clip(l1, -1.0, 1.0), 1.0
+            ok = np.isfinite(value) & np.isfinite(ret)
+            key = np.full(len(owners), np.inf)
+            key[ok] = sign * (ret[ok] - value[ok])
+            order = np.argsort(key, kind="stable")[:4]
             base_levels = [owners[i] for i in order]
         return [base_levels[i % len(base_levels)] for i in range(n)]
 

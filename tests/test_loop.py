@@ -88,6 +88,24 @@ def test_easy_parents_are_highest_return_minus_score():
     assert all(parents[i] is parents[i % len(expect)] for i in range(len(parents)))
 
 
+def test_original_parents_are_lowest_return_minus_l1():
+    loop = small("accel", parents="original")
+    run_cycles(loop, 2)
+    batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
+    rollout, owners = loop._rollout(batch, replay=True)
+    parents = loop._parents(rollout, owners, np.zeros(len(owners)))
+    # By hand: per complete episode, mean |advantage| over its steps; per level, the mean of those.
+    per_level = {}
+    for row in rollout.complete_episodes():
+        t, env = rollout.episode_steps(row)
+        per_level.setdefault(int(rollout.ep_level[row]), []).append(
+            (np.abs(rollout.advantages[t, env]).mean(), rollout.ep_return[row]))
+    key = {i: np.mean([r for _, r in v]) - min(np.mean([a for a, _ in v]), 1.0) for i, v in per_level.items()}
+    expect = sorted(key, key=lambda i: (key[i], i))[:4]
+    assert [id(p) for p in parents[:len(expect)]] == [id(owners[i]) for i in expect]
+    assert all(parents[i] is parents[i % len(expect)] for i in range(len(parents)))
+
+
 def _metric_trace(loop: Loop, n: int) -> list:
     out = []
     for _ in range(n):
