@@ -19,8 +19,10 @@ import torch
 from torch import nn
 
 # Cost model of one fused LSTM call over L steps and n sequences, in units of one sequence-step:
-# L * (STEP_OVERHEAD + n). Fitted on the project's 2-core CPU for hidden 256 (see bench/student_timing.py).
-STEP_OVERHEAD = 12.0
+# L * (STEP_OVERHEAD + n). Chosen by timing forward + backward of a 32 x 256 batch (hidden 256) on the
+# project's 2-core CPU for mean episode lengths 250 / 60 / 20: 3 was fastest of 1-24 at 1 and 2 threads
+# (2 threads: 0.40 / 0.40 / 0.38 s against 0.43 / 0.44 / 0.39 s with the earlier 12).
+STEP_OVERHEAD = 3.0
 
 
 @dataclass
