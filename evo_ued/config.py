@@ -257,10 +257,15 @@ def from_dict(values: dict[str, Any]) -> RunConfig:
     return apply_overrides(RunConfig(), {**values, "ppo": ppo}, "checkpoint config")
 
 
+def changes(a: RunConfig, b: RunConfig) -> dict[str, Any]:
+    """Dotted keys whose values differ, with ``b``'s values."""
+    da, db = _flatten(to_dict(a)), _flatten(to_dict(b))
+    return {k: db.get(k) for k in sorted(da) if da[k] != db.get(k)}
+
+
 def diff(a: RunConfig, b: RunConfig) -> list[str]:
     """Dotted keys whose values differ."""
-    da, db = _flatten(to_dict(a)), _flatten(to_dict(b))
-    return sorted(k for k in da if da[k] != db.get(k))
+    return list(changes(a, b))
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint as ckpt
-from .config import RunConfig, RESUMABLE_KEYS, diff, from_dict, split_list, to_dict, validate
+from .config import RunConfig, RESUMABLE_KEYS, changes, diff, from_dict, split_list, to_dict, validate
 from .evaluate import evaluate, results_metrics
 from .loop import Loop
 from .threads import torch_threads
@@ -117,7 +117,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
         params = state["config"]
-        tags.update({f"resume.{k}": str(v) for k, v in _flat_changes(from_dict(params), cfg).items()})
+        tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
     tracker = Tracker.start(tracking_uri, experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
                             params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
@@ -188,11 +188,6 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     if status == "KILLED":
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
-
-
-def _flat_changes(old: RunConfig, new: RunConfig) -> dict[str, Any]:
-    flat = {**to_dict(new), **{f"ppo.{k}": v for k, v in to_dict(new)["ppo"].items()}}
-    return {k: flat[k] for k in diff(old, new)}
 
 
 class _StopRequest:
