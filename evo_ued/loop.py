@@ -167,7 +167,8 @@ class Loop:
         np.maximum.at(ep_max, rollout.ep_level[rows], rollout.ep_return[rows])
         max_returns = np.maximum(stored_max, ep_max)
         ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
-                             max_steps=self.cfg.max_steps, max_returns=max_returns)
+                             max_steps=self.cfg.max_steps, max_returns=max_returns,
+                             reward=self.cfg.reward)
         scores = np.asarray(self.toolbox.evaluate(rollout, ctx), dtype=np.float64)
         if scores.shape != (len(rollout.levels),):
             raise ValueError(f"fitness '{self.cfg.fitness}' returned shape {scores.shape}; "

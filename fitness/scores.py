@@ -22,13 +22,14 @@ class FitnessContext:
     """What a fitness function may need beyond the rollout.
 
     ``max_returns``: per rollout level, the highest undiscounted return ever seen on it, this rollout
-    included (MaxMC's ``G_max``).
+    included (MaxMC's ``G_max``). ``reward``: the env's reward (``minigrid`` or ``lava_paper``).
     """
 
     gamma: float = 0.995
     lam: float = 0.95
     max_steps: int = 250
     max_returns: np.ndarray | None = None
+    reward: str = "minigrid"
 
 
 def _advantages(rollout: Rollout) -> np.ndarray:
@@ -72,11 +73,11 @@ def learnability(rollout: Rollout, ctx: FitnessContext) -> np.ndarray:
 
 @FITNESS.register("oracle_regret")
 def oracle_regret(rollout: Rollout, ctx: FitnessContext) -> np.ndarray:
-    """Exact regret: the level's optimal return ``Level.optimal_return(max_steps)`` minus the mean
-    return of its complete episodes."""
+    """Exact regret: the level's optimal return ``Level.optimal_return(max_steps, reward)`` minus the
+    mean return of its complete episodes."""
     mean_ret = rollout.level_returns()
     has = np.isfinite(mean_ret)
-    best = np.array([lv.optimal_return(ctx.max_steps) if h else 0.0 for lv, h in zip(rollout.levels, has)])
+    best = np.array([lv.optimal_return(ctx.max_steps, ctx.reward) if h else 0.0 for lv, h in zip(rollout.levels, has)])
     return np.where(has, best - np.where(has, mean_ret, 0.0), -np.inf)
 
 

@@ -105,6 +105,9 @@ def test_oracle_regret(rollout):
     assert L0.optimal_steps() == 2 and L1.optimal_steps() == 4
     best0, best1 = 1 - 0.9 * 2 / 250, 1 - 0.9 * 4 / 250
     check(oracle_regret(rollout, CTX), [best0 - 0.4, best1 - 0.6])
+    # Under the lava setting's reward the optimum is +1 minus 0.01 per step before the goal step.
+    lava_ctx = FitnessContext(gamma=CTX.gamma, lam=CTX.lam, max_steps=250, reward="lava_paper")
+    check(oracle_regret(rollout, lava_ctx), [(1 - 0.01) - 0.4, (1 - 0.03) - 0.6])
 
 
 def test_needs_advantages():

@@ -154,6 +154,50 @@ def test_optimal_steps_matches_bruteforce_on_random_levels():
         assert (lv.shortest_path() is None) == (best is None)
 
 
+@pytest.mark.parametrize("reward", ["minigrid", "lava_paper"])
+def test_optimal_return_equals_the_best_action_sequence_in_the_env(reward):
+    """The oracle against exhaustive play: every sequence of left/right/forward of length T run in
+    BatchedMaze; the best undiscounted return over them is the level's optimal return."""
+    from itertools import product
+
+    from evo_ued.envs import BatchedMaze
+
+    rng = np.random.default_rng(3)
+    T = 6
+    seqs = np.array(list(product((0, 1, 2), repeat=T)), dtype=np.int64)  # [3^T, T]
+    late_death_seen = False
+    for _ in range(12):
+        walls = np.zeros((6, 6), dtype=bool)
+        walls[0, :] = walls[-1, :] = walls[:, 0] = walls[:, -1] = True
+        inner = np.argwhere(~walls)
+        cells = inner[rng.choice(len(inner), 2 + 6, replace=False)]
+        (gy, gx), (ay, ax) = cells[0], cells[1]
+        lava = np.zeros_like(walls)
+        for y, x in cells[2:5]:
+            lava[y, x] = True
+        for y, x in cells[5:7]:
+            walls[y, x] = True
+        lv = Level(walls, (gx, gy), (ax, ay), int(rng.integers(4)), lava=lava)
+        env = BatchedMaze([lv] * len(seqs), max_steps=T, reward=reward)
+        env.reset()
+        total = np.zeros(len(seqs))
+        alive = np.ones(len(seqs), dtype=bool)
+        for t in range(T):
+            _, r, term, trunc = env.step(seqs[:, t])
+            total += np.where(alive, r, 0.0)
+            alive &= ~(term | trunc)
+        assert lv.optimal_return(T, reward) == pytest.approx(total.max(), abs=1e-6)
+        late_death_seen |= reward == "lava_paper" and total.max() < 0 and lv.optimal_steps() is not None
+    if reward == "lava_paper":
+        # Some level had a goal too far for T steps where dying early was the best return.
+        assert late_death_seen
+
+
+def test_optimal_return_rejects_an_unknown_reward():
+    with pytest.raises(ValueError, match="unknown reward 'sparse'; allowed: minigrid, lava_paper"):
+        Level.from_text(ROOM).optimal_return(10, "sparse")
+
+
 def test_from_file_errors_name_the_file(tmp_path):
     with pytest.raises(LevelError, match="cannot read level file"):
         Level.from_file(str(tmp_path / "missing.txt"))
