@@ -27,6 +27,13 @@ backward + Adam step of the same network on a synthetic rollout with the *same e
 ``LeanActor.act`` step times num_steps times the measured rollouts per update). The report prints
 seconds/update divided by the floor.
 
+The machine's compute floor, also measured in the run: the float32 matmul peak (median GFLOP/s of a
+2048^3 product in torch and in numpy, same thread setting) and the FLOP count of one update from the
+network's shapes (a trained sample costs one acting forward plus ``epochs`` x forward + backward,
+backward = 2 x forward; an untrained rollout sample one forward). GFLOP per update / peak is the
+time no implementation can beat on this machine; the report prints it and the share of the peak
+the loop achieves.
+
     python bench/train_throughput.py [--presets accel plr-robust dr] [--threads 1 2] [--updates 10]
         [--warmup 2] [--repeats 3] [--num-envs 32] [--num-steps 256] [--capacity 4000]
         [--fill-fast | --no-fill-fast] [--tracked] [--json out.json]
@@ -37,6 +44,7 @@ The machine is shared: quote medians, and compare CPU seconds when wall time is 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import os
@@ -222,6 +230,45 @@ def floor_act(student: Student, num_envs: int, image_shape, steps: int = 256, re
     return float(np.median(times[1:])), float(np.median(cpus[1:]))
 
 
+def matmul_peak(n: int = 2048, repeats: int = 7) -> dict[str, float]:
+    """Median float32 GFLOP/s of an n x n x n product in torch and in numpy (the current threads)."""
+    a = torch.randn(n, n)
+    b = torch.randn(n, n)
+    an, bn = a.numpy(), b.numpy()
+    try:  # numpy's BLAS at torch's thread count (threadpoolctl comes with mlflow's scikit-learn)
+        from threadpoolctl import threadpool_limits
+        limit = threadpool_limits(torch.get_num_threads(), user_api="blas")
+    except ImportError:
+        limit = contextlib.nullcontext()
+    out = {}
+    with limit:
+        for name, f in (("torch", lambda: a @ b), ("numpy", lambda: an @ bn)):
+            f()
+            ts = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                f()
+                ts.append(time.perf_counter() - t0)
+            out[name] = 2 * n ** 3 / statistics.median(ts) / 1e9
+    return out
+
+
+def forward_flops(student: Student) -> float:
+    """FLOPs of one forward step for one env (multiply-add = 2): conv, LSTM, both heads."""
+    A, B, _ = student.image_shape
+    conv = 2 * 27 * student.conv_out
+    lstm = 2 * 4 * student.hidden * (student.conv_out + 5 + student.hidden)
+    heads = 2 * 2 * (student.hidden * 32) + 2 * 32 * 8
+    return float(conv + lstm + heads)
+
+
+def gflop_per_update(fwd_flops: float, num_envs: int, num_steps: int, epochs: int,
+                     rollouts_per_update: float) -> float:
+    """The issue's accounting: a trained sample costs (1 + 3 x epochs) forwards, other rollouts' one."""
+    samples = num_envs * num_steps
+    return (samples * (1 + 3 * epochs) + (rollouts_per_update - 1) * samples) * fwd_flops / 1e9
+
+
 # --------------------------------------------------------------------------- one preset
 @dataclass
 class Window:
@@ -249,6 +296,10 @@ class Result:
     episodes_per_update: float = float("nan")
     checkpoint_s: float = float("nan")
     checkpoint_interval: int = 0
+    peak: dict[str, float] = field(default_factory=dict)
+    fwd_flops: float = float("nan")
+    epochs: int = 5
+    num_envs: int = 32
 
 
 def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
@@ -264,7 +315,8 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         fill, fill_s = "natural (real cycles)", fill_natural(loop, args.max_fill_cycles)
     if not loop.population.full and cfg.replay_prob > 0:
         print(f"  warning: population {len(loop.population)}/{cfg.capacity} not full after filling", file=sys.stderr)
-    res = Result(name, threads, fill, fill_s, checkpoint_interval=cfg.checkpoint_interval)
+    res = Result(name, threads, fill, fill_s, checkpoint_interval=cfg.checkpoint_interval,
+                 epochs=cfg.ppo.epochs, num_envs=cfg.num_envs)
 
     tracker = None
     tmp = None
@@ -321,6 +373,8 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         res.floor_update_s, res.floor_update_cpu = floor_update(fresh, starts, cfg.ppo.epochs, fresh.image_shape,
                                                                 args.floor_repeats)
         res.floor_act_step_s, res.floor_act_step_cpu = floor_act(fresh, cfg.num_envs, fresh.image_shape, cfg.num_steps)
+        res.fwd_flops = forward_flops(fresh)
+        res.peak = matmul_peak()
     loop_mod.ppo_update = loop_mod._bench_orig["ppo_update"]
     loop_mod.collect_rollout = loop_mod._bench_orig["collect_rollout"]
     loop_mod.level_metrics = loop_mod._bench_orig["level_metrics"]
@@ -353,6 +407,14 @@ def report(res: Result, num_steps: int) -> dict:
     print(f"   floor: update fwd+bwd {res.floor_update_s:.3f} s + act {1e3 * res.floor_act_step_s:.3f} ms/step x "
           f"{num_steps} x {rpu:.2f} = {floor:.3f} s;  ratio {med / floor:.2f}x"
           f"  (cpu: floor {floor_cpu:.3f} s, ratio {statistics.median(cpu) / floor_cpu:.2f}x)")
+    gflop = peak_floor = float("nan")
+    if res.peak:
+        gflop = gflop_per_update(res.fwd_flops, res.num_envs, num_steps, res.epochs, rpu)
+        best = max(res.peak.values())
+        peak_floor = gflop / best
+        print(f"   machine: matmul peak torch {res.peak['torch']:.1f} / numpy {res.peak['numpy']:.1f} GFLOP/s; "
+              f"{gflop:.1f} GFLOP per update ({res.fwd_flops / 1e6:.3f} MFLOP per forward) -> compute floor "
+              f"{peak_floor:.3f} s at peak; the loop runs at {100 * peak_floor / med:.0f}% of peak")
     if np.isfinite(res.checkpoint_s):
         print(f"   tracking: log_metrics+flush {1e3 * statistics.median([x.tracking_s / x.cycles for x in w]):.2f} ms/cycle;"
               f" one checkpoint {res.checkpoint_s:.3f} s = {res.checkpoint_s / res.checkpoint_interval:.4f} s/update "
@@ -362,7 +424,8 @@ def report(res: Result, num_steps: int) -> dict:
             "floor_update_s": res.floor_update_s, "floor_act_step_s": res.floor_act_step_s,
             "rollouts_per_update": rpu, "cycles_per_update": cpu_per_update,
             "ratio_to_floor": med / floor, "floor_cpu_s": floor_cpu,
-            "ratio_to_floor_cpu": statistics.median(cpu) / floor_cpu, "checkpoint_s": res.checkpoint_s}
+            "ratio_to_floor_cpu": statistics.median(cpu) / floor_cpu, "checkpoint_s": res.checkpoint_s,
+            "matmul_peak_gflops": res.peak, "gflop_per_update": gflop, "peak_floor_s": peak_floor}
 
 
 def main() -> None:
