@@ -16,7 +16,7 @@ import torch
 
 from evo_ued.envs import BatchedMaze
 from evo_ued.level import Level
-from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_bucketed, lstm_reference, plan_buckets, ppo_update
+from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.collect import lean_actor
 from evo_ued.student.ppo import make_optimizer
 
@@ -102,16 +102,14 @@ def main() -> None:
         # The recurrent pass alone: one epoch of forward + backward.
         x = torch.randn(args.steps, args.envs, student.lstm.input_size, requires_grad=True)
         starts = torch.from_numpy(rollout.starts)
-        plan = plan_buckets(rollout.starts)
         lstm = student.lstm
         p = (lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0)
-        for name, fn in (("bucketed", lambda: lstm_bucketed(lstm, x, plan)),
+        for name, fn in (("masked (the training path)", lambda: lstm_masked(lstm, x, rollout.starts)),
                          ("reference loop", lambda: lstm_reference(x, starts, *p)),
-                         ("fused, resets ignored (bound)", lambda: lstm(x)[0])):
+                         ("fused nn.LSTM, resets ignored (bound)", lambda: lstm(x)[0])):
             w, c = timed(lambda: fn().sum().backward(), args.repeats)
             print(f"  LSTM epoch fwd+bwd {name}: {w:.3f} s wall, {c:.3f} s CPU")
-        print(f"  bucket plan: {plan.num_buckets} buckets, {plan.padded_steps} padded steps for "
-              f"{args.steps * args.envs} real")
+        print(f"  episodes in the rollout: {int(rollout.starts.sum())}")
 
 
 if __name__ == "__main__":

@@ -62,7 +62,6 @@ import evo_ued.loop as loop_mod
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.student.network import LeanActor, Student
 from evo_ued.student.ppo import ppo_losses
-from evo_ued.student.lstm import plan_buckets
 
 CATEGORIES = ("env", "act", "ppo", "curate", "edit/gen", "score", "metrics", "glue")
 
@@ -198,9 +197,8 @@ def floor_update(student: Student, starts: np.ndarray, epochs: int, image_shape,
     times, cpus = [], []
     for _ in range(repeats + 1):  # the first is a warm-up
         t0, p0 = time.perf_counter(), time.process_time()
-        plan = plan_buckets(starts)
         for _ in range(epochs):
-            logits, values = student.evaluate(images, directions, None, plan=plan)
+            logits, values = student.evaluate(images, directions, starts)
             loss = ppo_losses(logits, values, actions, old_logp, old_v, ret, adv, cfg)["loss"]
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -8,8 +8,8 @@ import torch
 
 from evo_ued.level import Level
 from evo_ued.rollout import Rollout, compute_gae
-from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_bucketed, lstm_reference, plan_buckets, ppo_update
-from evo_ued.student.lstm import episode_segments
+from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
+from evo_ued.student.lstm_kernels import fast_sigmoid, fast_tanh
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
 
 
@@ -23,21 +23,15 @@ def _random_starts(T, N, seed, mean_len):
     return starts
 
 
-def test_episode_segments_hand_case():
-    starts = np.array([[1, 0], [0, 0], [1, 1], [1, 0]], dtype=bool)
-    env, start, length = episode_segments(starts)
-    assert list(zip(env, start, length)) == [(0, 0, 2), (0, 2, 1), (0, 3, 1), (1, 0, 2), (1, 2, 2)]
-
-
-@pytest.mark.parametrize("max_buckets", [1, 3, 16, None])
-def test_bucketed_lstm_equals_reference_outputs_and_grads(max_buckets):
+@pytest.mark.parametrize("mean_len", [1.5, 9, 1000])
+def test_masked_lstm_equals_reference_outputs_and_grads(mean_len):
     torch.manual_seed(0)
     T, N, I = 64, 6, 149
     lstm = Student().lstm
     with torch.no_grad():
         lstm.bias_ih_l0.normal_(0, 0.2)
         lstm.bias_hh_l0.normal_(0, 0.2)
-    starts = _random_starts(T, N, seed=1, mean_len=9)
+    starts = _random_starts(T, N, seed=1, mean_len=mean_len)
     x = torch.randn(T, N, I, requires_grad=True)
     w_out = torch.randn(T, N, 256)
     params = [lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0]
@@ -50,9 +44,7 @@ def test_bucketed_lstm_equals_reference_outputs_and_grads(max_buckets):
         return [y.detach(), x.grad.clone(), *[p.grad.clone() for p in params]]
 
     ref = run(lambda: lstm_reference(x, torch.from_numpy(starts), *params))
-    plan = plan_buckets(starts, max_buckets=max_buckets)
-    assert plan.num_buckets >= 1 and (max_buckets is None or plan.num_buckets <= max_buckets)
-    got = run(lambda: lstm_bucketed(lstm, x, plan))
+    got = run(lambda: lstm_masked(lstm, x, starts))
     for a, b in zip(ref, got):
         scale = max(1.0, float(a.abs().max()))
         assert float((a - b).abs().max()) <= 1e-5 * scale
@@ -61,12 +53,30 @@ def test_bucketed_lstm_equals_reference_outputs_and_grads(max_buckets):
     assert float((no_reset - ref[0]).abs().max()) > 1e-2
 
 
-def test_bucket_plan_covers_every_step_once():
-    starts = _random_starts(256, 32, seed=2, mean_len=40)
-    plan = plan_buckets(starts)
-    assert sorted(plan.inverse.tolist()) == list(range(256 * 32))
-    assert plan.padded_steps >= 256 * 32
-    assert sum(plan.sizes) == len(episode_segments(starts)[0])
+def test_masked_lstm_without_resets_equals_fused_lstm():
+    torch.manual_seed(1)
+    lstm = torch.nn.LSTM(7, 16)
+    x = torch.randn(30, 3, 7)
+    starts = np.zeros((30, 3), dtype=bool)  # t = 0 starts regardless
+    assert torch.allclose(lstm_masked(lstm, x, starts), lstm(x)[0], atol=1e-6)
+
+
+def test_masked_lstm_bad_input():
+    lstm = torch.nn.LSTM(7, 16)
+    with pytest.raises(ValueError, match=r"starts is \[5, 3\] but x is \[4, 3, ...\]"):
+        lstm_masked(lstm, torch.randn(4, 3, 7), np.zeros((5, 3), dtype=bool))
+    with pytest.raises(ValueError, match="CPU float32"):
+        lstm_masked(lstm.double(), torch.randn(4, 3, 7, dtype=torch.float64), np.zeros((4, 3), dtype=bool))
+
+
+def test_fast_nonlinearities_are_accurate():
+    x = np.linspace(-20, 20, 40001).astype(np.float32)
+    t = np.array([fast_tanh(v) for v in x])
+    s = np.array([fast_sigmoid(v) for v in x])
+    assert np.abs(t - np.tanh(x.astype(np.float64))).max() < 5e-7
+    assert np.abs(s - 1 / (1 + np.exp(-x.astype(np.float64)))).max() < 5e-7
+    assert fast_tanh(np.float32(0.0)) == 0.0
+    assert fast_tanh(np.float32(1e30)) == fast_tanh(np.float32(50.0)) == -fast_tanh(np.float32(-50.0))
 
 
 # --------------------------------------------------------------------------- GAE

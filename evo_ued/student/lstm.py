@@ -4,148 +4,96 @@
 (the input projection hoisted into one GEMM, per-step slices taken with ``unbind``: indexing
 ``x[t]`` inside the loop makes autograd build a full-size gradient per step).
 
-``lstm_bucketed`` computes the same thing faster: every episode starts from zero, so episodes are
-independent sequences. They are grouped by length into buckets, each bucket is padded at the end to
-its longest episode and run through one dense fused ``nn.LSTM`` call (padding at the end never
-touches the real steps), and the outputs are gathered back into ``[T, N]`` order.
+``lstm_masked`` computes the same thing fast, with a hand-written backward: the input projection
+and every weight gradient are single large GEMMs over all ``T * N`` steps; per step there is one
+``[N, H] x [H, 4H]`` product (forward) or ``[N, 4H] x [4H, H]`` (backward) and one numba pass for the
+element-wise rest (:mod:`.lstm_kernels`), the reset applied as a 0/1 mask on the carried state.
+There is no padding and there are exactly ``T`` sequential steps whatever the episode lengths.
+It replaced grouping the episodes into length buckets for fused ``nn.LSTM`` calls (until commit
+6d27c87): one epoch forward + backward of 32 x 256 (hidden 256) took 0.63 vs 0.71 s at 1 thread and
+0.36 vs 0.40 s at 2 threads, for mean episode lengths 16 to 250, both measured in the same script;
+``bench/student_timing.py`` prints it against the fused ``nn.LSTM`` that ignores resets (the bound).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-# Cost model of one fused LSTM call over L steps and n sequences, in units of one sequence-step:
-# L * (STEP_OVERHEAD + n). Chosen by timing forward + backward of a 32 x 256 batch (hidden 256) on the
-# project's 2-core CPU for mean episode lengths 250 / 60 / 20: 3 was fastest of 1-24 at 1 and 2 threads
-# (2 threads: 0.40 / 0.40 / 0.38 s against 0.43 / 0.44 / 0.39 s with the earlier 12).
-STEP_OVERHEAD = 3.0
+from . import lstm_kernels as K
 
 
-@dataclass
-class BucketPlan:
-    """How the episodes of a ``[T, N]`` batch are grouped for :func:`lstm_bucketed`."""
+class _MaskedRecurrence(torch.autograd.Function):
+    """h [T, N, H] from the gate pre-activations' input part ``proj`` [T, N, 4H] (input projection
+    plus both biases), ``w_hh`` [4H, H] and ``keep`` [T, N] (0 where an episode starts, and at t=0)."""
 
-    T: int
-    N: int
-    gathers: list[torch.Tensor]   # per bucket: int64 [L_b * n_b] flat (t*N + n) input rows, time-major
-    valid: list[torch.Tensor]     # per bucket: int64 flat indices of the real steps in its output
-    inverse: torch.Tensor         # int64 [T*N]: row of the concatenated real outputs for each (t, n)
-    lengths: list[int]            # per bucket: padded length L_b
-    sizes: list[int]              # per bucket: number of episodes n_b
+    @staticmethod
+    def forward(ctx, proj: torch.Tensor, w_hh: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+        T, N, G = proj.shape
+        H = G // 4
+        # proj is private to lstm_masked and addmm's backward never reads its output, so the gate
+        # activations are written over it (saves a [T, N, 4H] copy).
+        gates = proj.detach()
+        c = torch.empty(T, N, H)
+        tanh_c = torch.empty(T, N, H)
+        h = torch.empty(T, N, H)
+        h_in = torch.empty(T, N, H)   # the recurrent input of each step: h[t-1] * keep[t]
+        h_in[0].zero_()
+        zeros = np.zeros((N, H), dtype=np.float32)
+        w_t = w_hh.detach().t()
+        g_np, c_np, tc_np, h_np, hin_np, k_np = (a.numpy() for a in (gates, c, tanh_c, h, h_in, keep))
+        g_steps, hin_steps = gates.unbind(0), h_in.unbind(0)
+        for t in range(T):
+            if t > 0:
+                g_steps[t].addmm_(hin_steps[t], w_t)
+            nxt = t + 1 < T
+            K.step_forward(g_np[t], c_np[t - 1] if t else zeros, k_np[t], c_np[t], tc_np[t], h_np[t],
+                           hin_np[t + 1] if nxt else zeros, k_np[t + 1] if nxt else k_np[t], nxt)
+        ctx.save_for_backward(gates, c, tanh_c, h_in, keep, w_hh)
+        return h
 
-    @property
-    def num_buckets(self) -> int:
-        return len(self.gathers)
-
-    @property
-    def padded_steps(self) -> int:
-        return int(sum(L * n for L, n in zip(self.lengths, self.sizes)))
-
-
-def episode_segments(starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(env, start, length) of every segment of ``starts`` [T, N]; t = 0 always starts one."""
-    starts = np.asarray(starts, dtype=bool).copy()
-    if starts.ndim != 2:
-        raise ValueError(f"starts must be [T, N], got shape {starts.shape}")
-    T, N = starts.shape
-    starts[0] = True
-    env_major = starts.T.reshape(-1)                 # index n*T + t
-    first = np.flatnonzero(env_major)
-    ends = np.append(first[1:], N * T)
-    env = first // T
-    # A segment never runs past its env's last step: the next env's t=0 starts a new one.
-    length = ends - first
-    return env.astype(np.int64), (first % T).astype(np.int64), length.astype(np.int64)
-
-
-def _choose_buckets(sorted_len: np.ndarray, max_buckets: int | None, overhead: float) -> list[int]:
-    """Split points over lengths sorted in decreasing order minimising sum L_b * (overhead + n_b).
-
-    Exact dynamic programme; with ``max_buckets`` the number of buckets is capped."""
-    m = len(sorted_len)
-    L = sorted_len.astype(np.float64)
-    K = m if max_buckets is None else min(max_buckets, m)
-    # best[k][j]: cost of covering the first j segments with k buckets; a bucket i..j-1 costs
-    # L[i] * (overhead + j - i) because L is decreasing.
-    INF = np.inf
-    best = np.full(m + 1, INF)
-    best[0] = 0.0
-    choice = []
-    j = np.arange(m + 1, dtype=np.float64)
-    final_cost, final_k = INF, 0
-    for _ in range(K):
-        # new[j] = min_i best[i] + L[i] * (overhead + j - i), for i < j
-        cand = best[:m, None] + L[:, None] * (overhead + j[None, :] - np.arange(m)[:, None])
-        cand = np.where(np.arange(m)[:, None] < j[None, :], cand, INF)
-        arg = cand.argmin(0)
-        new = cand[arg, np.arange(m + 1)]
-        choice.append(arg)
-        best = new
-        if best[m] < final_cost - 1e-9:
-            final_cost, final_k = best[m], len(choice)
-    # Walk back from (final_k, m).
-    cuts = [m]
-    jpos = m
-    for k in range(final_k - 1, -1, -1):
-        jpos = int(choice[k][jpos])
-        cuts.append(jpos)
-    cuts.reverse()
-    return cuts
+    @staticmethod
+    def backward(ctx, dh: torch.Tensor):
+        gates, c, tanh_c, h_in, keep, w_hh = ctx.saved_tensors
+        T, N, G = gates.shape
+        H = G // 4
+        dh = dh.contiguous()
+        d_gates = torch.empty(T, N, G)
+        dh_rec = torch.zeros(N, H)
+        dc_carry = torch.zeros(N, H)
+        w = w_hh.detach()
+        zeros = np.zeros((N, H), dtype=np.float32)
+        no_next = np.zeros(N, dtype=np.float32)
+        g_np, c_np, tc_np, k_np, dg_np, dh_np, rec_np, dc_np = (
+            a.numpy() for a in (gates, c, tanh_c, keep, d_gates, dh, dh_rec, dc_carry))
+        dg_steps = d_gates.unbind(0)
+        for t in range(T - 1, -1, -1):
+            nxt = t + 1 < T
+            if nxt:
+                torch.mm(dg_steps[t + 1], w, out=dh_rec)
+            K.step_backward(dh_np[t], rec_np, dc_np, g_np[t], c_np[t - 1] if t else zeros, k_np[t], tc_np[t],
+                            k_np[t + 1] if nxt else no_next, dg_np[t])
+        d_w_hh = d_gates.view(T * N, G).t().mm(h_in.view(T * N, H))
+        return d_gates, d_w_hh, None
 
 
-def plan_buckets(starts: np.ndarray | torch.Tensor, max_buckets: int | None = 16,
-                 overhead: float = STEP_OVERHEAD) -> BucketPlan:
-    """Group the episodes of ``starts`` [T, N] into length buckets (cheap; reuse it across epochs)."""
+def lstm_masked(lstm: nn.LSTM, x: torch.Tensor, starts: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """Outputs [T, N, H] of ``lstm`` (single layer, CPU float32) on ``x`` [T, N, I] with the state
+    zeroed before every step where ``starts`` [T, N] is true (and before t = 0); differentiable in
+    ``x`` and the LSTM weights. Equal to :func:`lstm_reference` up to float32 rounding."""
+    T, N, I = x.shape
     if isinstance(starts, torch.Tensor):
         starts = starts.cpu().numpy()
     starts = np.asarray(starts, dtype=bool)
-    T, N = starts.shape
-    env, start, length = episode_segments(starts)
-    order = np.argsort(-length, kind="stable")
-    env, start, length = env[order], start[order], length[order]
-    cuts = _choose_buckets(length, max_buckets, overhead)
-    gathers, valid, lengths, sizes, real_pos = [], [], [], [], []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        if b <= a:
-            continue
-        e, s, ln = env[a:b], start[a:b], length[a:b]
-        Lb, nb = int(ln[0]), b - a
-        t = np.arange(Lb)[:, None]
-        # Padding steps (t >= length) read the episode's own last step: any row works, they
-        # come after the real steps and are never read back.
-        tt = np.minimum(t, ln[None, :] - 1) + s[None, :]
-        gathers.append(torch.from_numpy((tt * N + e[None, :]).reshape(-1)))
-        is_real = (t < ln[None, :]).reshape(-1)
-        valid.append(torch.from_numpy(np.flatnonzero(is_real)))
-        real_pos.append(((t + s[None, :]) * N + e[None, :]).reshape(-1)[is_real])
-        lengths.append(Lb)
-        sizes.append(nb)
-    pos = np.concatenate(real_pos)
-    inverse = np.empty(T * N, dtype=np.int64)
-    inverse[pos] = np.arange(len(pos))
-    if len(pos) != T * N:
-        raise AssertionError("bucket plan does not cover every step exactly once")
-    return BucketPlan(T, N, gathers, valid, torch.from_numpy(inverse), lengths, sizes)
-
-
-def lstm_bucketed(lstm: nn.LSTM, x: torch.Tensor, plan: BucketPlan) -> torch.Tensor:
-    """Outputs [T, N, H] of ``lstm`` (single layer) on ``x`` [T, N, I] with the state zeroed at
-    every episode start of ``plan``; differentiable in ``x`` and the LSTM weights."""
-    T, N, I = x.shape
-    if (T, N) != (plan.T, plan.N):
-        raise ValueError(f"x is [{T}, {N}, ...] but the bucket plan was built for [{plan.T}, {plan.N}]")
-    flat = x.reshape(T * N, I)
-    outs = []
-    for g, v, Lb, nb in zip(plan.gathers, plan.valid, plan.lengths, plan.sizes):
-        xb = flat.index_select(0, g).view(Lb, nb, I)
-        yb, _ = lstm(xb)
-        outs.append(yb.reshape(Lb * nb, -1).index_select(0, v))
-    real = torch.cat(outs, 0) if len(outs) > 1 else outs[0]
-    return real.index_select(0, plan.inverse).view(T, N, -1)
+    if starts.shape != (T, N):
+        raise ValueError(f"starts is {list(starts.shape)} but x is [{T}, {N}, ...]: they must match")
+    if x.device.type != "cpu" or x.dtype != torch.float32:
+        raise ValueError(f"lstm_masked runs on CPU float32 tensors, got {x.dtype} on {x.device}")
+    keep = torch.from_numpy((~starts).astype(np.float32))
+    keep[0] = 0.0
+    proj = torch.addmm(lstm.bias_ih_l0 + lstm.bias_hh_l0, x.reshape(T * N, I), lstm.weight_ih_l0.t())
+    return _MaskedRecurrence.apply(proj.view(T, N, -1), lstm.weight_hh_l0, keep)
 
 
 def lstm_reference(x: torch.Tensor, starts: torch.Tensor, weight_ih: torch.Tensor, weight_hh: torch.Tensor,

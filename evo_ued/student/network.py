@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .lstm import BucketPlan, lstm_bucketed, plan_buckets
+from .lstm import lstm_masked
 
 NUM_ACTIONS = 7
 NUM_DIRECTIONS = 4
@@ -123,16 +124,12 @@ class Student(nn.Module):
 
     forward = step
 
-    def evaluate(self, images: torch.Tensor, directions: torch.Tensor, starts: torch.Tensor,
-                 plan: BucketPlan | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def evaluate(self, images: torch.Tensor, directions: torch.Tensor,
+                 starts: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Whole sequences, time-major: images [T, N, A, B, 3], directions/starts [T, N] ->
         (logits [T, N, 7], values [T, N]). Exact BPTT with the state zeroed at every start (and at t=0)."""
-        T, N = directions.shape
         x = self.features(images, directions)
-        if plan is None:
-            plan = plan_buckets(starts)
-        h = lstm_bucketed(self.lstm, x, plan)
-        return self.heads(h)
+        return self.heads(lstm_masked(self.lstm, x, starts))
 
 
 class LeanActor:

@@ -8,7 +8,6 @@ import numpy as np
 import torch
 
 from ..rollout import Rollout
-from .lstm import plan_buckets
 from .network import Student
 
 
@@ -106,10 +105,6 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     starts = rollout.starts
 
     per_mb = N // cfg.minibatches
-    if cfg.minibatches == 1:
-        plans = {None: plan_buckets(starts)}
-    else:
-        plans = {}
     keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm")
     totals = dict.fromkeys(keys, 0.0)
     count = 0
@@ -121,17 +116,10 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
             perm = torch.randperm(N, generator=generator).numpy()
             groups = [np.sort(perm[i * per_mb:(i + 1) * per_mb]) for i in range(cfg.minibatches)]
         for envs in groups:
-            if envs is None:
-                sel = slice(None)
-                plan = plans[None]
-            else:
-                sel = torch.from_numpy(envs)
-                key = envs.tobytes()
-                if key not in plans:
-                    plans[key] = plan_buckets(starts[:, envs])
-                plan = plans[key]
+            sel = slice(None) if envs is None else torch.from_numpy(envs)
             mb = (lambda a: a) if envs is None else (lambda a: a[:, sel])
-            logits, values = student.evaluate(mb(images), mb(directions), None, plan=plan)
+            mb_starts = starts if envs is None else starts[:, envs]
+            logits, values = student.evaluate(mb(images), mb(directions), mb_starts)
             terms = ppo_losses(logits, values, mb(actions), mb(old_logp), mb(old_values), mb(returns),
                                mb(advantages), cfg)
             optimizer.zero_grad(set_to_none=True)
