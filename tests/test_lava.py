@@ -335,9 +335,11 @@ def test_full_view_student_on_a_lava_batch():
 
 
 # ----------------------------------------------------------------------------- acceptance (slow)
-ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, act_threads=1, seed=0, eval_interval=0, image_interval=0,
-              ppo={"lr": 1e-3})
-ACCEPT_CYCLES = 60
+ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, act_threads=1, seed=0, eval_interval=0,
+              image_interval=0, ppo={"lr": 1e-3})
+ACCEPT_UPDATES = 120
+PROBE_EVERY = 20     # updates between probes of the population
+PROBE_LEVELS = 64
 
 
 def population_lava(loop) -> float:
@@ -345,34 +347,60 @@ def population_lava(loop) -> float:
     return float(np.mean([pop.individuals[i].num_lava() for i in np.flatnonzero(pop.filled)]))
 
 
+def probe_population(loop, seed: int) -> tuple[float, float, float]:
+    """(mean lava, solved rate, mean return) of one whole episode on each of PROBE_LEVELS levels drawn
+    uniformly from the population, with generators of its own so the run is not perturbed.
+
+    The loop's replay metrics count only episodes that *complete* inside a 128-step rollout, which
+    over-weights short successes (a 100-step time-out completes at most once per rollout, a 10-step
+    success many times), so they are no measure of how well the student plays the population."""
+    from evo_ued.evaluate import play_episodes
+
+    pop = loop.population
+    slots = np.random.default_rng(seed).choice(np.flatnonzero(pop.filled), PROBE_LEVELS)
+    levels = [pop.individuals[i] for i in slots]
+    rets = play_episodes(loop.student, levels, loop.cfg.max_steps, generator=torch.Generator().manual_seed(seed),
+                         reward=loop.cfg.reward)
+    return float(np.mean([lv.num_lava() for lv in levels])), float((rets > 0).mean()), float(rets.mean())
+
+
 @pytest.mark.slow
 def test_lava_accel_grows_lava_while_the_student_keeps_solving():
-    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4 to learn within
-    ~50 updates): the population's mean lava count rises from 0 while replayed levels stay solved
-    and the student's held-out returns do not fall. Figures: docs/lava.md."""
+    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4), 120 updates:
+    the population's mean lava count rises from 0 to above 1 while the student's whole-episode return
+    on levels drawn from the population rises, and it solves held-out empty rooms more often.
+    Figures, and the neutral-drift control: docs/lava.md."""
     from evo_ued.config import apply_overrides
     from evo_ued.loop import Loop
 
     loop = Loop(apply_overrides(preset_config("lava-accel"), ACCEPT, "test"))
     sets = ["LavaEmpty", "Lava10Tiles"]
     before = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")
-    lava, solved, returns = [], [], []
-    for _ in range(ACCEPT_CYCLES):
+    lava, solved, returns, probes = [], [], [], []
+    while loop.updates < ACCEPT_UPDATES:
         m = loop.cycle().metrics
-        if "student/replay_solved" in m:
-            lava.append(population_lava(loop))
-            solved.append(m["student/replay_solved"])
-            returns.append(m["student/replay_return"])
+        if "student/replay_solved" not in m:
+            continue
+        lava.append(population_lava(loop))
+        solved.append(m["student/replay_solved"])
+        returns.append(m["student/replay_return"])
+        if loop.updates == 1 or loop.updates % PROBE_EVERY == 0:
+            probes.append((loop.updates, population_lava(loop), *probe_population(loop, seed=loop.updates)))
     after = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")
-    figures = dict(updates=loop.updates, lava_first=lava[0], lava_last=lava[-1],
-                   solved_first5=np.mean(solved[:5]), solved_last10=np.mean(solved[-10:]),
-                   return_first5=np.mean(returns[:5]), return_last10=np.mean(returns[-10:]),
+    figures = dict(updates=loop.updates, cycles=loop.cycles, lava_first=lava[0], lava_last=lava[-1],
+                   probes=[tuple(round(x, 3) for x in p) for p in probes],
+                   replay_solved_first5=np.mean(solved[:5]), replay_solved_last10=np.mean(solved[-10:]),
+                   replay_return_first5=np.mean(returns[:5]), replay_return_last10=np.mean(returns[-10:]),
                    before={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in before},
                    after={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in after})
     print(figures)
-    assert loop.updates >= 40
+    first, last = probes[0], probes[-1]   # (updates, population lava, probe lava, solved, return)
     assert lava[-1] > lava[0] + 1.0, figures
-    assert np.mean(solved[-10:]) >= 0.4, figures
-    assert np.mean(returns[-10:]) > np.mean(returns[:5]), figures
-    for b, a in zip(before, after):
-        assert a.mean_return >= b.mean_return - 0.05, figures
+    assert last[1] > first[1] + 1.0, figures
+    # the student plays the lava-laden population better at the end than the lava-free one at the start,
+    # solving about half of it (not the paper's near-perfect return: see docs/lava.md)
+    assert last[4] > first[4] + 0.3 and last[3] > first[3] + 0.2 and last[3] >= 0.45, figures
+    # held-out empty rooms: solved more often. Lava10Tiles is reported, not asserted: its return rises
+    # mostly because the student dies in lava sooner (-0.01 a step makes a quick death beat a time-out).
+    empty_b, empty_a = before[0], after[0]
+    assert empty_a.solved_rate > empty_b.solved_rate + 0.25 and empty_a.mean_return > empty_b.mean_return + 0.3, figures
