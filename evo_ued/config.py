@@ -64,7 +64,7 @@ class RunConfig:
     max_steps: int = 250
     """Episode horizon on training levels."""
     observation: str = "view"
-    """Student observation: view (egocentric view_size x view_size, the mazes) or full (the whole grid, the lava setting)."""
+    """Student observation: view (egocentric view_size x view_size, the mazes), full (the whole grid as MiniGrid's FullyObsWrapper) or centred (the whole grid centred on the agent and turned to its heading, the lava setting)."""
     reward: str = "minigrid"
     """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -222,8 +222,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
     if cfg.grid_size < 4:
         raise ConfigError(f"'grid_size' must be >= 4, got {cfg.grid_size}")
-    if cfg.observation not in ("view", "full"):
-        raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full")
+    if cfg.observation not in ("view", "full", "centred"):
+        raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full, centred")
     if cfg.reward not in ("minigrid", "lava_paper"):
         raise ConfigError(f"unknown reward '{cfg.reward}'; allowed: minigrid, lava_paper")
     if cfg.parents not in ("easy", "original", "batch"):

@@ -47,7 +47,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     lines = []
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
-        mazes = maze_list(mazes_spec, "lava" if cfg.observation == "full" else "maze")
+        mazes = maze_list(mazes_spec, "maze" if cfg.observation == "view" else "lava")
         with torch_threads(cfg.act_threads):
             results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
         method = algorithm_name(cfg)

@@ -56,8 +56,8 @@ def _finite_max(values) -> float:
 
 def make_student(cfg: RunConfig) -> Student:
     """The student for a config: egocentric view (mazes) or the whole grid (lava setting)."""
-    if cfg.observation == "full":
-        return Student(observation="full", grid_shape=(cfg.grid_size, cfg.grid_size))
+    if cfg.observation in ("full", "centred"):
+        return Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size))
     return Student(view_size=cfg.view_size)
 
 

@@ -236,6 +236,82 @@ def test_full_observation_mode():
     assert list(obs["direction"]) == [NORTH, EAST]
 
 
+def _random_levels(rng, n, width, height):
+    out = []
+    for _ in range(n):
+        lv = Level.empty(width, height)
+        cells = [(x, y) for x in range(1, width - 1) for y in range(1, height - 1)]
+        pick = rng.choice(len(cells), 2 + 8, replace=False)
+        (gx, gy), (ax, ay) = cells[pick[0]], cells[pick[1]]
+        for k in pick[2:6]:
+            lv.walls[cells[k][1], cells[k][0]] = True
+        for k in pick[6:]:
+            lv.lava[cells[k][1], cells[k][0]] = True
+        out.append(Level(lv.walls, (gx, gy), (ax, ay), int(rng.integers(4)), lv.lava))
+    return out
+
+
+@pytest.mark.parametrize("width,height", [(9, 9), (7, 11)])
+def test_centred_view_is_the_full_grid_turned_around_the_agent(width, height):
+    """Reference: the full grid (FullyObsWrapper encoding, parity-tested against MiniGrid) read through
+    forward / right vectors of the agent's heading, the agent's cell as empty, outside as wall."""
+    from evo_ued.envs import centred_view_size
+
+    rng = np.random.default_rng(width)
+    levels = _random_levels(rng, 24, width, height)
+    S = centred_view_size(width, height)
+    full_env = BatchedMaze(levels, observation="full")
+    env = BatchedMaze(levels, observation="centred")
+    assert S == 2 * max(width, height) - 5
+    forward = [(1, 0), (0, 1), (-1, 0), (0, -1)]
+    actions = rng.integers(0, 3, (30, len(levels)))
+    full, obs = full_env.reset(), env.reset()
+    for t in range(31):
+        assert obs["image"].shape == (len(levels), S, S, 3)
+        for e in range(len(levels)):
+            (ax, ay), d = env.agent_pos[e], int(env.agent_dir[e])
+            fx, fy = forward[d]
+            want = np.empty((S, S, 3), dtype=np.uint8)
+            for i in range(S):
+                for j in range(S):
+                    f, r = S // 2 - j, i - S // 2
+                    x, y = ax + f * fx - r * fy, ay + f * fy + r * fx
+                    inside = 0 <= x < width and 0 <= y < height
+                    want[i, j] = full["image"][e, x, y] if inside else WALL
+            want[S // 2, S // 2] = EMPTY
+            np.testing.assert_array_equal(obs["image"][e], want)
+        if t < 30:
+            full, *_ = full_env.step(actions[t])
+            obs, *_ = env.step(actions[t])
+
+
+def test_centred_view_holds_minigrids_egocentric_view():
+    """With see-through walls MiniGrid's 5x5 view (agent at the bottom centre) is a window of the
+    centred view: the two orientations agree."""
+    rng = np.random.default_rng(5)
+    levels = _random_levels(rng, 16, 9, 9)
+    view = BatchedMaze(levels, view_size=5, see_through_walls=True)
+    cen = BatchedMaze(levels, observation="centred")
+    c = 13 // 2
+    a, b = view.reset(), cen.reset()
+    for t in range(20):
+        np.testing.assert_array_equal(b["image"][:, c - 2:c + 3, c - 4:c + 1], a["image"])
+        acts = rng.integers(0, 3, len(levels))
+        a, *_ = view.step(acts)
+        b, *_ = cen.step(acts)
+
+
+def test_centred_view_hand_case():
+    # Facing east with the goal right ahead: the goal is one row above the centre; lava to the
+    # agent's right (south) is one column right of the centre.
+    lv = room(9, agent=(3, 3), agent_dir=EAST, goal=(4, 3), lava=[(3, 4)])
+    img = BatchedMaze([lv], observation="centred").reset()["image"][0]
+    assert img.shape == (13, 13, 3)
+    assert tuple(img[6, 5]) == GOAL and tuple(img[7, 6]) == LAVA and tuple(img[6, 6]) == EMPTY
+    # The outer wall behind the agent (x = 0, three cells back) and padding beyond it read as wall.
+    assert tuple(img[6, 9]) == WALL and tuple(img[6, 12]) == WALL and tuple(img[6, 8]) == EMPTY
+
+
 def test_lava_paper_reward():
     lv = room(agent=(1, 1), goal=(3, 1), lava=[(1, 2)])
     env = BatchedMaze([lv, lv, lv], reward="lava_paper", max_steps=2)

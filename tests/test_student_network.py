@@ -75,7 +75,8 @@ def test_direction_is_a_per_sample_one_hot():
 
 @pytest.mark.parametrize("kwargs,shape", [({"view_size": 5}, (5, 5)), ({"view_size": 7}, (7, 7)),
                                           ({"observation": "full", "grid_shape": (9, 7)}, (9, 7)),
-                                          ({"observation": "full", "grid_shape": (15, 15)}, (15, 15))])
+                                          ({"observation": "full", "grid_shape": (15, 15)}, (15, 15)),
+                                          ({"observation": "centred", "grid_shape": (9, 9)}, (13, 13))])
 def test_lean_actor_equals_module(kwargs, shape):
     torch.manual_seed(2)
     s = Student(**kwargs)
@@ -135,6 +136,8 @@ def test_bad_inputs_raise_clear_errors():
         Student(observation="pixels")
     with pytest.raises(ValueError, match="grid_shape"):
         Student(observation="full")
+    with pytest.raises(ValueError, match=r"observation='centred' needs grid_shape=\(A, B\) with both >= 5"):
+        Student(observation="centred", grid_shape=(4, 9))
     with pytest.raises(ValueError, match="view_size"):
         Student(view_size=2)
     s = Student()

@@ -12,6 +12,10 @@ two deliberate choices:
 goal, -0.01 on every other step (lava and time-out steps included).
 ``observation="full"`` gives the whole grid ``[N, W, H, 3]`` indexed ``[n, x, y]`` as MiniGrid's
 ``FullyObsWrapper``: the agent's cell is encoded ``(10, 0, direction)``.
+``observation="centred"`` gives the whole grid too, as ``[N, S, S, 3]`` centred on the agent and turned
+to its heading (MiniGrid's egocentric orientation, agent at the centre, cells beyond the level read
+as wall, nothing occluded), ``S = centred_view_size(W, H)`` so every interior cell is in view from
+every interior cell.
 """
 
 from __future__ import annotations
@@ -23,8 +27,14 @@ import numpy as np
 from ..level import Level, LevelError, stack_levels
 from . import kernels as K
 
-OBSERVATIONS = ("view", "full")
+OBSERVATIONS = ("view", "full", "centred")
 REWARDS = ("minigrid", "lava_paper")
+
+
+def centred_view_size(width: int, height: int) -> int:
+    """Side of the agent-centred view of a W x H level (outer wall included): 2 * max(W, H) - 5, the
+    smallest odd square holding every interior cell around any interior agent cell."""
+    return 2 * max(int(width), int(height)) - 5
 
 
 class BatchedMaze:
@@ -64,7 +74,10 @@ class BatchedMaze:
         self.num_envs = len(levels)
         self.width, self.height = levels[0].size
 
-        self._pad = self.view_size - 1
+        self.centred_size = centred_view_size(*levels[0].size)
+        # Gathers never leave the padded grid: the egocentric view reaches view_size - 1 cells out,
+        # the centred one S // 2.
+        self._pad = max(self.view_size - 1, self.centred_size // 2 if observation == "centred" else 0)
         self._pw = self.width + 2 * self._pad
         self._ph = self.height + 2 * self._pad
         n = self.num_envs
@@ -80,8 +93,11 @@ class BatchedMaze:
         self._params[K.P_PAD] = self._pad
         self._params[K.P_WIDTH] = self._pw
         self._view_off = K.view_offsets(self.view_size, self._pw)
+        self._centred_off = K.centred_offsets(self.centred_size, self._pw)
         if observation == "view":
             self._img_shape = (n, self.view_size, self.view_size, 3)
+        elif observation == "centred":
+            self._img_shape = (n, self.centred_size, self.centred_size, 3)
         else:
             self._img_shape = (n, self.width, self.height, 3)
         self.levels: list[Level] = [None] * n  # type: ignore[list-item]
@@ -139,6 +155,8 @@ class BatchedMaze:
         direction = np.empty(self.num_envs, dtype=np.int64)
         if self.observation == "view":
             K.observe_view(self._cells, self._state, self._params, self._view_off, image, direction)
+        elif self.observation == "centred":
+            K.observe_centred(self._cells, self._state, self._params, self._centred_off, image, direction)
         else:
             K.observe_full(self._cells, self._state, self._params, image, direction)
         return {"image": image, "direction": direction}
@@ -161,6 +179,9 @@ class BatchedMaze:
         if self.observation == "view":
             bad = K.step_view(self._cells, self._state, self._params, self._view_off, acts,
                               image, direction, reward, terminated, truncated)
+        elif self.observation == "centred":
+            bad = K.step_centred(self._cells, self._state, self._params, self._centred_off, acts,
+                                 image, direction, reward, terminated, truncated)
         else:
             bad = K.step_full(self._cells, self._state, self._params, acts, image, direction, reward,
                               terminated, truncated)

@@ -1,4 +1,5 @@
-"""Numba kernels of the batched maze: dynamics, egocentric view (with MiniGrid's occlusion), full view.
+"""Numba kernels of the batched maze: dynamics, egocentric view (with MiniGrid's occlusion), full view,
+and the agent-centred full view.
 
 State layout (built by :mod:`evo_ued.envs.batched`): each env's grid is a flat uint8 array of cell codes
 over a wall-padded copy of the level (``pad`` = view_size - 1 cells of wall on every side), so the
@@ -44,6 +45,22 @@ def view_offsets(view_size: int, padded_width: int) -> np.ndarray:
             for j in range(v):
                 x, y = coords[i][j]
                 table[d, i, j] = y * padded_width + x
+    return table
+
+
+def centred_offsets(size: int, padded_width: int) -> np.ndarray:
+    """int64 ``[4, S, S]``: flat offset from the agent's cell to the cell at ``[dir, i, j]`` of the
+    agent-centred view. The orientation is MiniGrid's egocentric one (forward is -j, right is +i),
+    with the agent at the centre ``(S // 2, S // 2)`` instead of the bottom row."""
+    forward = ((1, 0), (0, 1), (-1, 0), (0, -1))  # MiniGrid DIR_TO_VEC: east, south, west, north
+    c = size // 2
+    table = np.empty((4, size, size), dtype=np.int64)
+    for d, (fx, fy) in enumerate(forward):
+        rx, ry = -fy, fx  # right of the heading
+        for i in range(size):
+            for j in range(size):
+                f, r = c - j, i - c
+                table[d, i, j] = (f * fy + r * ry) * padded_width + f * fx + r * rx
     return table
 
 
@@ -176,6 +193,28 @@ def _observe_full(cells, state, params, image, direction):
 
 
 @njit(cache=True)
+def _observe_centred(cells, state, params, centred_off, image, direction):
+    """The whole level ``[N, S, S, 3]`` centred on the agent and turned to its heading, nothing
+    occluded; the agent's own cell reads as empty, as in the egocentric view."""
+    pos, dirs = state[POS], state[DIR]
+    n = pos.shape[0]
+    s = centred_off.shape[1]
+    for e in range(n):
+        d = dirs[e]
+        p = pos[e]
+        direction[e] = d
+        for i in range(s):
+            for j in range(s):
+                c = cells[e, p + centred_off[d, i, j]]
+                image[e, i, j, 0] = ENCODING[c, 0]
+                image[e, i, j, 1] = ENCODING[c, 1]
+                image[e, i, j, 2] = ENCODING[c, 2]
+        image[e, s // 2, s // 2, 0] = ENCODING[EMPTY, 0]
+        image[e, s // 2, s // 2, 1] = ENCODING[EMPTY, 1]
+        image[e, s // 2, s // 2, 2] = ENCODING[EMPTY, 2]
+
+
+@njit(cache=True)
 def step_view(cells, state, params, view_off, actions, image, direction, reward, terminated, truncated):
     """One batched step plus the egocentric observation, in one call (one dispatch per step)."""
     bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
@@ -193,5 +232,15 @@ def step_full(cells, state, params, actions, image, direction, reward, terminate
     return bad
 
 
+@njit(cache=True)
+def step_centred(cells, state, params, centred_off, actions, image, direction, reward, terminated, truncated):
+    """One batched step plus the agent-centred full observation."""
+    bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
+    if bad < 0:
+        _observe_centred(cells, state, params, centred_off, image, direction)
+    return bad
+
+
 observe_view = _observe_view
 observe_full = _observe_full
+observe_centred = _observe_centred

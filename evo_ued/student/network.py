@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..envs.batched import centred_view_size
 from .lstm import lstm_masked
 
 NUM_ACTIONS = 7
@@ -24,7 +25,7 @@ NUM_DIRECTIONS = 4
 DIR_FEATURES = 5
 CONV_FILTERS = 16
 HEAD_HIDDEN = 32
-OBSERVATIONS = ("partial", "full")
+OBSERVATIONS = ("partial", "full", "centred")
 
 State = tuple[torch.Tensor, torch.Tensor]
 
@@ -34,6 +35,8 @@ class Student(nn.Module):
 
     ``observation="partial"``: egocentric ``view_size`` x ``view_size`` view plus direction.
     ``observation="full"``: the whole ``grid_shape`` = (A, B) grid (image ``[A, B, 3]``) plus direction.
+    ``observation="centred"``: the whole grid centred on the agent and turned to its heading, image
+    ``[S, S, 3]`` with ``S = centred_view_size(A, B)`` (13 for the lava setting's 9 x 9), plus direction.
     """
 
     def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "partial",
@@ -46,9 +49,15 @@ class Student(nn.Module):
                 raise ValueError(f"view_size {view_size} too small: the 3x3 valid conv needs view_size >= 3")
             spatial = (int(view_size), int(view_size))
         else:
-            if grid_shape is None or len(grid_shape) != 2 or min(grid_shape) < 3:
-                raise ValueError(f"observation='full' needs grid_shape=(A, B) with both >= 3, got {grid_shape!r}")
-            spatial = (int(grid_shape[0]), int(grid_shape[1]))
+            low = 3 if observation == "full" else 5
+            if grid_shape is None or len(grid_shape) != 2 or min(grid_shape) < low:
+                raise ValueError(f"observation={observation!r} needs grid_shape=(A, B) with both >= {low}, "
+                                 f"got {grid_shape!r}")
+            if observation == "full":
+                spatial = (int(grid_shape[0]), int(grid_shape[1]))
+            else:
+                side = centred_view_size(*grid_shape)
+                spatial = (side, side)
         if hidden < 1:
             raise ValueError(f"hidden {hidden} must be >= 1")
         self.observation = observation
