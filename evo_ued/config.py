@@ -101,7 +101,9 @@ RESUMABLE_KEYS = frozenset({
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "experiment", "run_name",
 })
 
-_LAVA: dict[str, Any] = dict(grid_size=9, observation="full", reward="lava_paper", max_steps=100,
+# The whole grid as the student's input, centred on the agent and turned to its heading: the absolute
+# full grid (observation="full") learns empty rooms only to ~0.6 solved; docs/lava.md has the runs.
+_LAVA: dict[str, Any] = dict(grid_size=9, observation="centred", reward="lava_paper", max_steps=100,
                              eval_mazes="LavaEmpty,Lava10Tiles,Lava20Tiles,LavaCrossingS9N1")
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -113,7 +115,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "plr": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=True),
     # DR: trains on every generated batch, never replays.
     "dr": dict(generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
-    # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), full view.
+    # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), global view.
     "lava-accel": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
                        operators="add_lava,remove_lava", parents="batch", capacity=10000, **_LAVA),
     "lava-plr": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.9, train_on_new=False,

@@ -285,6 +285,9 @@ class Loop:
 
     @staticmethod
     def _rollout_metrics(kind: str, rollout: Rollout, owners: list[Level], scores: np.ndarray) -> dict[str, float]:
+        # Episodes that completed inside the rollout, the usual RL logging window: short episodes
+        # complete more often than time-outs, so these read higher than whole-episode play (the
+        # eval/ metrics) while the student is poor; compare students on eval/, not on these.
         rows = rollout.complete_episodes()
         rets = rollout.ep_return[rows]
         m = np.array([o.metrics for o in owners], dtype=np.float64)

@@ -308,12 +308,16 @@ def test_lava_crossing_plays_as_minigrid():
 
 
 # ----------------------------------------------------------------------------- the full-view student
-def test_full_view_student_on_a_lava_batch():
+@pytest.mark.parametrize("observation", ["centred", "full"])
+def test_full_view_student_on_a_lava_batch(observation):
     cfg = preset_config("lava-accel")
+    assert cfg.observation == "centred"
+    cfg.observation = observation
     student = make_student(cfg)
-    assert student.observation == "full" and student.spatial == (SIZE, SIZE)
+    side = 2 * SIZE - 5 if observation == "centred" else SIZE
+    assert student.observation == observation and student.spatial == (side, side)
     rng = np.random.default_rng(0)
-    env = BatchedMaze([random_lava_level(rng) for _ in range(4)], max_steps=100, observation="full",
+    env = BatchedMaze([random_lava_level(rng) for _ in range(4)], max_steps=100, observation=observation,
                       reward="lava_paper")
     obs = env.reset()
     state = student.initial_state(4)
@@ -337,7 +341,8 @@ def test_full_view_student_on_a_lava_batch():
 # ----------------------------------------------------------------------------- acceptance (slow)
 ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, act_threads=1, seed=0, eval_interval=0,
               image_interval=0, ppo={"lr": 1e-3})
-ACCEPT_UPDATES = 120
+ACCEPT_UPDATES = 100
+HIGH_FROM = 80       # updates after which the student's return must stay high
 PROBE_EVERY = 20     # updates between probes of the population
 PROBE_LEVELS = 64
 
@@ -366,14 +371,15 @@ def probe_population(loop, seed: int) -> tuple[float, float, float]:
 
 @pytest.mark.slow
 def test_lava_accel_grows_lava_while_the_student_keeps_solving():
-    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4), 120 updates:
-    the population's mean lava count rises from 0 to above 1 while the student's whole-episode return
-    on levels drawn from the population rises, and it solves held-out empty rooms more often.
-    Figures, and the neutral-drift control: docs/lava.md."""
+    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4), 100 updates:
+    the population's mean lava count rises from 0 past 1.5 tiles, and from update 80 on, while it
+    keeps rising, the student solves at least 80 % of whole episodes on levels drawn from the
+    population with a return of at least 0.7, and solves held-out empty rooms. Figures: docs/lava.md."""
     from evo_ued.config import apply_overrides
     from evo_ued.loop import Loop
 
     loop = Loop(apply_overrides(preset_config("lava-accel"), ACCEPT, "test"))
+    assert loop.cfg.observation == "centred"
     sets = ["LavaEmpty", "Lava10Tiles"]
     before = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")
     lava, solved, returns, probes = [], [], [], []
@@ -394,13 +400,11 @@ def test_lava_accel_grows_lava_while_the_student_keeps_solving():
                    before={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in before},
                    after={r.name: (r.solved_rate, round(r.mean_return, 3)) for r in after})
     print(figures)
-    first, last = probes[0], probes[-1]   # (updates, population lava, probe lava, solved, return)
-    assert lava[-1] > lava[0] + 1.0, figures
-    assert last[1] > first[1] + 1.0, figures
-    # the student plays the lava-laden population better at the end than the lava-free one at the start,
-    # solving about half of it (not the paper's near-perfect return: see docs/lava.md)
-    assert last[4] > first[4] + 0.3 and last[3] > first[3] + 0.2 and last[3] >= 0.45, figures
-    # held-out empty rooms: solved more often. Lava10Tiles is reported, not asserted: its return rises
-    # mostly because the student dies in lava sooner (-0.01 a step makes a quick death beat a time-out).
+    # probes: (updates, population lava, probe lava, solved, return)
+    assert lava[-1] > lava[0] + 1.5, figures
+    late = [p for p in probes if p[0] >= HIGH_FROM]
+    assert len(late) >= 2 and late[-1][1] > late[0][1], figures          # lava still rising ...
+    assert all(p[3] >= 0.8 and p[4] >= 0.7 for p in late), figures      # ... while the return stays high
+    assert probes[0][3] < 0.3 and probes[0][4] < 0.0, figures            # which it was not at the start
     empty_b, empty_a = before[0], after[0]
-    assert empty_a.solved_rate > empty_b.solved_rate + 0.25 and empty_a.mean_return > empty_b.mean_return + 0.3, figures
+    assert empty_b.solved_rate < 0.5 and empty_a.solved_rate >= 0.9 and empty_a.mean_return >= 0.8, figures
