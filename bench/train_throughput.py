@@ -302,7 +302,7 @@ class Result:
 
 def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
     over = {"num_envs": args.num_envs, "num_steps": args.num_steps, "capacity": args.capacity,
-            "threads": threads, "seed": args.seed}
+            "threads": threads, "act_threads": threads, "seed": args.seed}
     cfg = apply_overrides(preset_config(name), over, "bench")
     loop = loop_mod.Loop(cfg)
     timers = Timers()
