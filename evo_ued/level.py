@@ -337,7 +337,9 @@ class Level:
             return 1.0 - 0.9 * t / max_steps if reachable else 0.0
         if reward != "lava_paper":
             raise ValueError(f"unknown reward '{reward}'; allowed: minigrid, lava_paper")
-        step = 0.01
+        from .envs.kernels import LAVA_PAPER_STEP  # the env's constant; envs imports this module
+
+        step = -LAVA_PAPER_STEP
         options = [-step * max_steps]
         if reachable:
             options.append(1.0 - step * (t - 1))

@@ -93,7 +93,8 @@ class BatchedMaze:
         self._params[K.P_PAD] = self._pad
         self._params[K.P_WIDTH] = self._pw
         self._view_off = K.view_offsets(self.view_size, self._pw)
-        self._centred_off = K.centred_offsets(self.centred_size, self._pw)
+        # Built only when used: a Python loop over 4 x S x S, ~0.1 s for a 101 x 101 maze.
+        self._centred_off = K.centred_offsets(self.centred_size, self._pw) if observation == "centred" else None
         if observation == "view":
             self._img_shape = (n, self.view_size, self.view_size, 3)
         elif observation == "centred":
