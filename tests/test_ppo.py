@@ -194,3 +194,27 @@ def test_update_moves_the_policy_and_clips_the_gradient():
     with pytest.raises(ValueError, match="compute_gae"):
         r.advantages = None
         ppo_update(s, opt, r, cfg)
+
+
+def test_lstm_kernels_do_not_depend_on_the_thread_count():
+    # The rows are split over numba's threads; each row's arithmetic must not depend on the split.
+    from evo_ued.student import lstm_kernels as K
+
+    rng = np.random.default_rng(3)
+    N, H = 7, 16
+    f32 = lambda *shape: rng.normal(size=shape).astype(np.float32)  # noqa: E731
+    gates, c_prev, dh_out, dh_rec, dc_in = f32(N, 4 * H), f32(N, H), f32(N, H), f32(N, H), f32(N, H)
+    keep, keep_next = (rng.random(N) > 0.3).astype(np.float32), (rng.random(N) > 0.3).astype(np.float32)
+    outs = []
+    for threads in (1, 2):
+        K.set_threads(threads)
+        g, dc = gates.copy(), dc_in.copy()
+        c, tanh_c, h, h_next = (np.zeros((N, H), np.float32) for _ in range(4))
+        d = np.zeros_like(g)
+        K.step_forward(g, c_prev, keep, c, tanh_c, h, h_next, keep_next, True)
+        K.step_backward(dh_out, dh_rec, dc, g, c_prev, keep, tanh_c, keep_next, d)
+        outs.append((g, c, tanh_c, h, h_next, d, dc))
+    K.set_threads(torch.get_num_threads())
+    assert np.abs(outs[0][5]).max() > 0
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a, b)

@@ -41,7 +41,9 @@ class _MaskedRecurrence(torch.autograd.Function):
         h_in = torch.empty(T, N, H)   # the recurrent input of each step: h[t-1] * keep[t]
         h_in[0].zero_()
         zeros = np.zeros((N, H), dtype=np.float32)
-        w_t = w_hh.detach().t()
+        # A contiguous [H, 4H] copy: MKL's 32-row product is ~7 % faster than on the transposed view.
+        w_t = w_hh.detach().t().contiguous()
+        K.set_threads(torch.get_num_threads())
         g_np, c_np, tc_np, h_np, hin_np, k_np = (a.numpy() for a in (gates, c, tanh_c, h, h_in, keep))
         g_steps, hin_steps = gates.unbind(0), h_in.unbind(0)
         for t in range(T):
@@ -65,6 +67,7 @@ class _MaskedRecurrence(torch.autograd.Function):
         w = w_hh.detach()
         zeros = np.zeros((N, H), dtype=np.float32)
         no_next = np.zeros(N, dtype=np.float32)
+        K.set_threads(torch.get_num_threads())
         g_np, c_np, tc_np, k_np, dg_np, dh_np, rec_np, dc_np = (
             a.numpy() for a in (gates, c, tanh_c, keep, d_gates, dh, dh_rec, dc_carry))
         dg_steps = d_gates.unbind(0)
@@ -74,7 +77,8 @@ class _MaskedRecurrence(torch.autograd.Function):
                 torch.mm(dg_steps[t + 1], w, out=dh_rec)
             K.step_backward(dh_np[t], rec_np, dc_np, g_np[t], c_np[t - 1] if t else zeros, k_np[t], tc_np[t],
                             k_np[t + 1] if nxt else no_next, dg_np[t])
-        d_w_hh = d_gates.view(T * N, G).t().mm(h_in.view(T * N, H))
+        # As (h_in^T d_gates)^T: MKL runs this orientation ~8 % faster than d_gates^T h_in.
+        d_w_hh = h_in.view(T * N, H).t().mm(d_gates.view(T * N, G)).t()
         return d_gates, d_w_hh, None
 
 

@@ -6,12 +6,43 @@ small torch ops. ``tanh`` is a clamped odd rational minimax approximation (degre
 in x, the form Eigen and XLA use on CPUs): plain multiply-adds and one division, so LLVM vectorises
 the loops, where a libm ``exp`` call per element would not. Its largest absolute error is 2.6e-7 on
 [-10, 10], about float32 rounding at 1; ``sigmoid(x) = (1 + tanh(x / 2)) / 2``.
+
+The rows (envs) of a step are split over threads (``prange``; call :func:`set_threads` with the
+torch thread count first). Each row's arithmetic does not depend on the split, so results are the
+same at any thread count. The threads come from numba's OpenMP layer, which idles between the
+torch GEMMs of a step without fighting their OpenMP threads; its work-queue fallback costs more per
+step than it saves (a ~60 us step took 400 us interleaved with GEMMs, against 270 us for OpenMP),
+so without an OpenMP runtime the kernels are compiled serial.
 """
 
 from __future__ import annotations
 
+import os
+
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+
+def _openmp_layer() -> bool:
+    """Whether the kernels run parallel: numba's OpenMP layer loads, or the user chose a layer."""
+    if os.environ.get("NUMBA_THREADING_LAYER"):
+        return True
+    try:
+        from numba.np.ufunc import omppool  # noqa: F401  (fails without libgomp)
+    except ImportError:
+        return False
+    numba.config.THREADING_LAYER = "omp"
+    return True
+
+
+PARALLEL = _openmp_layer()
+
+
+def set_threads(n: int) -> None:
+    """Threads for the next kernel calls from this thread (clamped to numba's pool)."""
+    if PARALLEL:
+        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
 
 # 'reassoc' and the others let LLVM vectorise; error_model='numpy' removes the per-division
 # ZeroDivisionError branch that otherwise keeps the loops scalar.
@@ -44,7 +75,7 @@ def fast_sigmoid(x):
     return _F(0.5) + _F(0.5) * fast_tanh(_F(0.5) * x)
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
 def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next):
     """One step, gate order i, f, g, o. ``gates`` [N, 4H] holds the pre-activations on entry and the
     activations on exit. ``c_prev`` [N, H] is the previous cell (unmasked), zeroed here where
@@ -52,7 +83,7 @@ def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next)
     ``has_next``, the next step's recurrent input ``h_next = h * keep_next``."""
     N, G = gates.shape
     H = G // 4
-    for n in range(N):
+    for n in prange(N):
         a = gates[n]
         for j in range(2 * H):
             a[j] = fast_sigmoid(a[j])
@@ -75,7 +106,7 @@ def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next)
                 hx[j] = hn[j] * kk
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
 def step_backward(dh_out, dh_rec, dc_carry, gates, c_prev, keep, tanh_c, keep_next, d_gates):
     """Gradient of one step. ``dh_out`` [N, H]: dLoss/dh_t from above; ``dh_rec`` [N, H]: the next
     step's gate gradient times W_hh (unmasked; ignored where ``keep_next`` is 0); ``dc_carry`` [N, H]:
@@ -83,7 +114,7 @@ def step_backward(dh_out, dh_rec, dc_carry, gates, c_prev, keep, tanh_c, keep_ne
     pre-activation gate gradients ``d_gates`` [N, 4H]."""
     N, G = gates.shape
     H = G // 4
-    for n in range(N):
+    for n in prange(N):
         a = gates[n]
         d = d_gates[n]
         k1 = keep_next[n]
