@@ -131,6 +131,19 @@ def test_act_samples_from_the_softmax():
     assert torch.equal(a, a2)
 
 
+
+def test_gumbel_kernel_hand_cases():
+    from evo_ued.student.act_kernels import sample_actions
+
+    logits = np.array([[0.0, np.log(3.0), 50.0], [1.0, 1.0, 1.0]], dtype=np.float32)
+    # Row 0: u = 0 scores -inf (never drawn, whatever its logit); among the rest, -log(-log u) decides.
+    u = np.array([[np.exp(-1.0), np.exp(-1.0), 0.0], [0.5, 0.9, 0.1]], dtype=np.float32)
+    actions, logp = np.empty(2, dtype=np.int64), np.empty(2, dtype=np.float32)
+    sample_actions(logits, u, actions, logp)
+    assert actions.tolist() == [1, 1]
+    lse = np.log(1.0 + 3.0 + np.exp(50.0))
+    np.testing.assert_allclose(logp, [np.log(3.0) - lse, -np.log(3.0)], rtol=1e-6)
+
 def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="observation"):
         Student(observation="pixels")

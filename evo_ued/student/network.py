@@ -18,6 +18,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..envs.batched import centred_view_size
+from . import lstm_kernels as K
+from .act_kernels import sample_actions
 from .lstm import lstm_masked
 
 NUM_ACTIONS = 7
@@ -165,16 +167,14 @@ class LeanActor:
         H = s.hidden
         w_ih, w_hh = s.lstm.weight_ih_l0, s.lstm.weight_hh_l0
         b = s.lstm.bias_ih_l0 + s.lstm.bias_hh_l0
-        # Gate order i, f, o, g so one sigmoid covers the first 3H columns.
-        perm = torch.cat([torch.arange(0, 2 * H), torch.arange(3 * H, 4 * H), torch.arange(2 * H, 3 * H)])
         self.dense_conv = n_in * s.conv_out <= self.MAX_DENSE_CONV
         if self.dense_conv:
             basis = torch.eye(n_in).reshape(n_in, A, B, 3).permute(0, 3, 1, 2)
             self.conv_w = ((s.conv(basis) - s.conv.bias.view(1, -1, 1, 1)).flatten(1) / 10.0).contiguous()
             self.conv_b = s.conv.bias.repeat_interleave((A - 2) * (B - 2)).contiguous()
         emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
-        self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b)[:, perm].contiguous()   # [4, 4H]
-        self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1)[perm].t().contiguous()
+        self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b).contiguous()   # [4, 4H]
+        self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous()
         self.w_head1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).t().contiguous()
         self.b_head1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
         w2 = torch.zeros(2 * HEAD_HIDDEN, NUM_ACTIONS + 1)
@@ -196,13 +196,15 @@ class LeanActor:
         else:
             x = image.permute(0, 3, 1, 2).float() / 10.0
             conv = F.relu(s.conv(x)).flatten(1)
-        gates = torch.addmm(self.gate_offset[direction], torch.cat([conv, h], 1), self.w_gates)
-        sig = gates[:, :3 * H].sigmoid_()
-        g = gates[:, 3 * H:].tanh_()
-        c = torch.addcmul(sig[:, H:2 * H] * c, sig[:, :H], g)
-        h = sig[:, 2 * H:3 * H] * c.tanh()
-        out = torch.addmm(self.b_head2, torch.addmm(self.b_head1, h, self.w_head1).tanh_(), self.w_head2)
-        return out[:, :NUM_ACTIONS], out[:, NUM_ACTIONS], (h, c)
+        gates = torch.addmm(self.gate_offset.index_select(0, direction), torch.cat([conv, h], 1), self.w_gates)
+        # The training pass's element-wise kernel (no reset here: the caller zeroes finished envs' state).
+        h_new, c_new, tanh_c = torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
+        ones = np.ones(N, dtype=np.float32)
+        K.set_threads(torch.get_num_threads())
+        K.step_forward(gates.numpy(), c.detach().contiguous().numpy(), ones, c_new.numpy(), tanh_c.numpy(),
+                       h_new.numpy(), tanh_c.numpy(), ones, False)
+        out = torch.addmm(self.b_head2, torch.addmm(self.b_head1, h_new, self.w_head1).tanh_(), self.w_head2)
+        return out[:, :NUM_ACTIONS], out[:, NUM_ACTIONS], (h_new, c_new)
 
     __call__ = forward
 
@@ -214,9 +216,8 @@ class LeanActor:
 
         Gumbel-max sampling, i.e. an exact draw from the softmax, with the caller's generator."""
         logits, value, state = self.forward(image, direction, state)
-        logp_all = logits.log_softmax(1)
         u = torch.rand(logits.shape, generator=generator)
-        # argmax(logp - log(-log u)) == argmax(logp + Gumbel noise)
-        actions = (logp_all - u.log_().neg_().log_()).argmax(1)
-        logp = logp_all.gather(1, actions.unsqueeze(1)).squeeze(1)
+        actions = torch.empty(len(u), dtype=torch.int64)
+        logp = torch.empty(len(u))
+        sample_actions(logits.numpy(), u.numpy(), actions.numpy(), logp.numpy())
         return actions, logp, value, state
