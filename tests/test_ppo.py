@@ -218,3 +218,18 @@ def test_lstm_kernels_do_not_depend_on_the_thread_count():
     assert np.abs(outs[0][5]).max() > 0
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_kernels_leave_torchs_thread_count_alone():
+    # numba's OpenMP layer shares torch's runtime; starting it once reset torch to all cores.
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, torch; torch.set_num_threads(1)\n"
+            "from evo_ued.student import lstm_kernels as K\n"
+            "z = np.zeros((2, 4), np.float32); k = np.ones(2, np.float32)\n"
+            "K.step_forward(np.zeros((2, 16), np.float32), z, k, z.copy(), z.copy(), z.copy(), z.copy(), k, True)\n"
+            "print(torch.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-1000:]
+    assert out.stdout.split() == ["1"]

@@ -9,8 +9,8 @@ the loops, where a libm ``exp`` call per element would not. Its largest absolute
 
 The rows (envs) of a step are split over threads (``prange``; call :func:`set_threads` with the
 torch thread count first). Each row's arithmetic does not depend on the split, so results are the
-same at any thread count. The threads come from numba's OpenMP layer, which idles between the
-torch GEMMs of a step without fighting their OpenMP threads; its work-queue fallback costs more per
+same at any thread count. The threads come from numba's OpenMP layer, which shares torch's OpenMP
+runtime and so idles between the GEMMs of a step without fighting them; its work-queue fallback costs more per
 step than it saves (a ~60 us step took 400 us interleaved with GEMMs, against 270 us for OpenMP),
 so without an OpenMP runtime the kernels are compiled serial.
 """
@@ -37,12 +37,22 @@ def _openmp_layer() -> bool:
 
 
 PARALLEL = _openmp_layer()
+if PARALLEL:
+    import torch
+
+    # numba's OpenMP layer resolves to the OpenMP runtime torch loaded, so one pool serves both;
+    # starting numba's layer sets that runtime's thread count, which would silently change torch's
+    # (a run resumed from a checkpoint then rounded differently from an uninterrupted one).
+    _torch_threads = torch.get_num_threads()
+    numba.get_num_threads()
+    torch.set_num_threads(_torch_threads)
 
 
 def set_threads(n: int) -> None:
     """Threads for the next kernel calls from this thread (clamped to numba's pool)."""
     if PARALLEL:
         numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
 
 # 'reassoc' and the others let LLVM vectorise; error_model='numpy' removes the per-division
 # ZeroDivisionError branch that otherwise keeps the loops scalar.
