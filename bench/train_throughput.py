@@ -23,14 +23,16 @@ times one checkpoint, amortised over ``checkpoint_interval``.
 
 The floor, measured in the same process and thread setting: one PPO update's epochs of forward +
 backward + Adam step of the same network on a synthetic rollout with the *same episode structure*
-(the ``starts`` of the last real trained rollout), plus the acting forward passes (one 32-env
-``LeanActor.act`` step times num_steps times the measured rollouts per update). The report prints
-seconds/update divided by the floor.
+(the ``starts`` of the last real trained rollout), the first epoch's recurrent forward taken from an
+acting record as the loop does, plus the acting forward passes (one 32-env ``LeanActor.act`` step
+times num_steps times the measured rollouts per update). The report prints seconds/update divided
+by the floor.
 
 The machine's compute floor, also measured in the run: the float32 matmul peak (median GFLOP/s of a
 2048^3 product in torch and in numpy, same thread setting) and the FLOP count of one update from the
-network's shapes (a trained sample costs one acting forward plus ``epochs`` x forward + backward,
-backward = 2 x forward; an untrained rollout sample one forward). GFLOP per update / peak is the
+network's shapes (a trained sample costs one acting forward, which is also the first epoch's, plus
+``epochs - 1`` forwards and ``epochs`` backwards, backward = 2 x forward; an untrained rollout sample
+one forward). GFLOP per update / peak is the
 time no implementation can beat on this machine; the report prints it and the share of the peak
 the loop achieves.
 
@@ -60,6 +62,7 @@ import torch
 
 import evo_ued.loop as loop_mod
 from evo_ued.config import apply_overrides, preset_config
+from evo_ued.student.lstm import LSTMRecord
 from evo_ued.student.network import LeanActor, Student
 from evo_ued.student.ppo import ppo_losses
 
@@ -181,11 +184,21 @@ def fill_natural(loop: loop_mod.Loop, max_cycles: int) -> float:
 
 # --------------------------------------------------------------------------- the floor
 def floor_update(student: Student, starts: np.ndarray, epochs: int, image_shape, repeats: int) -> tuple[float, float]:
-    """(wall, cpu) seconds for ``epochs`` of forward + backward + Adam on a synthetic rollout with ``starts``."""
+    """(wall, cpu) seconds for ``epochs`` of forward + backward + Adam on a synthetic rollout with
+    ``starts``, the first epoch's recurrent forward read from an acting record (made untimed; after
+    the first repeat's steps it no longer matches the weights, which changes values, not cost)."""
     T, N = starts.shape
     g = torch.Generator().manual_seed(0)
     images = torch.randint(0, 11, (T, N, *image_shape), dtype=torch.uint8, generator=g)
     directions = torch.randint(0, 4, (T, N), generator=g)
+    record = LSTMRecord.empty(T, N, student.hidden)
+    actor = LeanActor(student)
+    state = student.initial_state(N)
+    for t in range(T):
+        if t and starts[t].any():
+            keep = torch.from_numpy(~starts[t]).float().unsqueeze(1)
+            state = (state[0] * keep, state[1] * keep)
+        _, _, state = actor.forward(images[t], directions[t], state, record.step(t))
     actions = torch.randint(0, 7, (T, N), generator=g)
     old_logp = torch.full((T, N), -np.log(7.0))
     old_v = torch.randn(T, N, generator=g) * 0.1
@@ -197,8 +210,8 @@ def floor_update(student: Student, starts: np.ndarray, epochs: int, image_shape,
     times, cpus = [], []
     for _ in range(repeats + 1):  # the first is a warm-up
         t0, p0 = time.perf_counter(), time.process_time()
-        for _ in range(epochs):
-            logits, values = student.evaluate(images, directions, starts)
+        for epoch in range(epochs):
+            logits, values = student.evaluate(images, directions, starts, None if epoch else record)
             loss = ppo_losses(logits, values, actions, old_logp, old_v, ret, adv, cfg)["loss"]
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -262,9 +275,10 @@ def forward_flops(student: Student) -> float:
 
 def gflop_per_update(fwd_flops: float, num_envs: int, num_steps: int, epochs: int,
                      rollouts_per_update: float) -> float:
-    """The issue's accounting: a trained sample costs (1 + 3 x epochs) forwards, other rollouts' one."""
+    """The issue's accounting less the forward the first epoch reuses: a trained sample costs
+    3 x epochs forwards (the acting one, epochs - 1 more, epochs backwards of 2), other rollouts' one."""
     samples = num_envs * num_steps
-    return (samples * (1 + 3 * epochs) + (rollouts_per_update - 1) * samples) * fwd_flops / 1e9
+    return (samples * 3 * epochs + (rollouts_per_update - 1) * samples) * fwd_flops / 1e9
 
 
 # --------------------------------------------------------------------------- one preset

@@ -139,9 +139,10 @@ class Loop:
         return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
 
     # ----------------------------------------------------------------- rollouts
-    def _rollout(self, individuals: list[Level], replay: bool) -> tuple[Rollout, list[Level]]:
+    def _rollout(self, individuals: list[Level], replay: bool, train: bool = False) -> tuple[Rollout, list[Level]]:
         """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
-        episode draws a fresh replay level. Returns the rollout and, per rollout level, its individual."""
+        episode draws a fresh replay level. ``train``: the rollout is trained on next, so its LSTM
+        activations are kept for PPO's first step. Returns the rollout and, per rollout level, its individual."""
         played = [self._play_copy(ind) for ind in individuals]
         owner = {id(p): ind for p, ind in zip(played, individuals)}
         self.env.set_levels(np.arange(len(played)), played)
@@ -156,7 +157,8 @@ class Loop:
                 return out
         with torch_threads(self.cfg.act_threads):
             rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
-                                      generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda)
+                                      generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
+                                      record=train)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [owner[id(lv)] for lv in rollout.levels]
 
@@ -208,7 +210,7 @@ class Loop:
         steps0 = self.env_steps
         if replay:
             batch = self.toolbox.select(self.population, cfg.num_envs)
-            rollout, owners = self._rollout(batch, replay=True)
+            rollout, owners = self._rollout(batch, replay=True, train=True)
             slots = [self.population.slot_of(o) for o in owners]
             played_slots = np.array([-1 if s is None else s for s in slots], dtype=np.int64)
             stored_max = self.population.max_returns[np.maximum(played_slots, 0)]
@@ -226,7 +228,7 @@ class Loop:
                     self.toolbox.mutate(child)
                     child.metrics = level_metrics(child)
                     children.append(child)
-                crollout, cowners = self._rollout(children, replay=False)
+                crollout, cowners = self._rollout(children, replay=False, train=False)
                 cscores, cmax = self._score(crollout, cowners, np.full(len(cowners), -np.inf))
                 accepted = self._curate(cowners, cscores, cmax)
                 metrics.update(self._rollout_metrics("edited", crollout, cowners, cscores))
@@ -240,7 +242,7 @@ class Loop:
                 ind = self._new_individual(self.toolbox.generate())
                 ind.metrics = level_metrics(ind)
                 batch.append(ind)
-            rollout, owners = self._rollout(batch, replay=False)
+            rollout, owners = self._rollout(batch, replay=False, train=cfg.train_on_new)
             scores, max_returns = self._score(rollout, owners, np.full(len(owners), -np.inf))
             trained = cfg.train_on_new
             if trained:

@@ -10,9 +10,14 @@ terminal for GAE (no bootstrap) unless ``bootstrap`` values are given to :func:`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .level import Level
+
+if TYPE_CHECKING:
+    from .student.lstm import LSTMRecord
 
 
 @dataclass
@@ -46,6 +51,7 @@ class Rollout:
     advantages: np.ndarray | None = None   # float32 [T, N], set by compute_gae
     returns: np.ndarray | None = None      # float32 [T, N] = advantages + values
     extras: dict = field(default_factory=dict)
+    lstm_record: "LSTMRecord | None" = None   # the acting pass's LSTM activations (collect_rollout(record=True))
 
     @property
     def num_steps(self) -> int:

@@ -147,7 +147,7 @@ def test_advantage_normalisation_uses_unbiased_std():
 
 
 # --------------------------------------------------------------------------- the update
-def _real_rollout(student, n=8, steps=48, seed=0):
+def _real_rollout(student, n=8, steps=48, seed=0, record=False):
     from evo_ued.envs import BatchedMaze
     rng = np.random.default_rng(seed)
     levels = []
@@ -157,7 +157,7 @@ def _real_rollout(student, n=8, steps=48, seed=0):
         i, j = rng.choice(len(free), 2, replace=False)
         levels.append(Level(lv.walls, free[i], free[j], int(rng.integers(4))))
     env = BatchedMaze(levels, max_steps=20)
-    return collect_rollout(env, student, steps, generator=torch.Generator().manual_seed(seed))
+    return collect_rollout(env, student, steps, generator=torch.Generator().manual_seed(seed), record=record)
 
 
 def test_first_epoch_terms_match_the_collected_rollout():
@@ -194,6 +194,62 @@ def test_update_moves_the_policy_and_clips_the_gradient():
     with pytest.raises(ValueError, match="compute_gae"):
         r.advantages = None
         ppo_update(s, opt, r, cfg)
+
+
+def _forward_and_grads(s, r, record):
+    s.zero_grad(set_to_none=True)
+    logits, values = s.evaluate(torch.from_numpy(r.images), torch.from_numpy(r.directions), r.starts, record)
+    (logits.square().sum() + values.square().sum()).backward()
+    return logits.detach(), values.detach(), [p.grad.clone() for p in s.parameters()]
+
+
+def test_recorded_acting_pass_gives_the_masked_pass_outputs_and_gradients():
+    torch.manual_seed(4)
+    s = Student()
+    r = _real_rollout(s, seed=4, record=True)
+    assert r.starts[1:].sum() > 5                     # episodes end, and the state resets, inside
+    rec = r.lstm_record
+    lg0, v0, g0 = _forward_and_grads(s, r, None)
+    lg1, v1, g1 = _forward_and_grads(s, r, rec)
+    torch.testing.assert_close(lg1, lg0, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(v1, v0, atol=1e-5, rtol=1e-4)
+    for a, b in zip(g1, g0):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    # The record is what acting saw: the heads on its h give the rollout's values.
+    np.testing.assert_allclose(s.heads(rec.h)[1].detach().numpy(), r.values, atol=1e-5)
+    # A record of the wrong rollout is caught; a corrupted one changes the result (the path is used).
+    with pytest.raises(ValueError, match="record is for"):
+        s.evaluate(torch.from_numpy(r.images[:10]), torch.from_numpy(r.directions[:10]), r.starts[:10], rec)
+    rec.gates.mul_(0.5)
+    assert (_forward_and_grads(s, r, rec)[2][0] - g0[0]).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize("minibatches", [1, 2])
+def test_ppo_update_uses_the_record_only_at_the_acting_parameters(minibatches):
+    cfg = PPOConfig(epochs=2, minibatches=minibatches, lr=1e-3)
+
+    def run(record, corrupt=False, stale=False):
+        torch.manual_seed(5)
+        s = Student()
+        r = _real_rollout(s, seed=5, record=record)
+        if corrupt:
+            r.lstm_record.gates.fill_(0.3)
+        if stale:                       # the parameters change after acting: the record must be ignored
+            with torch.no_grad():
+                s.critic_out.bias.add_(0.0)
+        stats = ppo_update(s, make_optimizer(s, cfg), r, cfg, generator=torch.Generator().manual_seed(0))
+        return stats, [p.detach().clone() for p in s.parameters()]
+
+    base, p0 = run(False)
+    used, p1 = run(True)
+    for k in base:
+        assert used[k] == pytest.approx(base[k], rel=1e-3, abs=1e-6), k
+    for a, b in zip(p1, p0):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    corrupted, _ = run(True, corrupt=True)                  # the update does read the record...
+    assert abs(corrupted["grad_norm"] - base["grad_norm"]) > 1e-3
+    stale, p2 = run(True, corrupt=True, stale=True)         # ...but not once the parameters moved
+    assert stale == base and all(torch.equal(a, b) for a, b in zip(p2, p0))
 
 
 def test_lstm_kernels_do_not_depend_on_the_thread_count():

@@ -9,7 +9,8 @@ import torch
 
 from ..level import Level
 from ..rollout import Rollout, compute_gae
-from .network import LeanActor, Student
+from .lstm import LSTMRecord
+from .network import LeanActor, Student, parameter_key
 
 EpisodeEndHook = Callable[[np.ndarray], "Sequence[Level] | None"]
 
@@ -17,21 +18,18 @@ EpisodeEndHook = Callable[[np.ndarray], "Sequence[Level] | None"]
 def lean_actor(student: Student) -> LeanActor:
     """The student's cached :class:`LeanActor`, rebuilt when any parameter changed since the last
     call (optimizer steps and ``load_state_dict`` bump the tensors' version counters)."""
-    version = tuple(p._version for p in student.parameters())
-    ids = tuple(id(p) for p in student.parameters())
     cached = getattr(student, "_lean_actor_cache", None)
-    if cached is None or cached[0] != (version, ids):
+    if cached is None or cached[0] != parameter_key(student):
         actor = LeanActor(student)
-        # Versions are read after the rebuild: refresh itself must not count as a change.
-        version = tuple(p._version for p in student.parameters())
-        object.__setattr__(student, "_lean_actor_cache", ((version, ids), actor))
+        # The key is read after the rebuild: refresh itself must not count as a change.
+        object.__setattr__(student, "_lean_actor_cache", (parameter_key(student), actor))
         return actor
     return cached[1]
 
 
 def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end: EpisodeEndHook | None = None,
                     generator: torch.Generator | None = None, bootstrap: bool = False,
-                    gamma: float = 0.995, lam: float = 0.95) -> Rollout:
+                    gamma: float = 0.995, lam: float = 0.95, record: bool = False) -> Rollout:
     """Play ``num_steps`` steps in every env of ``env`` (a ``BatchedMaze``), no gradient anywhere.
 
     ``env.reset()`` starts fresh episodes from a zero LSTM state; the state is zeroed for an env whose
@@ -39,7 +37,9 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     level per finished env, loaded with ``env.set_levels`` (a replay level per finished episode).
     The last step is a forced ``done``; episodes running then are cut (``ep_complete`` False,
     ``extras['cut_at_end']``). GAE(gamma, lam) is filled in; the cut is terminal unless
-    ``bootstrap``, which values the state after the last step for the cut envs.
+    ``bootstrap``, which values the state after the last step for the cut envs. ``record`` keeps the
+    acting pass's LSTM activations (``rollout.lstm_record``, ~60 MB for 32 x 256) for a PPO update
+    that follows at the same parameters.
     """
     if num_steps < 1:
         raise ValueError(f"num_steps {num_steps} must be >= 1")
@@ -76,6 +76,9 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     ep_ret = np.zeros(N, dtype=np.float64)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
+    lstm_record = LSTMRecord.empty(T, N, student.hidden) if record else None
+    if lstm_record is not None:
+        lstm_record.key = parameter_key(student)
     h, c = student.initial_state(N)
     starts[0] = True
     with torch.no_grad():
@@ -83,8 +86,8 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
             images[t] = obs["image"]
             directions[t] = obs["direction"]
             level_idx[t] = cur_level
-            a, lp, v, (h, c) = actor.act(torch.from_numpy(images[t]), torch.from_numpy(directions[t]),
-                                         (h, c), generator)
+            a, lp, v, (h, c) = actor.act(torch.from_numpy(images[t]), torch.from_numpy(directions[t]), (h, c),
+                                         generator, None if lstm_record is None else lstm_record.step(t))
             actions[t] = a.numpy()
             log_probs[t] = lp.numpy()
             values[t] = v.numpy()
@@ -104,6 +107,8 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
             if t + 1 < T:
                 starts[t + 1, fin] = True
                 idx = torch.from_numpy(fin)
+                # Copies: the state may be the record's views, which must keep the step's outputs.
+                h, c = h.clone(), c.clone()
                 h[idx] = 0.0
                 c[idx] = 0.0
                 if on_episode_end is not None:
@@ -134,6 +139,6 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
         rewards=rewards, dones=dones, starts=starts, level_idx=level_idx, levels=levels,
         ep_env=cols[0].astype(np.int64), ep_start=cols[1].astype(np.int64), ep_len=cols[2].astype(np.int64),
         ep_level=cols[3].astype(np.int64), ep_return=cols[4].astype(np.float32), ep_complete=cols[5],
-        extras={"cut_at_end": cut, "terminated": terminated, "truncated": truncated},
+        extras={"cut_at_end": cut, "terminated": terminated, "truncated": truncated}, lstm_record=lstm_record,
     )
     return compute_gae(rollout, gamma, lam, bootstrap=boot)

@@ -17,6 +17,8 @@ It replaced grouping the episodes into length buckets for fused ``nn.LSTM`` call
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 from torch import nn
@@ -59,27 +61,107 @@ class _MaskedRecurrence(torch.autograd.Function):
     def backward(ctx, dh: torch.Tensor):
         gates, c, tanh_c, h_in, keep, w_hh = ctx.saved_tensors
         T, N, G = gates.shape
-        H = G // 4
-        dh = dh.contiguous()
-        d_gates = torch.empty(T, N, G)
-        dh_rec = torch.zeros(N, H)
-        dc_carry = torch.zeros(N, H)
-        w = w_hh.detach()
-        zeros = np.zeros((N, H), dtype=np.float32)
-        no_next = np.zeros(N, dtype=np.float32)
-        K.set_threads(torch.get_num_threads())
-        g_np, c_np, tc_np, k_np, dg_np, dh_np, rec_np, dc_np = (
-            a.numpy() for a in (gates, c, tanh_c, keep, d_gates, dh, dh_rec, dc_carry))
-        dg_steps = d_gates.unbind(0)
-        for t in range(T - 1, -1, -1):
-            nxt = t + 1 < T
-            if nxt:
-                torch.mm(dg_steps[t + 1], w, out=dh_rec)
-            K.step_backward(dh_np[t], rec_np, dc_np, g_np[t], c_np[t - 1] if t else zeros, k_np[t], tc_np[t],
-                            k_np[t + 1] if nxt else no_next, dg_np[t])
-        # As (h_in^T d_gates)^T: MKL runs this orientation ~8 % faster than d_gates^T h_in.
-        d_w_hh = h_in.view(T * N, H).t().mm(d_gates.view(T * N, G)).t()
-        return d_gates, d_w_hh, None
+        d_gates = _gate_gradients(dh, gates, c, tanh_c, keep, w_hh)
+        return d_gates, _transposed_product(h_in.view(T * N, -1), d_gates.view(T * N, G)), None
+
+
+def _gate_gradients(dh: torch.Tensor, gates: torch.Tensor, c: torch.Tensor, tanh_c: torch.Tensor,
+                    keep: torch.Tensor, w_hh: torch.Tensor) -> torch.Tensor:
+    """dLoss/d(gate pre-activations) [T, N, 4H] from dLoss/dh [T, N, H] and the saved forward."""
+    T, N, G = gates.shape
+    H = G // 4
+    dh = dh.contiguous()
+    d_gates = torch.empty(T, N, G)
+    dh_rec = torch.zeros(N, H)
+    dc_carry = torch.zeros(N, H)
+    w = w_hh.detach()
+    zeros = np.zeros((N, H), dtype=np.float32)
+    no_next = np.zeros(N, dtype=np.float32)
+    K.set_threads(torch.get_num_threads())
+    g_np, c_np, tc_np, k_np, dg_np, dh_np, rec_np, dc_np = (
+        a.numpy() for a in (gates, c, tanh_c, keep, d_gates, dh, dh_rec, dc_carry))
+    dg_steps = d_gates.unbind(0)
+    for t in range(T - 1, -1, -1):
+        nxt = t + 1 < T
+        if nxt:
+            torch.mm(dg_steps[t + 1], w, out=dh_rec)
+        K.step_backward(dh_np[t], rec_np, dc_np, g_np[t], c_np[t - 1] if t else zeros, k_np[t], tc_np[t],
+                        k_np[t + 1] if nxt else no_next, dg_np[t])
+    return d_gates
+
+
+def _transposed_product(a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    """``d^T a`` computed as ``(a^T d)^T``: MKL runs that orientation ~8 % faster here."""
+    return a.t().mm(d).t()
+
+
+@dataclass
+class LSTMRecord:
+    """The LSTM activations of a rollout's acting pass, in the layout the masked pass saves for its
+    backward: gate activations [T, N, 4H] (order i, f, g, o), cells ``c``, ``tanh_c`` and outputs
+    ``h`` [T, N, H]. ``key`` names the parameters they were computed with
+    (:func:`evo_ued.student.network.parameter_key`): PPO's first step, still at those parameters,
+    takes its forward from here instead of recomputing it."""
+
+    gates: torch.Tensor
+    c: torch.Tensor
+    tanh_c: torch.Tensor
+    h: torch.Tensor
+    key: tuple = ()
+
+    @classmethod
+    def empty(cls, steps: int, envs: int, hidden: int) -> "LSTMRecord":
+        return cls(torch.empty(steps, envs, 4 * hidden), *(torch.empty(steps, envs, hidden) for _ in range(3)))
+
+    def step(self, t: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Step ``t``'s (gates, c, tanh_c, h) [N, ...] views, to be written by the acting pass."""
+        return self.gates[t], self.c[t], self.tanh_c[t], self.h[t]
+
+    def select(self, envs: np.ndarray) -> "LSTMRecord":
+        """The record of a subset of envs (a PPO minibatch)."""
+        idx = torch.as_tensor(envs)
+        return LSTMRecord(*(a.index_select(1, idx) for a in (self.gates, self.c, self.tanh_c, self.h)), key=self.key)
+
+
+class _RecordedRecurrence(torch.autograd.Function):
+    """The masked pass whose forward was already computed: returns the record's h; the backward is
+    the masked pass's plus the input projection's (``x`` [T*N, I], ``w_ih``, the summed bias)."""
+
+    @staticmethod
+    def forward(ctx, x2d: torch.Tensor, w_ih: torch.Tensor, bias: torch.Tensor, w_hh: torch.Tensor,
+                keep: torch.Tensor, record: LSTMRecord) -> torch.Tensor:
+        ctx.save_for_backward(x2d, w_ih, w_hh, keep)
+        ctx.record = record
+        return record.h.view_as(record.h)
+
+    @staticmethod
+    def backward(ctx, dh: torch.Tensor):
+        x2d, w_ih, w_hh, keep = ctx.saved_tensors
+        r = ctx.record
+        T, N, G = r.gates.shape
+        d_gates = _gate_gradients(dh, r.gates, r.c, r.tanh_c, keep, w_hh).view(T * N, G)
+        need = ctx.needs_input_grad
+        dx = d_gates.mm(w_ih) if need[0] else None
+        d_w_ih = _transposed_product(x2d, d_gates) if need[1] else None
+        d_bias = d_gates.sum(0) if need[2] else None
+        d_w_hh = None
+        if need[3]:
+            h_in = torch.zeros_like(r.h)          # the recurrent input of each step: h[t-1] * keep[t]
+            torch.mul(r.h[:-1], keep[1:].unsqueeze(-1), out=h_in[1:])
+            d_w_hh = _transposed_product(h_in.view(T * N, -1), d_gates)
+        return dx, d_w_ih, d_bias, d_w_hh, None, None
+
+
+def _keep_mask(starts: np.ndarray | torch.Tensor, T: int, N: int) -> torch.Tensor:
+    """float32 [T, N]: 0 where the state is zeroed (an episode starts, and t = 0), else 1."""
+    if isinstance(starts, torch.Tensor):
+        starts = starts.cpu().numpy()
+    starts = np.asarray(starts, dtype=bool)
+    if starts.shape != (T, N):
+        raise ValueError(f"starts is {list(starts.shape)} but x is [{T}, {N}, ...]: they must match")
+    keep = torch.from_numpy((~starts).astype(np.float32))
+    keep[0] = 0.0
+    return keep
 
 
 def lstm_masked(lstm: nn.LSTM, x: torch.Tensor, starts: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -87,17 +169,26 @@ def lstm_masked(lstm: nn.LSTM, x: torch.Tensor, starts: np.ndarray | torch.Tenso
     zeroed before every step where ``starts`` [T, N] is true (and before t = 0); differentiable in
     ``x`` and the LSTM weights. Equal to :func:`lstm_reference` up to float32 rounding."""
     T, N, I = x.shape
-    if isinstance(starts, torch.Tensor):
-        starts = starts.cpu().numpy()
-    starts = np.asarray(starts, dtype=bool)
-    if starts.shape != (T, N):
-        raise ValueError(f"starts is {list(starts.shape)} but x is [{T}, {N}, ...]: they must match")
+    keep = _keep_mask(starts, T, N)
     if x.device.type != "cpu" or x.dtype != torch.float32:
         raise ValueError(f"lstm_masked runs on CPU float32 tensors, got {x.dtype} on {x.device}")
-    keep = torch.from_numpy((~starts).astype(np.float32))
-    keep[0] = 0.0
     proj = torch.addmm(lstm.bias_ih_l0 + lstm.bias_hh_l0, x.reshape(T * N, I), lstm.weight_ih_l0.t())
     return _MaskedRecurrence.apply(proj.view(T, N, -1), lstm.weight_hh_l0, keep)
+
+
+def lstm_recorded(lstm: nn.LSTM, x: torch.Tensor, starts: np.ndarray | torch.Tensor,
+                  record: LSTMRecord) -> torch.Tensor:
+    """:func:`lstm_masked` with the forward taken from ``record`` (made by the acting pass with the
+    same parameters on the same ``x`` and ``starts``): the outputs are ``record.h``; the gradients
+    are the masked pass's. Saves the input projection and the T recurrent products of one forward."""
+    T, N, I = x.shape
+    keep = _keep_mask(starts, T, N)
+    H = lstm.hidden_size
+    if tuple(record.gates.shape) != (T, N, 4 * H) or tuple(record.h.shape) != (T, N, H):
+        raise ValueError(f"record is for [{', '.join(map(str, record.h.shape))}] steps x envs x hidden, "
+                         f"x is [{T}, {N}, ...] with hidden {H}: they must match")
+    return _RecordedRecurrence.apply(x.reshape(T * N, I), lstm.weight_ih_l0, lstm.bias_ih_l0 + lstm.bias_hh_l0,
+                                     lstm.weight_hh_l0, keep, record)
 
 
 def lstm_reference(x: torch.Tensor, starts: torch.Tensor, weight_ih: torch.Tensor, weight_hh: torch.Tensor,

@@ -20,7 +20,7 @@ from torch import nn
 from ..envs.batched import centred_view_size
 from . import lstm_kernels as K
 from .act_kernels import sample_actions
-from .lstm import lstm_masked
+from .lstm import LSTMRecord, lstm_masked, lstm_recorded
 
 NUM_ACTIONS = 7
 NUM_DIRECTIONS = 4
@@ -30,6 +30,12 @@ HEAD_HIDDEN = 32
 OBSERVATIONS = ("partial", "full", "centred")
 
 State = tuple[torch.Tensor, torch.Tensor]
+
+
+def parameter_key(module: nn.Module) -> tuple:
+    """Identifies a module's current parameter values: each tensor's id and version counter
+    (optimizer steps and ``load_state_dict`` bump it)."""
+    return tuple((id(p), p._version) for p in module.parameters())
 
 
 class Student(nn.Module):
@@ -135,12 +141,15 @@ class Student(nn.Module):
 
     forward = step
 
-    def evaluate(self, images: torch.Tensor, directions: torch.Tensor,
-                 starts: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def evaluate(self, images: torch.Tensor, directions: torch.Tensor, starts: torch.Tensor | np.ndarray,
+                 record: LSTMRecord | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Whole sequences, time-major: images [T, N, A, B, 3], directions/starts [T, N] ->
-        (logits [T, N, 7], values [T, N]). Exact BPTT with the state zeroed at every start (and at t=0)."""
+        (logits [T, N, 7], values [T, N]). Exact BPTT with the state zeroed at every start (and at t=0).
+        ``record``: the acting pass's LSTM activations on these inputs at the current parameters,
+        used instead of recomputing the recurrent forward (the caller checks that they match)."""
         x = self.features(images, directions)
-        return self.heads(lstm_masked(self.lstm, x, starts))
+        h = lstm_masked(self.lstm, x, starts) if record is None else lstm_recorded(self.lstm, x, starts, record)
+        return self.heads(h)
 
 
 class LeanActor:
@@ -184,9 +193,11 @@ class LeanActor:
         self.b_head2 = torch.cat([s.actor_out.bias, s.critic_out.bias]).contiguous()
 
     @torch.no_grad()
-    def forward(self, image: torch.Tensor, direction: torch.Tensor,
-                state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
-        """(logits [N, 7], value [N], new state), equal to :meth:`Student.step`."""
+    def forward(self, image: torch.Tensor, direction: torch.Tensor, state: State,
+                out: tuple[torch.Tensor, ...] | None = None) -> tuple[torch.Tensor, torch.Tensor, State]:
+        """(logits [N, 7], value [N], new state), equal to :meth:`Student.step`. ``out``: views
+        (gates [N, 4H], c, tanh_c, h [N, H]) the LSTM step writes into (:meth:`LSTMRecord.step`);
+        the new state is then the record's (c, h) views."""
         s = self.student
         N = image.shape[0]
         H = s.hidden
@@ -196,9 +207,13 @@ class LeanActor:
         else:
             x = image.permute(0, 3, 1, 2).float() / 10.0
             conv = F.relu(s.conv(x)).flatten(1)
-        gates = torch.addmm(self.gate_offset.index_select(0, direction), torch.cat([conv, h], 1), self.w_gates)
+        if out is None:
+            g_out, c_new, tanh_c, h_new = None, torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
+        else:
+            g_out, c_new, tanh_c, h_new = out
+        gates = torch.addmm(self.gate_offset.index_select(0, direction), torch.cat([conv, h], 1), self.w_gates,
+                            out=g_out)
         # The training pass's element-wise kernel (no reset here: the caller zeroes finished envs' state).
-        h_new, c_new, tanh_c = torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
         ones = np.ones(N, dtype=np.float32)
         K.set_threads(torch.get_num_threads())
         K.step_forward(gates.numpy(), c.detach().contiguous().numpy(), ones, c_new.numpy(), tanh_c.numpy(),
@@ -210,12 +225,13 @@ class LeanActor:
 
     @torch.no_grad()
     def act(self, image: torch.Tensor, direction: torch.Tensor, state: State,
-            generator: torch.Generator | None = None
+            generator: torch.Generator | None = None, out: tuple[torch.Tensor, ...] | None = None
             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, State]:
-        """Sample actions: (actions int64 [N], log-probs [N], values [N], new state).
+        """Sample actions: (actions int64 [N], log-probs [N], values [N], new state); ``out`` as in
+        :meth:`forward`.
 
         Gumbel-max sampling, i.e. an exact draw from the softmax, with the caller's generator."""
-        logits, value, state = self.forward(image, direction, state)
+        logits, value, state = self.forward(image, direction, state, out)
         u = torch.rand(logits.shape, generator=generator)
         actions = torch.empty(len(u), dtype=torch.int64)
         logp = torch.empty(len(u))

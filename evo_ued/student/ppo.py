@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from ..rollout import Rollout
-from .network import Student
+from .network import Student, parameter_key
 
 
 @dataclass
@@ -103,6 +103,10 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     returns = torch.from_numpy(rollout.returns)
     advantages = normalize_advantages(torch.from_numpy(rollout.advantages))
     starts = rollout.starts
+    # The first optimizer step is at the acting parameters: its recurrent forward is the rollout's.
+    record = rollout.lstm_record
+    if record is not None and record.key != parameter_key(student):
+        record = None
 
     per_mb = N // cfg.minibatches
     keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm")
@@ -119,7 +123,9 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
             sel = slice(None) if envs is None else torch.from_numpy(envs)
             mb = (lambda a: a) if envs is None else (lambda a: a[:, sel])
             mb_starts = starts if envs is None else starts[:, envs]
-            logits, values = student.evaluate(mb(images), mb(directions), mb_starts)
+            rec = record if record is None or envs is None else record.select(envs)
+            logits, values = student.evaluate(mb(images), mb(directions), mb_starts, rec)
+            record = None
             terms = ppo_losses(logits, values, mb(actions), mb(old_logp), mb(old_values), mb(returns),
                                mb(advantages), cfg)
             optimizer.zero_grad(set_to_none=True)
