@@ -18,6 +18,7 @@ from evo_ued.envs import BatchedMaze
 from evo_ued.level import Level
 from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.collect import lean_actor
+from evo_ued.student.network import parameter_key
 from evo_ued.student.ppo import make_optimizer
 
 
@@ -58,7 +59,7 @@ def main() -> None:
     env = BatchedMaze(random_levels(args.envs, rng), max_steps=250)
     gen = torch.Generator().manual_seed(0)
     collect_rollout(env, student, 8, generator=gen)      # warm up numba and torch
-    rollout = collect_rollout(env, student, args.steps, generator=gen)
+    rollout = collect_rollout(env, student, args.steps, generator=gen, record=True)
     print(f"rollout: {args.envs} envs x {args.steps} steps, {len(rollout.ep_len)} episodes "
           f"({int(rollout.ep_complete.sum())} complete); repeats {args.repeats}; figures are medians "
           "(wall / CPU seconds), taken on a shared machine")
@@ -67,13 +68,17 @@ def main() -> None:
     for threads in args.threads:
         torch.set_num_threads(threads)
         print(f"\n== torch threads {threads}")
-        # Whole PPO update on a copy of the student, so every repeat starts from the same weights.
-        def update():
+        # Whole PPO update on a copy of the student, so every repeat starts from the same weights;
+        # with the record, the copy is declared the acting parameters (the same values).
+        def update(record: bool):
             s = Student()
             s.load_state_dict(student.state_dict())
+            rollout.lstm_record.key = parameter_key(s) if record else ()
             ppo_update(s, make_optimizer(s, cfg), rollout, cfg)
-        w, c = timed(update, args.repeats)
-        print(f"PPO update ({cfg.epochs} epochs, {cfg.minibatches} minibatch): {w:.3f} s wall, {c:.3f} s CPU")
+        for record in (False, True):
+            w, c = timed(lambda: update(record), args.repeats)
+            print(f"PPO update ({cfg.epochs} epochs, {cfg.minibatches} minibatch), first epoch's forward "
+                  f"{'from the acting record' if record else 'recomputed'}: {w:.3f} s wall, {c:.3f} s CPU")
 
         w, c = timed(lambda: collect_rollout(env, student, args.steps, generator=gen), args.repeats)
         print(f"rollout {args.steps} steps (no grad): {w:.3f} s wall, {c:.3f} s CPU "

@@ -13,6 +13,11 @@ It replaced grouping the episodes into length buckets for fused ``nn.LSTM`` call
 6d27c87): one epoch forward + backward of 32 x 256 (hidden 256) took 0.63 vs 0.71 s at 1 thread and
 0.36 vs 0.40 s at 2 threads, for mean episode lengths 16 to 250, both measured in the same script;
 ``bench/student_timing.py`` prints it against the fused ``nn.LSTM`` that ignores resets (the bound).
+
+``lstm_recorded`` is the same pass when its forward is already known: the acting pass of a rollout
+computes exactly these activations with the same parameters, so :class:`LSTMRecord` keeps them and
+PPO's first optimizer step runs only the backward (one input projection and T recurrent products
+fewer per update, ~0.12 s of ~1.9 at 2 threads).
 """
 
 from __future__ import annotations
