@@ -173,7 +173,6 @@ class LeanActor:
         s = self.student
         A, B, _ = s.image_shape
         n_in = A * B * 3
-        H = s.hidden
         w_ih, w_hh = s.lstm.weight_ih_l0, s.lstm.weight_hh_l0
         b = s.lstm.bias_ih_l0 + s.lstm.bias_hh_l0
         self.dense_conv = n_in * s.conv_out <= self.MAX_DENSE_CONV
