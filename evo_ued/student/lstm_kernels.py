@@ -85,33 +85,38 @@ def fast_sigmoid(x):
     return _F(0.5) + _F(0.5) * fast_tanh(_F(0.5) * x)
 
 
+@njit(fastmath=_FAST, error_model="numpy", inline="always", cache=True)
+def cell_row(a, cp, k, cn, tn, hn):
+    """One env's step, gate order i, f, g, o: the pre-activations ``a`` [4H] become the activations;
+    writes the cell ``cn``, ``tn = tanh(cn)`` and ``hn`` [H] from the previous cell ``cp * k``."""
+    H = a.shape[0] // 4
+    for j in range(2 * H):
+        a[j] = fast_sigmoid(a[j])
+    for j in range(2 * H, 3 * H):
+        a[j] = fast_tanh(a[j])
+    for j in range(3 * H, 4 * H):
+        a[j] = fast_sigmoid(a[j])
+    for j in range(H):
+        cc = a[H + j] * (cp[j] * k) + a[j] * a[2 * H + j]
+        cn[j] = cc
+        th = fast_tanh(cc)
+        tn[j] = th
+        hn[j] = a[3 * H + j] * th
+
+
 @njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
 def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next):
-    """One step, gate order i, f, g, o. ``gates`` [N, 4H] holds the pre-activations on entry and the
+    """One step for all envs. ``gates`` [N, 4H] holds the pre-activations on entry and the
     activations on exit. ``c_prev`` [N, H] is the previous cell (unmasked), zeroed here where
     ``keep`` [N] is 0 (an episode starts). Writes ``c``, ``tanh_c``, ``h`` [N, H] and, if
     ``has_next``, the next step's recurrent input ``h_next = h * keep_next``."""
     N, G = gates.shape
     H = G // 4
     for n in prange(N):
-        a = gates[n]
-        for j in range(2 * H):
-            a[j] = fast_sigmoid(a[j])
-        for j in range(2 * H, 3 * H):
-            a[j] = fast_tanh(a[j])
-        for j in range(3 * H, 4 * H):
-            a[j] = fast_sigmoid(a[j])
-        k = keep[n]
-        cp, cn, tn, hn = c_prev[n], c[n], tanh_c[n], h[n]
-        for j in range(H):
-            cc = a[H + j] * (cp[j] * k) + a[j] * a[2 * H + j]
-            cn[j] = cc
-            th = fast_tanh(cc)
-            tn[j] = th
-            hn[j] = a[3 * H + j] * th
+        cell_row(gates[n], c_prev[n], keep[n], c[n], tanh_c[n], h[n])
         if has_next:
             kk = keep_next[n]
-            hx = h_next[n]
+            hn, hx = h[n], h_next[n]
             for j in range(H):
                 hx[j] = hn[j] * kk
 

@@ -19,7 +19,7 @@ from torch import nn
 
 from ..envs.batched import centred_view_size
 from . import lstm_kernels as K
-from .act_kernels import sample_actions
+from .act_kernels import cell_and_heads, gate_input, sample_actions
 from .lstm import LSTMRecord, lstm_masked, lstm_recorded
 
 NUM_ACTIONS = 7
@@ -157,7 +157,8 @@ class LeanActor:
 
     The conv on a small view is one matrix (rows in the env's raw ``[x, y, c]`` byte order, the /10
     folded in), the direction embedding is a per-direction gate offset, the gates are one ``addmm`` on
-    ``[conv, h]`` and the two heads are two ``addmm``s. Call :meth:`refresh` after the weights change.
+    ``[conv, h]`` and the two heads one fused pair of matrices; around the gate product, the conv and
+    the cell + heads are numba passes (:mod:`.act_kernels`). Call :meth:`refresh` after the weights change.
     """
 
     # Above this many matrix entries the dense conv matrix costs more than the conv itself.
@@ -183,13 +184,17 @@ class LeanActor:
         emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
         self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b).contiguous()   # [4, 4H]
         self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous()
-        self.w_head1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).t().contiguous()
-        self.b_head1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
+        # Both heads as one pair: hidden = tanh(h @ w1.T + b1) [64], [logits, value] = hidden @ w2 + b2.
+        w1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).contiguous()     # [64, H]
+        b1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
         w2 = torch.zeros(2 * HEAD_HIDDEN, NUM_ACTIONS + 1)
         w2[:HEAD_HIDDEN, :NUM_ACTIONS] = s.actor_out.weight.t()
         w2[HEAD_HIDDEN:, NUM_ACTIONS] = s.critic_out.weight[0]
-        self.w_head2 = w2
-        self.b_head2 = torch.cat([s.actor_out.bias, s.critic_out.bias]).contiguous()
+        b2 = torch.cat([s.actor_out.bias, s.critic_out.bias]).contiguous()
+        self._heads = (w1, b1, w2, b2)    # kept alive: the kernel reads their numpy views
+        self._heads_np = tuple(t.numpy() for t in self._heads)
+        self._conv_np = (self.conv_w.numpy(), self.conv_b.numpy()) if self.dense_conv else None
+        self._scratch: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @torch.no_grad()
     def forward(self, image: torch.Tensor, direction: torch.Tensor, state: State,
@@ -201,24 +206,24 @@ class LeanActor:
         N = image.shape[0]
         H = s.hidden
         h, c = state
+        if N not in self._scratch:   # private buffers: the gate product's input, the heads' hidden layer
+            self._scratch[N] = (torch.empty(N, s.conv_out + H), torch.empty(N, 2 * HEAD_HIDDEN))
+        xh, hidden = self._scratch[N]
+        K.set_threads(torch.get_num_threads())
         if self.dense_conv:
-            conv = torch.addmm(self.conv_b, image.reshape(N, -1).float(), self.conv_w).relu_()
+            gate_input(image.reshape(N, -1).numpy(), *self._conv_np, h.detach().contiguous().numpy(), xh.numpy())
         else:
             x = image.permute(0, 3, 1, 2).float() / 10.0
-            conv = F.relu(s.conv(x)).flatten(1)
+            torch.cat([F.relu(s.conv(x)).flatten(1), h], 1, out=xh)
         if out is None:
             g_out, c_new, tanh_c, h_new = None, torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
         else:
             g_out, c_new, tanh_c, h_new = out
-        gates = torch.addmm(self.gate_offset.index_select(0, direction), torch.cat([conv, h], 1), self.w_gates,
-                            out=g_out)
-        # The training pass's element-wise kernel (no reset here: the caller zeroes finished envs' state).
-        ones = np.ones(N, dtype=np.float32)
-        K.set_threads(torch.get_num_threads())
-        K.step_forward(gates.numpy(), c.detach().contiguous().numpy(), ones, c_new.numpy(), tanh_c.numpy(),
-                       h_new.numpy(), tanh_c.numpy(), ones, False)
-        out = torch.addmm(self.b_head2, torch.addmm(self.b_head1, h_new, self.w_head1).tanh_(), self.w_head2)
-        return out[:, :NUM_ACTIONS], out[:, NUM_ACTIONS], (h_new, c_new)
+        gates = torch.addmm(self.gate_offset.index_select(0, direction), xh, self.w_gates, out=g_out)
+        res = torch.empty(N, NUM_ACTIONS + 1)
+        cell_and_heads(gates.numpy(), c.detach().contiguous().numpy(), c_new.numpy(), tanh_c.numpy(), h_new.numpy(),
+                       *self._heads_np, hidden.numpy(), res.numpy())
+        return res[:, :NUM_ACTIONS], res[:, NUM_ACTIONS], (h_new, c_new)
 
     __call__ = forward
 
