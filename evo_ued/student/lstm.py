@@ -17,7 +17,7 @@ It replaced grouping the episodes into length buckets for fused ``nn.LSTM`` call
 ``lstm_recorded`` is the same pass when its forward is already known: the acting pass of a rollout
 computes exactly these activations with the same parameters, so :class:`LSTMRecord` keeps them and
 PPO's first optimizer step runs only the backward (one input projection and T recurrent products
-fewer per update, ~0.12 s of ~1.9 at 2 threads).
+fewer per update: 1.94 -> 1.85 s at 2 threads in `bench/student_timing.py`).
 """
 
 from __future__ import annotations
