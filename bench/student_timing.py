@@ -60,6 +60,7 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     collect_rollout(env, student, 8, generator=gen)      # warm up numba and torch
     rollout = collect_rollout(env, student, args.steps, generator=gen, record=True)
+    lstm_record = rollout.lstm_record      # ppo_update drops it from the rollout; put back per repeat
     print(f"rollout: {args.envs} envs x {args.steps} steps, {len(rollout.ep_len)} episodes "
           f"({int(rollout.ep_complete.sum())} complete); repeats {args.repeats}; figures are medians "
           "(wall / CPU seconds), taken on a shared machine")
@@ -73,7 +74,8 @@ def main() -> None:
         def update(record: bool):
             s = Student()
             s.load_state_dict(student.state_dict())
-            rollout.lstm_record.key = parameter_key(s) if record else ()
+            lstm_record.key = parameter_key(s) if record else ()
+            rollout.lstm_record = lstm_record
             ppo_update(s, make_optimizer(s, cfg), rollout, cfg)
         for record in (False, True):
             w, c = timed(lambda: update(record), args.repeats)

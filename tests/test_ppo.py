@@ -238,6 +238,7 @@ def test_ppo_update_uses_the_record_only_at_the_acting_parameters(minibatches):
             with torch.no_grad():
                 s.critic_out.bias.add_(0.0)
         stats = ppo_update(s, make_optimizer(s, cfg), r, cfg, generator=torch.Generator().manual_seed(0))
+        assert r.lstm_record is None            # stale after the first step: released
         return stats, [p.detach().clone() for p in s.parameters()]
 
     base, p0 = run(False)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from evo_ued.student import LeanActor, Student
 from evo_ued.student.collect import lean_actor
@@ -156,3 +157,24 @@ def test_bad_inputs_raise_clear_errors():
     s = Student()
     with pytest.raises(ValueError, match="image shape"):
         s.features(torch.zeros(2, 7, 7, 3, dtype=torch.uint8), torch.zeros(2, dtype=torch.long))
+
+
+@pytest.mark.parametrize("kwargs,shape", [({"view_size": 5}, (5, 5)),
+                                          ({"observation": "full", "grid_shape": (9, 7)}, (9, 7))])
+def test_dense_conv_features_equal_the_conv(kwargs, shape):
+    # Small views run the conv as one matrix on the raw pixels; it must be the module's conv on
+    # channels-first images / 10, values and gradients.
+    torch.manual_seed(6)
+    s = Student(**kwargs)
+    assert s.dense_conv
+    with torch.no_grad():
+        s.conv.bias.normal_(0, 0.1)
+    img, d, _ = _inputs(64, shape)
+    ref = F.relu(s.conv(img.permute(0, 3, 1, 2).float() / 10.0)).flatten(1)
+    got = s.features(img, d)[:, :s.conv_out]
+    torch.testing.assert_close(got, ref, atol=1e-6, rtol=1e-5)
+    g_ref = torch.autograd.grad(ref.square().sum(), (s.conv.weight, s.conv.bias))
+    g_got = torch.autograd.grad(got.square().sum(), (s.conv.weight, s.conv.bias))
+    for a, b in zip(g_got, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    assert not Student(observation="centred", grid_shape=(9, 9)).dense_conv

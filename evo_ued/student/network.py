@@ -28,6 +28,8 @@ DIR_FEATURES = 5
 CONV_FILTERS = 16
 HEAD_HIDDEN = 32
 OBSERVATIONS = ("partial", "full", "centred")
+# Above this many matrix entries the dense conv matrix costs more than the conv itself.
+MAX_DENSE_CONV = 400_000
 
 State = tuple[torch.Tensor, torch.Tensor]
 
@@ -112,12 +114,32 @@ class Student(nn.Module):
             raise ValueError(f"image shape {tuple(image.shape)} does not end in {self.image_shape} "
                              f"(expected [..., {self.spatial[0]}, {self.spatial[1]}, 3])")
 
+    @property
+    def dense_conv(self) -> bool:
+        """Whether the view conv runs as one dense matrix on the raw pixels (small views)."""
+        return int(np.prod(self.image_shape)) * self.conv_out <= MAX_DENSE_CONV
+
+    def dense_conv_matrix(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The conv (with the /10 input scaling) as ``x @ w + b`` on the raw pixels in the env's
+        ``[x, y, c]`` byte order: ``w`` [A*B*3, conv_out], ``b`` [conv_out]; differentiable in the conv."""
+        n_in = int(np.prod(self.image_shape))
+        basis = torch.eye(n_in).reshape(n_in, *self.image_shape).permute(0, 3, 1, 2)
+        w = F.conv2d(basis, self.conv.weight).flatten(1) / 10.0
+        b = self.conv.bias.repeat_interleave(self.conv_out // CONV_FILTERS)
+        return w, b
+
     def features(self, image: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
         """LSTM input [..., conv_out + 5] from uint8 images [..., A, B, 3] and directions [...]."""
         self._check_image(image)
         lead = image.shape[:-3]
-        x = image.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float() / 10.0
-        conv = F.relu(self.conv(x)).flatten(1)
+        if self.dense_conv:
+            # One [M, A*B*3] x [A*B*3, conv_out] product: ~2x cheaper than the small conv, forward and
+            # backward (the images need no gradient).
+            w, b = self.dense_conv_matrix()
+            conv = F.relu(torch.addmm(b, image.reshape(-1, w.shape[0]).float(), w))
+        else:
+            x = image.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float() / 10.0
+            conv = F.relu(self.conv(x)).flatten(1)
         # A per-sample one-hot times the Linear is the Linear's column plus its bias.
         d = direction.reshape(-1).long()
         emb = self.dir_embed.weight.t()[d] + self.dir_embed.bias
@@ -161,9 +183,6 @@ class LeanActor:
     the cell + heads are numba passes (:mod:`.act_kernels`). Call :meth:`refresh` after the weights change.
     """
 
-    # Above this many matrix entries the dense conv matrix costs more than the conv itself.
-    MAX_DENSE_CONV = 400_000
-
     def __init__(self, student: Student) -> None:
         self.student = student
         self.refresh()
@@ -172,15 +191,11 @@ class LeanActor:
     def refresh(self) -> None:
         """Rebuild the folded matrices from the student's current parameters."""
         s = self.student
-        A, B, _ = s.image_shape
-        n_in = A * B * 3
         w_ih, w_hh = s.lstm.weight_ih_l0, s.lstm.weight_hh_l0
         b = s.lstm.bias_ih_l0 + s.lstm.bias_hh_l0
-        self.dense_conv = n_in * s.conv_out <= self.MAX_DENSE_CONV
+        self.dense_conv = s.dense_conv
         if self.dense_conv:
-            basis = torch.eye(n_in).reshape(n_in, A, B, 3).permute(0, 3, 1, 2)
-            self.conv_w = ((s.conv(basis) - s.conv.bias.view(1, -1, 1, 1)).flatten(1) / 10.0).contiguous()
-            self.conv_b = s.conv.bias.repeat_interleave((A - 2) * (B - 2)).contiguous()
+            self.conv_w, self.conv_b = (t.contiguous() for t in s.dense_conv_matrix())
         emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
         self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b).contiguous()   # [4, 4H]
         self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous()
