@@ -177,12 +177,11 @@ class BatchedMaze:
         reward = np.empty(n, dtype=np.float32)
         terminated = np.empty(n, dtype=np.bool_)
         truncated = np.empty(n, dtype=np.bool_)
-        if self.observation == "view":
-            bad = K.step_view(self._cells, self._state, self._params, self._view_off, acts,
-                              image, direction, reward, terminated, truncated)
-        elif self.observation == "centred":
-            bad = K.step_centred(self._cells, self._state, self._params, self._centred_off, acts,
-                                 image, direction, reward, terminated, truncated)
+        if self.observation in ("view", "centred"):
+            centred = self.observation == "centred"
+            bad = K.step_gather(self._cells, self._state, self._params,
+                                self._centred_off if centred else self._view_off, centred, acts,
+                                image, direction, reward, terminated, truncated)
         else:
             bad = K.step_full(self._cells, self._state, self._params, acts, image, direction, reward,
                               terminated, truncated)

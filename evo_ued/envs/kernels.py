@@ -215,11 +215,16 @@ def _observe_centred(cells, state, params, centred_off, image, direction):
 
 
 @njit(cache=True)
-def step_view(cells, state, params, view_off, actions, image, direction, reward, terminated, truncated):
-    """One batched step plus the egocentric observation, in one call (one dispatch per step)."""
+def step_gather(cells, state, params, offsets, centred, actions, image, direction, reward, terminated, truncated):
+    """One batched step plus an offset-table observation, in one call (one dispatch per step): the
+    egocentric view (``offsets`` from :func:`view_offsets`) or, if ``centred``, the agent-centred
+    one (:func:`centred_offsets`)."""
     bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
     if bad < 0:
-        _observe_view(cells, state, params, view_off, image, direction)
+        if centred:
+            _observe_centred(cells, state, params, offsets, image, direction)
+        else:
+            _observe_view(cells, state, params, offsets, image, direction)
     return bad
 
 
@@ -229,15 +234,6 @@ def step_full(cells, state, params, actions, image, direction, reward, terminate
     bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
     if bad < 0:
         _observe_full(cells, state, params, image, direction)
-    return bad
-
-
-@njit(cache=True)
-def step_centred(cells, state, params, centred_off, actions, image, direction, reward, terminated, truncated):
-    """One batched step plus the agent-centred full observation."""
-    bad = _dynamics(cells, state, params, actions, reward, terminated, truncated)
-    if bad < 0:
-        _observe_centred(cells, state, params, centred_off, image, direction)
     return bad
 
 

@@ -21,6 +21,7 @@ import os
 
 import numba
 import numpy as np
+import torch
 from numba import njit, prange
 
 
@@ -38,8 +39,6 @@ def _openmp_layer() -> bool:
 
 PARALLEL = _openmp_layer()
 if PARALLEL:
-    import torch
-
     # numba's OpenMP layer resolves to the OpenMP runtime torch loaded, so one pool serves both;
     # starting numba's layer sets that runtime's thread count, which would silently change torch's
     # (a run resumed from a checkpoint then rounded differently from an uninterrupted one).

@@ -128,18 +128,21 @@ class Student(nn.Module):
         b = self.conv.bias.repeat_interleave(self.conv_out // CONV_FILTERS)
         return w, b
 
-    def features(self, image: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
-        """LSTM input [..., conv_out + 5] from uint8 images [..., A, B, 3] and directions [...]."""
-        self._check_image(image)
-        lead = image.shape[:-3]
+    def conv_features(self, image: torch.Tensor) -> torch.Tensor:
+        """relu(conv) [M, conv_out], flattened channel-major, of uint8 images [M, A, B, 3]."""
         if self.dense_conv:
             # One [M, A*B*3] x [A*B*3, conv_out] product: ~2x cheaper than the small conv, forward and
             # backward (the images need no gradient).
             w, b = self.dense_conv_matrix()
-            conv = F.relu(torch.addmm(b, image.reshape(-1, w.shape[0]).float(), w))
-        else:
-            x = image.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float() / 10.0
-            conv = F.relu(self.conv(x)).flatten(1)
+            return F.relu(torch.addmm(b, image.reshape(-1, w.shape[0]).float(), w))
+        x = image.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float() / 10.0
+        return F.relu(self.conv(x)).flatten(1)
+
+    def features(self, image: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+        """LSTM input [..., conv_out + 5] from uint8 images [..., A, B, 3] and directions [...]."""
+        self._check_image(image)
+        lead = image.shape[:-3]
+        conv = self.conv_features(image)
         # A per-sample one-hot times the Linear is the Linear's column plus its bias.
         d = direction.reshape(-1).long()
         emb = self.dir_embed.weight.t()[d] + self.dir_embed.bias
@@ -228,8 +231,7 @@ class LeanActor:
         if self.dense_conv:
             gate_input(image.reshape(N, -1).numpy(), *self._conv_np, h.detach().contiguous().numpy(), xh.numpy())
         else:
-            x = image.permute(0, 3, 1, 2).float() / 10.0
-            torch.cat([F.relu(s.conv(x)).flatten(1), h], 1, out=xh)
+            torch.cat([s.conv_features(image), h], 1, out=xh)
         if out is None:
             g_out, c_new, tanh_c, h_new = None, torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
         else:
