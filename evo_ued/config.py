@@ -34,9 +34,9 @@ class RunConfig:
     generator: str = "empty"
     """Level generator for new levels: empty, dr (0-59 random blocks), or module:function."""
     operators: str = "add,remove,move_goal"
-    """Comma-separated mutation operators the editor draws from (add, remove, move_goal, move_agent, add_lava, remove_lava, or module:function)."""
+    """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops."""
     editor: str = "random_ops"
-    """Editor: random_ops (num_edits operators drawn from --operators; the paper's edits) or original (the original code's 5 random cells set to wall/floor/goal)."""
+    """Editor: random_ops (num_edits operators drawn from --operators), paper (the paper's appendix B.2: num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps) or original (the original code's random cells set to wall/floor/goal)."""
     num_edits: int = 5
     """Edits applied to make one child."""
     edit_levels: bool = True

@@ -1,8 +1,10 @@
 """Editors: several edits in one call, ``editor(individual, rng, num_edits=5, **kw) -> (individual,)``.
 
 ``random_ops`` (the default) applies ``num_edits`` operators drawn uniformly from an enabled set;
-``original`` is the paper authors' cell editor (dcd ``mutate_level``), kept as a faithful alternative.
-Both change the level in place and never touch its fitness.
+``paper`` is the editing process of the paper's appendix B.2 (five (cell, action) steps, the goal and agent
+relocated in the final two); ``original`` is the paper authors' cell editor (dcd ``mutate_level``).
+All change the level in place and never touch the fitness. Their expected drift in walls is derived and
+measured in docs/editors.md.
 """
 
 from __future__ import annotations
@@ -93,6 +95,74 @@ def edit_original(individual: Level, rng: np.random.Generator, num_edits: int = 
     return (individual,)
 
 
+@EDITORS.register("paper")
+def edit_paper(individual: Level, rng: np.random.Generator, num_edits: int = 5, **kw) -> tuple[Level]:
+    """The paper's editor (appendix B.2): ``num_edits`` steps, each a uniformly random interior cell
+    (drawn independently, with replacement) and an action, wall, floor or goal (prob. 1/3 each).
+
+    - wall: the cell becomes a wall; a goal or agent on it is replaced (lost);
+    - floor: a wall (or lava) on the cell is cleared; a goal or agent on it is removed (lost);
+    - goal: the goal moves there, clearing a wall; an agent on it is replaced (lost).
+
+    A lost goal or agent is relocated in the final two steps: while one is lost, each of those steps
+    puts it (the goal first) on its own cell instead of acting, or on a uniformly random free cell when
+    that cell is a wall, lava or the other object. In the final two steps floor on the goal or agent is
+    void (the paper's rule), and so is any action that would lose one with no final step left to
+    relocate it. The start direction is kept. No solvability check: unsolvable children are possible.
+    """
+    if num_edits < 0:
+        raise ValueError(f"num_edits must be >= 0, got {num_edits}")
+    h, w = individual.walls.shape
+    iw = w - 2
+    locs = rng.integers(iw * (h - 2), size=num_edits)
+    actions = rng.integers(3, size=num_edits)
+    walls, lava = individual.walls, individual.lava
+    goal: tuple[int, int] | None = individual.goal
+    agent: tuple[int, int] | None = individual.agent
+    for step, (loc, action) in enumerate(zip(locs.tolist(), actions.tolist())):
+        cell = (loc % iw + 1, loc // iw + 1)
+        x, y = cell
+        final = step >= num_edits - 2
+        lost = (goal is None) + (agent is None)
+        if final and lost:
+            other = agent if goal is None else goal
+            if walls[y, x] or lava[y, x] or cell == other:
+                cell = _place_free(walls, lava, other, rng)
+            if goal is None:
+                goal = cell
+            else:
+                agent = cell
+            continue
+        hits = [obj for obj in (goal, agent) if obj == cell]
+        if action == _GOAL:
+            hits = [] if cell == goal else hits
+        if hits:
+            relocations_left = min(2, num_edits - 1 - step)
+            if (final and action == _EMPTY) or lost + len(hits) > relocations_left:
+                continue  # void
+        if action == _WALL:
+            walls[y, x], lava[y, x] = True, False
+        else:
+            walls[y, x] = lava[y, x] = False
+        if cell == agent:
+            agent = None
+        if action == _GOAL:
+            goal = cell
+        elif cell == goal:
+            goal = None
+    # The void rule guarantees nothing is still lost: a loss needs a later final step to relocate it.
+    individual.goal, individual.agent = goal, agent
+    return (individual,)
+
+
+def _place_free(walls: np.ndarray, lava: np.ndarray, other: tuple[int, int] | None,
+                rng: np.random.Generator) -> tuple[int, int]:
+    free = ~(walls | lava)
+    if other is not None:
+        free[other[1], other[0]] = False
+    return _place(free, walls, lava, other, rng)
+
+
 def _place(free: np.ndarray, walls: np.ndarray, lava: np.ndarray, other: tuple[int, int] | None,
            rng: np.random.Generator) -> tuple[int, int]:
     """A uniformly random free cell; on a level with none left (only tiny grids), any interior cell but
@@ -110,5 +180,5 @@ def _place(free: np.ndarray, walls: np.ndarray, lava: np.ndarray, other: tuple[i
 
 
 def get_editor(spec):
-    """A registered editor name (``random_ops``, ``original``), ``module:function``, or a callable."""
+    """A registered editor name (``random_ops``, ``paper``, ``original``), ``module:function``, or a callable."""
     return EDITORS.get(spec)

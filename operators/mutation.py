@@ -27,6 +27,14 @@ def _pick(mask: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
     return x, y
 
 
+def _interior_cell(level: Level, rng: np.random.Generator) -> tuple[int, int]:
+    """A uniformly random ``(x, y)`` inside the outer wall."""
+    h, w = level.walls.shape
+    i = min(int(rng.random() * (w - 2) * (h - 2)), (w - 2) * (h - 2) - 1)
+    y, x = divmod(i, w - 2)
+    return x + 1, y + 1
+
+
 def _interior(mask: np.ndarray) -> np.ndarray:
     inner = np.zeros_like(mask)
     inner[1:-1, 1:-1] = mask[1:-1, 1:-1]
@@ -48,6 +56,27 @@ def remove(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
     cell = _pick(_interior(individual.walls), rng)
     if cell is not None:
         individual.walls[cell[1], cell[0]] = False
+    return (individual,)
+
+
+@OPERATORS.register("add_cell")
+def add_cell(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """A uniformly random interior cell becomes a wall; nothing if it is a wall, lava, the agent or the goal.
+
+    Unlike ``add`` the cell is drawn from the whole interior, so on a dense level most draws do nothing:
+    paired with ``remove_cell`` the wall count drifts towards half the free interior (docs/editors.md).
+    """
+    x, y = _interior_cell(individual, rng)
+    if individual.free_cells()[y, x]:
+        individual.walls[y, x] = True
+    return (individual,)
+
+
+@OPERATORS.register("remove_cell")
+def remove_cell(individual: Level, rng: np.random.Generator, **kw) -> tuple[Level]:
+    """A uniformly random interior cell is cleared of its wall; nothing if it holds no wall."""
+    x, y = _interior_cell(individual, rng)
+    individual.walls[y, x] = False
     return (individual,)
 
 
