@@ -7,10 +7,10 @@ from hypothesis import given, settings, strategies as st
 
 from evo_ued import Level
 from evo_ued.individual import make_individual
-from evo_ued.operators import (EDITORS, OPERATORS, add, add_lava, edit, edit_original, get_editor, get_operator,
-                               move_agent, move_goal, remove, remove_lava)
+from evo_ued.operators import (EDITORS, OPERATORS, add, add_cell, add_lava, edit, edit_original, edit_paper,
+                               get_editor, get_operator, move_agent, move_goal, remove, remove_cell, remove_lava)
 
-ALL_OPS = [add, remove, move_goal, move_agent, add_lava, remove_lava]
+ALL_OPS = [add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava]
 
 
 def rng(seed=0):
@@ -172,12 +172,14 @@ def test_deap_varand_with_the_editor():
 
 
 def test_registries(tmp_path, monkeypatch):
-    assert OPERATORS.names() == sorted(["add", "remove", "move_goal", "move_agent", "add_lava", "remove_lava"])
-    assert EDITORS.names() == ["original", "random_ops"]
+    assert OPERATORS.names() == sorted(["add", "remove", "add_cell", "remove_cell", "move_goal", "move_agent",
+                                        "add_lava", "remove_lava"])
+    assert EDITORS.names() == ["original", "paper", "random_ops"]
     assert get_editor("random_ops") is edit and get_editor("original") is edit_original
+    assert get_editor("paper") is edit_paper
     assert get_operator("move_goal") is move_goal
-    with pytest.raises(ValueError, match=r"^unknown operator 'x'; known: add, add_lava, move_agent, move_goal, "
-                                         r"remove, remove_lava; or module:function$"):
+    with pytest.raises(ValueError, match=r"^unknown operator 'x'; known: add, add_cell, add_lava, move_agent, "
+                                         r"move_goal, remove, remove_cell, remove_lava; or module:function$"):
         get_operator("x")
     (tmp_path / "my_op_plugin.py").write_text(textwrap.dedent("""
         def turn(ind, rng, **kw):
