@@ -9,8 +9,11 @@ from elsewhere cannot execute code. numpy arrays travel as tensors (the safe loa
 
 from __future__ import annotations
 
+import errno
 import os
+import pickle
 import random
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +22,9 @@ import torch
 
 FORMAT_VERSION = 1
 _ND = "__ndarray__"
+# Local checkpoints of a run: runs/checkpoints/<run_id>/ckpt-<updates>.pt (relative to the current folder).
+CHECKPOINT_ROOT = Path("runs") / "checkpoints"
+TMP_MARK = ".tmp-"  # ".ckpt-12.pt.tmp-<pid>": a write in progress by process <pid>
 
 
 class CheckpointError(RuntimeError):
@@ -82,42 +88,128 @@ def restore_rng(state: dict[str, Any], np_rng: np.random.Generator, torch_gen: t
 
 
 def save(payload: dict[str, Any], path: str | os.PathLike) -> Path:
-    """Write ``payload`` atomically to ``path`` (temp file in the same folder, fsync, rename)."""
+    """Write ``payload`` atomically to ``path`` (temp file in the same folder, fsync, rename).
+
+    Any failure removes the temp file, keeps the previous checkpoint and is a one-line CheckpointError
+    saying "disk full" or "not writable" with the path (torch reports a full disk as a RuntimeError)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as fh:
             torch.save({"format": FORMAT_VERSION, **pack(payload)}, fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:
         tmp.unlink(missing_ok=True)
-        raise CheckpointError(f"cannot write checkpoint {path}: {exc.strerror or exc}; the previous checkpoint is kept") from None
+        raise CheckpointError(f"cannot write checkpoint {path}: {_write_failure(exc, path.parent)}; "
+                              "the previous checkpoint is kept") from None
     return path
 
 
+def _write_failure(exc: BaseException, folder: Path) -> str:
+    errno_ = getattr(exc, "errno", None)
+    text = str(exc)
+    if errno_ in (errno.ENOSPC, errno.EDQUOT) or "No space left" in text or "file write failed" in text:
+        return "disk full"
+    if errno_ in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"{folder} is not writable"
+    if getattr(exc, "strerror", None):
+        return exc.strerror
+    return text.strip().splitlines()[0][:200] if text.strip() else type(exc).__name__
+
+
 def load(path: str | os.PathLike) -> dict[str, Any]:
+    """A checkpoint's payload; CheckpointError (one line) for a missing, torn, foreign or unsafe file."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint (empty file)")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # the safe unpickler raises several types on foreign or torn files
-        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+    except pickle.UnpicklingError as exc:
+        # torch's message advises re-running with weights_only=False, i.e. executing the file's code:
+        # never repeat that advice about a file that failed the safe loader.
+        why = ("it holds objects the safe loader refuses: a foreign or tampered file"
+               if "weights only" in str(exc).lower() else "garbage or torn: not a torch file")
+        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({why})") from None
+    except Exception as exc:  # torn or foreign files raise several types (RuntimeError, EOFError, ...)
+        first = (str(exc).strip().splitlines() or ["truncated"])[0][:200]
+        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({type(exc).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT_VERSION:
         raise CheckpointError(f"{path} is not an evo-ued checkpoint of format {FORMAT_VERSION}")
     return unpack(data)
 
 
-def rotate(folder: Path, keep: int) -> None:
-    """Keep the ``keep`` newest ``ckpt-*.pt`` files in ``folder``."""
-    files = sorted(folder.glob("ckpt-*.pt"), key=lambda p: int(p.stem.split("-")[1]))
-    for old in files[:-keep] if keep > 0 else []:
-        old.unlink(missing_ok=True)
+def _step(p: Path) -> int:
+    try:
+        return int(p.stem.split("-", 1)[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def checkpoints(folder: Path) -> list[Path]:
+    """``ckpt-<updates>.pt`` files of ``folder``, oldest first."""
+    return sorted((p for p in folder.glob("ckpt-*.pt") if _step(p) >= 0), key=_step)
+
+
+def rotate(folder: Path, keep: int) -> list[Path]:
+    """Keep the ``keep`` newest ``ckpt-*.pt`` files in ``folder``; returns the removed ones."""
+    old = checkpoints(folder)[:-keep] if keep > 0 else []
+    for p in old:
+        p.unlink(missing_ok=True)
+    return old
 
 
 def latest(folder: Path) -> Path | None:
-    files = sorted(folder.glob("ckpt-*.pt"), key=lambda p: int(p.stem.split("-")[1]))
+    files = checkpoints(folder)
     return files[-1] if files else None
+
+
+def load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
+    """The newest checkpoint of ``folder`` that loads, warning (stderr) about each newer bad file."""
+    files = checkpoints(folder)
+    for p in reversed(files):
+        try:
+            return p, load(p)
+        except CheckpointError as exc:
+            print(f"warning: skipping {exc}", file=sys.stderr)
+    if files:
+        raise CheckpointError(f"no readable checkpoint in {folder}: all {len(files)} ckpt-*.pt failed to load")
+    raise CheckpointError(f"{folder} holds no ckpt-*.pt")
+
+
+def remove_stale_temps(root: Path) -> list[Path]:
+    """Delete temp files under ``root`` left by a write whose process is gone (kill -9 mid-write)."""
+    removed = []
+    for tmp in root.glob(f"*/.ckpt-*.pt{TMP_MARK}*"):
+        try:
+            pid = int(tmp.name.rsplit(TMP_MARK, 1)[1])
+            os.kill(pid, 0)
+            if pid != os.getpid():
+                continue  # a live writer's file
+            # our own pid: this process has written nothing yet, so the file is an older process's
+        except ProcessLookupError:
+            pass
+        except (ValueError, PermissionError):
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
+def checkpoint_dir(run_id: str) -> Path:
+    return CHECKPOINT_ROOT / run_id
+
+
+def load_checkpoint(spec: str) -> tuple[Path, dict[str, Any]]:
+    """A checkpoint file, or the newest readable local checkpoint of MLflow run id ``spec``."""
+    p = Path(spec)
+    if p.is_file():
+        return p, load(p)
+    folder = checkpoint_dir(spec)
+    if not folder.is_dir() or not checkpoints(folder):
+        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
+    return load_newest(folder)

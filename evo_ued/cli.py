@@ -74,19 +74,21 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefi
 
 
 def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool | None]:
-    """(config, resume target, progress) from `evo-ued run` arguments."""
+    """(config, resume checkpoint path, progress) from `evo-ued run` arguments."""
     pre = _Parser(add_help=False, prog="evo-ued run")
     pre.add_argument("--preset")
     pre.add_argument("--config")
     pre.add_argument("--resume")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
+    resume_path = None
     if known.resume:
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
-        from .checkpoint import load
-        from .run import find_checkpoint
+        from .checkpoint import load_checkpoint
 
-        base = C.from_dict(load(find_checkpoint(known.resume))["config"])
+        path, state = load_checkpoint(known.resume)
+        resume_path = str(path)
+        base = C.from_dict(state["config"])
         if known.preset:
             base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
     else:
@@ -104,12 +106,14 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
                         help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bar (default: only when stderr is a terminal)")
+    parser.add_argument("--trust-plugins", action="store_true",
+                        help="with --resume: import the module:function plugins the checkpoint's config names")
     _add_fields(parser, C.RunConfig, base)
     ns = parser.parse_args(argv)
     flags: dict[str, Any] = {}
     ppo: dict[str, Any] = {}
     for key, value in vars(ns).items():
-        if value is None or key in ("config", "resume", "progress"):
+        if value is None or key in ("config", "resume", "progress", "trust_plugins"):
             continue
         if key.startswith("ppo__"):
             ppo[key[5:]] = value
@@ -118,26 +122,30 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     if ppo:
         flags["ppo"] = ppo
     cfg = C.apply_overrides(base, flags, "flags")
-    return cfg, ns.resume, ns.progress
+    if resume_path is not None and not ns.trust_plugins:
+        _refuse_checkpoint_plugins(base, {**file_values, **flags})
+    return cfg, resume_path, ns.progress
+
+
+def _refuse_checkpoint_plugins(saved: C.RunConfig, given: dict[str, Any]) -> None:
+    """A checkpoint's config is data: a plugin it names is imported (run) only when the user names it too."""
+    for key, spec in C.plugin_specs(saved):
+        value = given.get(key, "")
+        if spec not in (C.split_list(value) if isinstance(value, str) else value):
+            flag = "--" + key.replace("_", "-")
+            raise C.ConfigError(f"the checkpoint's config names the plugin {key}={spec!r}; a checkpoint is not trusted "
+                                f"to import code: give {flag} {spec} on the command line (or --trust-plugins)")
 
 
 def cmd_run(argv: Sequence[str]) -> int:
     from .checkpoint import CheckpointError
-    from .level import LevelError
-
-    try:
-        cfg, resume, progress = parse_run_args(argv)
-        C.validate(cfg)
-    except (C.ConfigError, LevelError, ValueError, CheckpointError) as exc:
-        print(f"evo-ued run: error: {exc}", file=sys.stderr)
-        return 2
     from .run import run
 
+    cfg, resume, progress = parse_run_args(argv)
     try:
         result = run(cfg, resume=resume, progress=progress)
-    except CheckpointError as exc:
-        print(f"evo-ued run: error: {exc}", file=sys.stderr)
-        return 2
+    except CheckpointError:
+        raise  # a bad resume target: main() reports it as bad input
     except RuntimeError as exc:
         print(f"evo-ued run: {exc}", file=sys.stderr)
         return 1
@@ -156,15 +164,13 @@ def cmd_eval(argv: Sequence[str]) -> int:
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
     ns = parser.parse_args(argv)
-    from .checkpoint import CheckpointError
     from .evaluation_cli import run_eval
-    from .level import LevelError
 
-    try:
-        print(run_eval(ns.targets, ns.mazes, ns.episodes, ns.seed, ns.tracking_uri, log=not ns.no_log))
-    except (CheckpointError, LevelError, ValueError) as exc:
-        print(f"evo-ued eval: error: {exc}", file=sys.stderr)
-        return 2
+    table, log_failure = run_eval(ns.targets, ns.mazes, ns.episodes, ns.seed, ns.tracking_uri, log=not ns.no_log)
+    print(table)
+    if log_failure:
+        print(f"evo-ued eval: {log_failure}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -173,15 +179,13 @@ def cmd_ui(argv: Sequence[str]) -> int:
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     parser.add_argument("--port", type=int, default=5000, help="port (default: 5000)")
     ns = parser.parse_args(argv)
-    from .tracking import resolve_tracking_uri
     from .ui import serve_ui
 
     try:
-        uri = resolve_tracking_uri(ns.tracking_uri)
-    except ValueError as exc:
-        print(f"evo-ued ui: error: {exc}", file=sys.stderr)
-        return 2
-    return serve_ui(uri, port=ns.port)
+        return serve_ui(ns.tracking_uri, port=ns.port)
+    except RuntimeError as exc:  # the server exited or did not answer
+        print(f"evo-ued ui: {_one_line(exc)}", file=sys.stderr)
+        return 1
 
 
 def cmd_show(argv: Sequence[str]) -> int:
@@ -189,14 +193,9 @@ def cmd_show(argv: Sequence[str]) -> int:
     parser.add_argument("target", metavar="LEVEL_FILE|HELDOUT_NAME")
     parser.add_argument("-o", "--out", default=None, help="output PNG (default: <name>.png)")
     ns = parser.parse_args(argv)
-    from .level import LevelError
     from .show import show
 
-    try:
-        print(show(ns.target, ns.out))
-    except (LevelError, ValueError) as exc:
-        print(f"evo-ued show: error: {exc}", file=sys.stderr)
-        return 2
+    print(show(ns.target, ns.out))
     return 0
 
 
@@ -213,7 +212,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"evo-ued: error: unknown command '{argv[0]}'; allowed: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    return cmd(argv[1:])
+    from .checkpoint import CheckpointError
+
+    try:
+        return cmd(argv[1:])
+    except (ValueError, OSError, CheckpointError) as exc:
+        # Every bad input (values, names, files, stores, checkpoints) from any command: one line, status 2.
+        print(f"evo-ued {argv[0]}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if isinstance(exc, OSError) and exc.strerror:
+        text = f"{exc.filename + ': ' if exc.filename else ''}{exc.strerror}"
+    return text or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ Presets set the paper's Table 6 settings; a TOML file and then command-line flag
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any
@@ -98,8 +99,9 @@ class RunConfig:
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
-    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "experiment", "run_name",
+    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
 })
+# Not the experiment: an MLflow run cannot move to another one.
 
 # The whole grid as the student's input, centred on the agent and turned to its heading: the absolute
 # full grid (observation="full") learns empty rooms only to ~0.6 solved; docs/lava.md has the runs.
@@ -197,10 +199,25 @@ def split_list(value: str) -> list[str]:
     return [v.strip() for v in value.split(",") if v.strip()]
 
 
+# Generators whose levels differ only in goal, agent and start direction: i^2 (i^2 - 1) 4 levels on an
+# i x i interior. Replay needs min_fill x capacity distinct levels, so a small grid can never start it.
+_ROOM_GENERATORS = frozenset({"empty", "lava_empty"})
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but torch and random agree on this range
+
+
+def replay_needs(cfg: RunConfig) -> int:
+    """Distinct levels the population must hold before the first replay."""
+    return max(1, math.ceil(cfg.min_fill * cfg.capacity - 1e-9))
+
+
 def validate(cfg: RunConfig) -> RunConfig:
-    """Check every value before any work starts; resolves names through the registries."""
+    """Check every value before any work starts; resolves names through the registries.
+
+    The one complete check of a configuration: :func:`evo_ued.run.run` calls it once, before the
+    MLflow run is created. ConfigError (one line naming the key and what is allowed)."""
     from .fitness import get_fitness
     from .generators import get_generator
+    from .level import MAX_EPISODE_STEPS, MAX_SIZE
     from .operators import EDITORS, get_operator
     from . import heldout
 
@@ -214,6 +231,11 @@ def validate(cfg: RunConfig) -> RunConfig:
     for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes"):
         if getattr(cfg, key) < 0:
             raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
+    for key in ("replay_prob", "min_fill", "staleness_coef", "rank_temperature"):
+        if not math.isfinite(getattr(cfg, key)):
+            raise ConfigError(f"'{key}' must be a finite number, got {getattr(cfg, key)}")
     for key in ("replay_prob", "min_fill", "staleness_coef"):
         v = getattr(cfg, key)
         if not 0.0 <= v <= 1.0:
@@ -222,8 +244,18 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"'rank_temperature' must be > 0, got {cfg.rank_temperature}")
     if cfg.view_size % 2 == 0 or cfg.view_size < 3:
         raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
-    if cfg.grid_size < 4:
-        raise ConfigError(f"'grid_size' must be >= 4, got {cfg.grid_size}")
+    if not 4 <= cfg.grid_size <= MAX_SIZE:
+        raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
+    if cfg.max_steps > MAX_EPISODE_STEPS:
+        raise ConfigError(f"'max_steps' must be <= {MAX_EPISODE_STEPS}, got {cfg.max_steps}")
+    if cfg.capacity < cfg.num_envs:
+        raise ConfigError(f"'capacity' ({cfg.capacity}) must be >= 'num_envs' ({cfg.num_envs}): the population "
+                          "holds at least one batch of levels")
+    if cfg.eval_interval > 0 and cfg.eval_episodes < 1:
+        raise ConfigError("'eval_episodes' must be >= 1 while 'eval_interval' > 0 (0 turns evaluation off)")
+    if cfg.replay_prob == 0 and not cfg.train_on_new:
+        raise ConfigError("'replay_prob' 0 with 'train_on_new' off never trains the student; "
+                          "use --train-on-new (DR) or a replay_prob > 0")
     if cfg.observation not in ("view", "full", "centred"):
         raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full, centred")
     if cfg.reward not in ("minigrid", "lava_paper"):
@@ -241,12 +273,25 @@ def validate(cfg: RunConfig) -> RunConfig:
     get_generator(cfg.generator)
     for name in split_list(cfg.eval_mazes):
         heldout.get(name)
-    p = cfg.ppo
-    if p.epochs < 1 or p.minibatches < 1 or cfg.num_envs % p.minibatches:
-        raise ConfigError(f"'ppo.epochs' and 'ppo.minibatches' must be >= 1 and minibatches must divide num_envs ({cfg.num_envs})")
-    if not (p.lr > 0 and 0 < p.gamma <= 1 and 0 <= p.gae_lambda <= 1 and p.clip > 0):
-        raise ConfigError("'ppo.lr' and 'ppo.clip' must be > 0, 'ppo.gamma' in (0, 1], 'ppo.gae_lambda' in [0, 1]")
+    try:
+        cfg.ppo.validate()
+    except ValueError as exc:
+        raise ConfigError(str(exc).replace("'", "'ppo.", 1)) from None
+    if cfg.num_envs % cfg.ppo.minibatches:
+        raise ConfigError(f"'ppo.minibatches' ({cfg.ppo.minibatches}) must divide 'num_envs' ({cfg.num_envs})")
+    inner = cfg.grid_size - 2
+    if cfg.replay_prob > 0 and cfg.generator in _ROOM_GENERATORS and replay_needs(cfg) > inner**2 * (inner**2 - 1) * 4:
+        raise ConfigError(f"replay needs {replay_needs(cfg)} distinct levels (--min-fill {cfg.min_fill} x --capacity "
+                          f"{cfg.capacity}) but generator '{cfg.generator}' makes only {inner**2 * (inner**2 - 1) * 4} "
+                          f"on a {cfg.grid_size}x{cfg.grid_size} grid; lower --capacity or --min-fill, or raise --grid-size")
     return cfg
+
+
+def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
+    """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
+    specs = [("fitness", cfg.fitness), ("generator", cfg.generator)]
+    specs += [("operators", op) for op in split_list(cfg.operators)]
+    return [(k, v) for k, v in specs if ":" in v]
 
 
 def to_dict(cfg: RunConfig) -> dict[str, Any]:

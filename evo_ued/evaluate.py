@@ -14,7 +14,7 @@ import torch
 
 from . import heldout
 from .envs import BatchedMaze
-from .level import Level
+from .level import MAX_EPISODE_STEPS, Level
 from .student.network import LeanActor, Student
 
 
@@ -43,6 +43,8 @@ def resolve_maze(spec: str) -> "heldout.HeldoutMaze | FileMaze":
         max_steps = int(raw)
     except ValueError:
         raise ValueError(f"{spec}: max_steps header {raw!r} is not an integer") from None
+    if not 1 <= max_steps <= MAX_EPISODE_STEPS:
+        raise ValueError(f"{spec}: max_steps header {max_steps} is out of range; allowed: 1 to {MAX_EPISODE_STEPS}")
     return FileMaze(level.meta.get("name", spec), level, max_steps)
 
 

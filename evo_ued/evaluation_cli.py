@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 
@@ -10,7 +12,7 @@ from . import checkpoint as ckpt
 from . import heldout
 from .config import from_dict, split_list
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
-from .run import algorithm_name, find_checkpoint
+from .run import algorithm_name
 from .stats import iqm_ci, mean_stderr
 from .threads import torch_threads
 from .loop import make_student
@@ -34,17 +36,23 @@ def load_student(state: dict) -> Student:
     return student
 
 
+EVAL_DIR = Path("runs") / "eval"
+
+
 def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, tracking_uri: str | None,
-             log: bool = True) -> str:
+             log: bool = True) -> tuple[str, str | None]:
+    """(the results table, None or why logging back failed). Results are never lost: when a log-back
+    fails, the table is also written to a file under runs/eval/ and the message names it."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
     loaded = []
     for t in targets:
-        path = find_checkpoint(t)
-        loaded.append((t, path, ckpt.load(path)))
+        path, state = ckpt.load_checkpoint(t)
+        loaded.append((t, path, state))
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []
+    failures: list[str] = []
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
         mazes = maze_list(mazes_spec, "maze" if cfg.observation == "view" else "lava")
@@ -54,7 +62,10 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
         by_method[method].append(results)
         updates = int(state["loop"]["counters"]["updates"])
         if log and state.get("run_id"):
-            _log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
+            try:
+                _log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
+            except Exception as exc:  # noqa: BLE001 - any store failure; the results must survive it
+                failures.append(f"run {state['run_id']}: {' '.join(str(exc).split())[:300]}")
         lines.append(f"{method} run {state.get('run_id', '?')} ({path}, {updates} updates)")
         lines.append(f"  {'maze':<22} {'solved':>7} {'return':>7}")
         for r in results:
@@ -73,7 +84,26 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
             m, se = mean_stderr(solved.mean(axis=1))
             iqm, lo, hi = iqm_ci(solved, seed=seed)
             lines.append(f"  {'mean':<22} {m:.2f} ± {se:.2f}   IQM {iqm:.2f} [{lo:.2f}, {hi:.2f}]")
-    return "\n".join(lines)
+    table = "\n".join(lines)
+    if not failures:
+        return table, None
+    return table, f"could not log the results back ({'; '.join(failures)}); the table is saved in {_save(table)}"
+
+
+def _save(table: str) -> Path:
+    """The table in a new file under runs/eval/ (a temp folder if that is not writable)."""
+    import tempfile
+    import time
+
+    name = f"eval-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+    for folder in (EVAL_DIR, Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / name).write_text(table + "\n", encoding="utf-8")
+            return folder / name
+        except OSError:
+            continue
+    raise OSError(f"cannot save the evaluation table: neither {EVAL_DIR} nor the temp folder is writable")
 
 
 def _log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], step: int) -> None:
@@ -82,8 +112,15 @@ def _log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], 
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
-    from .tracking import resolve_tracking_uri
+    from .store import open_store
+    from .tracking import _sqlite_path, resolve_tracking_uri
 
-    client = MlflowClient(resolve_tracking_uri(tracking_uri))
+    uri = resolve_tracking_uri(tracking_uri)
+    path = _sqlite_path(uri)
+    if path is not None and not Path(path).is_file():
+        raise ValueError(f"tracking store {path} does not exist (give the run's store with --tracking-uri)")
+    open_store(uri)
+    client = MlflowClient(uri)
+    client.get_run(run_id)  # 'not found' is said before any write
     now = int(time.time() * 1000)
     client.log_batch(run_id, metrics=[Metric(k, float(v), now, step) for k, v in metrics.items()])

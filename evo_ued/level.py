@@ -13,6 +13,9 @@ import numpy as np
 
 MIN_SIZE = 4
 MAX_SIZE = 256
+# The longest episode horizon accepted anywhere (config, level files): ~4x the largest grid's cells
+# would already be absurd; beyond this an evaluation runs for days.
+MAX_EPISODE_STEPS = 100_000
 
 DIR_NAMES = ("east", "south", "west", "north")
 DIR_ARROWS = (">", "v", "<", "^")

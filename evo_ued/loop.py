@@ -21,13 +21,14 @@ import numpy as np
 import torch
 from deap import base, tools
 
-from .config import RunConfig, split_list, validate
+from .config import RunConfig, replay_needs, split_list
 from .envs import BatchedMaze
 from .fitness import FitnessContext, get_fitness
 from .generators import get_generator
 from .individual import clone_child, make_individual
 from .level import Level
 from .operators import EDITORS, get_operator
+from .plugin_checks import PluginError, check_scores, checked_fitness, checked_generator, checked_operator, is_user_plugin
 from .population import Population, sel_replay
 from .rollout import Rollout
 from .student import Student, collect_rollout, ppo_update
@@ -40,6 +41,15 @@ class CycleStats:
     kind: str                      # "new" or "replay"
     trained: bool
     metrics: dict[str, float] = field(default_factory=dict)
+
+
+# Cycles without a student update in which the population did not grow, below min_fill, before the
+# loop gives up: a sound run grows the population every few cycles until replay starts.
+STALL_CYCLES = 50
+
+
+class LivelockError(RuntimeError):
+    """The loop can make no progress (no update and no population growth); one line naming the cause."""
 
 
 def _finite_mean(values) -> float:
@@ -68,10 +78,12 @@ def level_metrics(level: Level) -> tuple[int, float, bool, int]:
 
 
 class Loop:
-    """The evolutionary UED loop; owns the student, the population and every random stream."""
+    """The evolutionary UED loop; owns the student, the population and every random stream.
+
+    ``cfg`` must be valid (:func:`evo_ued.config.validate`; :func:`evo_ued.run.run` checks it once)."""
 
     def __init__(self, cfg: RunConfig) -> None:
-        self.cfg = validate(cfg)
+        self.cfg = cfg
         torch.set_num_threads(cfg.threads)
         self.rng = np.random.default_rng(cfg.seed)
         random.seed(cfg.seed)  # DEAP's tools use Python's global random
@@ -82,7 +94,8 @@ class Loop:
         self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
                                      replay_prob=cfg.replay_prob)
-        self.fitness_fn = get_fitness(cfg.fitness)
+        self.fitness_fn = _plugin(get_fitness, cfg.fitness, checked_fitness)
+        self._stall = {"cycles": 0, "size": 0, "scored": False}
         self.toolbox = self._toolbox()
         self.updates = 0
         self.cycles = 0
@@ -99,10 +112,10 @@ class Loop:
     def _toolbox(self) -> base.Toolbox:
         cfg = self.cfg
         tb = base.Toolbox()
-        tb.register("generate", get_generator(cfg.generator), self.rng, size=cfg.grid_size)
+        tb.register("generate", _plugin(get_generator, cfg.generator, checked_generator), self.rng, size=cfg.grid_size)
         editor = EDITORS[cfg.editor]
         if cfg.editor == "random_ops":
-            ops = [get_operator(o) for o in split_list(cfg.operators)]
+            ops = [_plugin(get_operator, o, checked_operator) for o in split_list(cfg.operators)]
             tb.register("mutate", editor, rng=self.rng, operators=ops, num_edits=cfg.num_edits)
         else:
             tb.register("mutate", editor, rng=self.rng, num_edits=cfg.num_edits)
@@ -171,13 +184,8 @@ class Loop:
         ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
                              max_steps=self.cfg.max_steps, max_returns=max_returns,
                              reward=self.cfg.reward)
-        scores = np.asarray(self.toolbox.evaluate(rollout, ctx), dtype=np.float64)
-        if scores.shape != (len(rollout.levels),):
-            raise ValueError(f"fitness '{self.cfg.fitness}' returned shape {scores.shape}; "
-                             f"expected one score per played level ({len(rollout.levels)},)")
-        if np.isnan(scores).any() or np.isposinf(scores).any():
-            raise FloatingPointError(f"fitness '{self.cfg.fitness}' returned NaN or +inf at update {self.updates} "
-                                     "(-inf is the only allowed 'no score')")
+        scores = check_scores(self.toolbox.evaluate(rollout, ctx), len(rollout.levels), self.cfg.fitness,
+                              self.updates)
         for ind, s in zip(owners, scores):
             if np.isfinite(s):
                 ind.fitness.values = (float(s),)
@@ -221,19 +229,7 @@ class Loop:
             metrics.update(self._rollout_metrics("replay", rollout, owners, scores))
             metrics.update({f"student/{k}": v for k, v in stats.items()})
             if cfg.edit_levels:
-                parents = self._parents(rollout, owners, scores)
-                children = []
-                for parent in parents:
-                    child = self._new_individual(None, parent)
-                    self.toolbox.mutate(child)
-                    child.metrics = level_metrics(child)
-                    children.append(child)
-                crollout, cowners = self._rollout(children, replay=False, train=False)
-                cscores, cmax = self._score(crollout, cowners, np.full(len(cowners), -np.inf))
-                accepted = self._curate(cowners, cscores, cmax)
-                metrics.update(self._rollout_metrics("edited", crollout, cowners, cscores))
-                metrics["levels/edited/accepted"] = float(accepted.mean())
-                self.halloffame.update([c for c in cowners if c.fitness.valid])
+                metrics.update(self.edit(self._parents(rollout, owners, scores)))
             self.halloffame.update([o for o in owners if o.fitness.valid])
             trained = True
         else:
@@ -253,6 +249,7 @@ class Loop:
             metrics["levels/new/accepted"] = float(accepted.mean())
             self.halloffame.update([o for o in owners if o.fitness.valid])
         self.cycles += 1
+        self._check_progress(trained, scores)
         dt = time.perf_counter() - t0
         metrics.update(self._population_metrics())
         metrics["perf/env_steps_per_s"] = (self.env_steps - steps0) / dt
@@ -263,6 +260,52 @@ class Loop:
         record = {k.replace("/", "_"): v for k, v in metrics.items() if k.startswith(("population/", "levels/"))}
         self.logbook.record(cycle=self.cycles, updates=self.updates, kind="replay" if replay else "new", **record)
         return CycleStats("replay" if replay else "new", trained, metrics)
+
+    def edit(self, parents: list[Level]) -> dict[str, float]:
+        """ACCEL's editing step: mutate clones of ``parents``, roll the children out with the gradient
+        stopped, score and curate them; returns the ``levels/edited/*`` metrics."""
+        children = []
+        for parent in parents:
+            child = self._new_individual(None, parent)
+            self.toolbox.mutate(child)
+            try:
+                child.validate()
+            except ValueError as exc:
+                raise PluginError(f"editor {self.cfg.editor!r} (operators {self.cfg.operators!r}) made an invalid "
+                                  f"level: {exc}") from None
+            child.metrics = level_metrics(child)
+            children.append(child)
+        crollout, cowners = self._rollout(children, replay=False, train=False)
+        cscores, cmax = self._score(crollout, cowners, np.full(len(cowners), -np.inf))
+        accepted = self._curate(cowners, cscores, cmax)
+        metrics = self._rollout_metrics("edited", crollout, cowners, cscores)
+        metrics["levels/edited/accepted"] = float(accepted.mean())
+        self.halloffame.update([c for c in cowners if c.fitness.valid])
+        return metrics
+
+    def _check_progress(self, trained: bool, scores: np.ndarray) -> None:
+        """Raise LivelockError when replay can never start: STALL_CYCLES cycles without an update in
+        which the population, below min_fill, did not grow (a generator with too few distinct levels,
+        or a fitness that scores nothing)."""
+        st, size = self._stall, len(self.population)
+        if trained or size > st["size"]:
+            st.update(cycles=0, size=size, scored=False)
+            return
+        st["cycles"] += 1
+        st["scored"] = st["scored"] or bool(np.isfinite(scores).any())
+        cfg = self.cfg
+        need = replay_needs(cfg)
+        if st["cycles"] < STALL_CYCLES or size >= need:
+            return
+        head = (f"no student update in {st['cycles']} cycles and the population is stuck at {size} levels, "
+                f"below the {need} replay needs (--min-fill {cfg.min_fill} x --capacity {cfg.capacity})")
+        if not st["scored"]:
+            raise LivelockError(f"{head}: fitness {cfg.fitness!r} scored no level (a score needs an episode that "
+                                f"completes within --num-steps {cfg.num_steps}; --max-steps is {cfg.max_steps}); "
+                                "fix --fitness, raise --num-steps or lower --max-steps")
+        raise LivelockError(f"{head}: generator {cfg.generator!r} makes no new levels on a {cfg.grid_size}x"
+                            f"{cfg.grid_size} grid; lower --capacity or --min-fill, raise --grid-size, or use another "
+                            "--generator")
 
     def _parents(self, rollout: Rollout, owners: list[Level], scores: np.ndarray) -> list[Level]:
         n = self.cfg.num_envs
@@ -367,3 +410,9 @@ class Loop:
             ind.scored_at = entry["scored_at"]
             hof.append(ind)
         self.halloffame.update(hof)
+
+
+def _plugin(lookup: Callable, spec: str, wrap: Callable) -> Callable:
+    """The registered function for ``spec``; a user ``module:function`` comes wrapped in its contract check."""
+    fn = lookup(spec)
+    return wrap(fn, spec) if is_user_plugin(spec) else fn

@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint as ckpt
-from .config import RunConfig, RESUMABLE_KEYS, changes, diff, from_dict, split_list, to_dict, validate
+from .checkpoint import CHECKPOINT_ROOT, checkpoint_dir, load_checkpoint  # noqa: F401 - re-exported
+from .config import RunConfig, changes, from_dict, split_list, to_dict
 from .evaluate import evaluate, results_metrics
-from .loop import Loop
+from .loop import LivelockError, Loop
+from .plugin_checks import PluginError
+from .preflight import prepare
 from .threads import torch_threads
-from .tracking import Tracker, resolve_tracking_uri, standard_tags
-
-CHECKPOINT_ROOT = Path("runs") / "checkpoints"
+from .tracking import Tracker, TrackingError, standard_tags
 
 
 @dataclass
@@ -51,22 +52,6 @@ def algorithm_name(cfg: RunConfig) -> str:
     if cfg.replay_prob == 0:
         return "DR"
     return "PLR" if cfg.train_on_new else "PLR-robust"
-
-
-def checkpoint_dir(run_id: str) -> Path:
-    return CHECKPOINT_ROOT / run_id
-
-
-def find_checkpoint(spec: str) -> Path:
-    """A checkpoint file path, or an MLflow run id whose newest local checkpoint is used."""
-    p = Path(spec)
-    if p.is_file():
-        return p
-    folder = checkpoint_dir(spec)
-    found = ckpt.latest(folder) if folder.is_dir() else None
-    if found is None:
-        raise ckpt.CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
-    return found
 
 
 class _Progress:
@@ -93,37 +78,32 @@ class _Progress:
 
 
 def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None) -> RunResult:
-    """Train as configured; returns the student, the population and the DEAP logbook."""
-    state = None
-    run_id = None
-    if resume is not None:
-        path = find_checkpoint(resume)
-        state = ckpt.load(path)
-        saved = from_dict(state["config"])
-        changed = [k for k in diff(saved, cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
-        if changed:
-            raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
-                                       f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
-        run_id = state["run_id"]
-    validate(cfg)
+    """Train as configured; returns the student, the population and the DEAP logbook.
+
+    Everything is checked (:func:`evo_ued.preflight.prepare`) before the MLflow run is created: a bad
+    value, plugin, store or resume target is a one-line ValueError / CheckpointError with nothing written.
+    A failure after the start marks the run FAILED and is a one-line RuntimeError."""
+    plan = prepare(cfg, resume)
+    state = plan.state
+    run_id = state["run_id"] if state is not None else None
+    ckpt.remove_stale_temps(CHECKPOINT_ROOT)
     loop = Loop(cfg)
     if state is not None:
         loop.load_state_dict(state["loop"])
 
-    tracking_uri = resolve_tracking_uri(cfg.tracking_uri)
-    experiment = cfg.experiment or f"evo-ued-{cfg.preset}"
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
         params = state["config"]
         tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
-    tracker = Tracker.start(tracking_uri, experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
+    tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
                             params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
     folder = checkpoint_dir(run_id)
+    steps = _StepMetrics(tracker, state.get("metrics_pending") if state is not None else None)
     bar = _Progress(cfg.updates, loop.updates, progress)
     last_ckpt: Path | None = None
     status = "FINISHED"
@@ -133,10 +113,12 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
 
     def write_checkpoint() -> Path:
         tracker.flush()  # metrics up to the checkpoint are durable before it is
-        payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict()}
+        payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict(),
+                   "metrics_pending": steps.pending()}
         path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
-        ckpt.rotate(folder, cfg.keep_checkpoints)
+        removed = ckpt.rotate(folder, cfg.keep_checkpoints)
         tracker.log_artifact(str(path), "checkpoints")
+        tracker.delete_artifacts([f"checkpoints/{p.name}" for p in removed])  # the copies rotate too
         return path
 
     stop = _StopRequest()
@@ -149,7 +131,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                 m = stats.metrics
                 if loop.updates > u_start:
                     m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
-                tracker.log_metrics(m, step=loop.updates)
+                steps.add(m, loop.updates)
                 bar.update(loop.updates, m)
                 if loop.updates == before:
                     continue
@@ -157,7 +139,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                     with torch_threads(cfg.act_threads):
                         res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
                                        seed=cfg.seed + loop.updates, reward=cfg.reward)
-                    tracker.log_metrics(results_metrics(res), step=loop.updates)
+                    steps.add(results_metrics(res), loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
                     _log_top_levels(tracker, loop, cfg.image_count)
@@ -167,11 +149,14 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                     due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
     except KeyboardInterrupt:
         aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
-    except FloatingPointError as exc:
+    except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
         bar.close()
-        tracker.set_tags({"evo_ued.failure": str(exc)})
+        msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        with contextlib.suppress(Exception):  # the store itself may be what failed
+            steps.write()
+            tracker.set_tags({"evo_ued.failure": msg[:5000]})
         tracker.finish("FAILED")
-        raise RuntimeError(f"run {run_id} stopped: {exc}; the last good checkpoint is {last_ckpt or 'none'}") from None
+        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}") from None
     except BaseException:
         bar.close()
         tracker.finish("FAILED")
@@ -183,11 +168,38 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)
+        steps.write()
     finally:
         tracker.finish(status)
     if status == "KILLED":
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
+
+
+class _StepMetrics:
+    """Metrics written once per (key, step): the cycles that end at one update count (replay and new
+    cycles without a gradient step share it) are merged, the last value of a key winning, and written
+    when the count moves on. The open step travels in checkpoints, so a resumed run neither loses nor
+    repeats it; with :attr:`Tracker.logged_steps` the replayed cycles after a kill -9 write nothing twice."""
+
+    def __init__(self, tracker: Tracker, pending: dict[str, Any] | None = None) -> None:
+        self.tracker = tracker
+        self.step = int(pending["step"]) if pending else -1
+        self.values: dict[str, float] = dict(pending["values"]) if pending else {}
+
+    def add(self, metrics: dict[str, float], step: int) -> None:
+        if step != self.step:
+            self.write()
+            self.step = step
+        self.values.update(metrics)
+
+    def write(self) -> None:
+        if self.values:
+            self.tracker.log_metrics(self.values, step=self.step)
+            self.values = {}
+
+    def pending(self) -> dict[str, Any]:
+        return {"step": self.step, "values": dict(self.values)}
 
 
 class _StopRequest:

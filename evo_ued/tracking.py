@@ -216,6 +216,9 @@ class Tracker:
         self._error: BaseException | None = None
         self._error_raised = False
         self._finished = False
+        # key -> highest step already in the store (set on resume): a resumed run replays the cycles
+        # since its checkpoint bit-identically, and those values are not written a second time.
+        self.logged_steps: dict[str, int] = {}
         self._thread = threading.Thread(target=self._writer, name=f"evo-ued-tracker-{run_id[:8]}", daemon=True)
         self._thread.start()
 
@@ -242,25 +245,17 @@ class Tracker:
         for key in tag_map:
             _check_key("tag", key)
 
-        from mlflow.exceptions import MlflowException
         from mlflow.tracking import MlflowClient
 
+        from .store import PROCESS_TAG, open_store, process_identity
+
         _refresh_telemetry()
+        open_store(tracking_uri)  # creation and migration serialised across processes
         client = MlflowClient(tracking_uri=tracking_uri)
-        exp_id = _get_or_create_experiment(client, tracking_uri, experiment)
 
         if resume_run_id:
-            try:
-                run = _with_retry(client.get_run, resume_run_id)
-            except MlflowException:
-                raise ValueError(f"cannot resume run {resume_run_id!r}: no such run in {tracking_uri}") from None
-            if run.info.experiment_id != exp_id:
-                raise ValueError(
-                    f"cannot resume run {resume_run_id!r}: it belongs to experiment id "
-                    f"{run.info.experiment_id}, not {experiment!r} (id {exp_id})"
-                )
-            if run.info.lifecycle_stage != "active":
-                raise ValueError(f"cannot resume run {resume_run_id!r}: it is deleted")
+            run = resumable_run(client, tracking_uri, resume_run_id, experiment)
+            exp_id = run.info.experiment_id
             old = run.data.params
             changed = sorted(k for k in flat if k in old and old[k] != _truncate(k, flat[k], warn=False))
             if changed:
@@ -270,9 +265,13 @@ class Tracker:
                 )
             flat = {k: v for k, v in flat.items() if k not in old}
             _with_retry(client.update_run, resume_run_id, status="RUNNING")
+            tag_map[PROCESS_TAG] = process_identity()
+            if run_name:
+                tag_map["mlflow.runName"] = run_name
             run_id = resume_run_id
         else:
-            run_tags = dict(tag_map)
+            exp_id = _get_or_create_experiment(client, tracking_uri, experiment)
+            run_tags = {**tag_map, PROCESS_TAG: process_identity()}
             if run_name:
                 run_tags["mlflow.runName"] = run_name
             try:
@@ -287,6 +286,8 @@ class Tracker:
             tag_map = {}
 
         tracker = cls(client, run_id, exp_id, flush_interval=flush_interval)
+        if resume_run_id:
+            tracker.logged_steps = _latest_steps(client, run)
         try:
             tracker.log_params(flat)
             if tag_map:
@@ -350,6 +351,17 @@ class Tracker:
         else:
             self.client.log_artifact(self.run_id, str(p), artifact_path)
 
+    def delete_artifacts(self, paths: Iterable[str]) -> None:
+        """Delete run artifacts (checkpoint copies rotated out locally); stores that cannot delete keep them."""
+        paths = list(paths)
+        if not paths:
+            return
+        from mlflow.store.artifact.artifact_repository_registry import get_artifact_repository
+
+        repo = get_artifact_repository(self.artifact_uri)
+        for path in paths:
+            repo.delete_artifacts(path)
+
     @property
     def artifact_uri(self) -> str:
         return self.client.get_run(self.run_id).info.artifact_uri
@@ -366,6 +378,8 @@ class Tracker:
         batch = []
         for key, value in metrics.items():
             _check_key("metric", key)
+            if step <= self.logged_steps.get(key, -1):
+                continue
             try:
                 v = float(value)
             except (TypeError, ValueError):
@@ -456,6 +470,34 @@ class Tracker:
                 _with_retry(self.client.log_batch, self.run_id, metrics=chunk, synchronous=True)
         except BaseException as e:  # noqa: BLE001 - surfaced at the next call
             self._error = e
+
+
+def resumable_run(client: Any, tracking_uri: str, run_id: str, experiment: str) -> Any:
+    """The run ``run_id`` of ``experiment``, or a one-line ValueError saying why it cannot be resumed."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        run = _with_retry(client.get_run, run_id)
+    except MlflowException:
+        raise ValueError(f"cannot resume run {run_id!r}: no such run in {tracking_uri}; give the store it was "
+                         "recorded in with --tracking-uri") from None
+    if run.info.lifecycle_stage != "active":
+        raise ValueError(f"cannot resume run {run_id!r}: it is deleted")
+    name = _with_retry(client.get_experiment, run.info.experiment_id).name
+    if name != experiment:
+        raise ValueError(f"cannot resume run {run_id!r} in experiment {experiment!r}: it belongs to experiment {name!r}, and "
+                         "MLflow runs cannot move between experiments")
+    return run
+
+
+def _latest_steps(client: Any, run: Any) -> dict[str, int]:
+    """The highest logged step of each metric of ``run``. MLflow's run data holds each key's latest
+    metric (highest step) with its step; the per-key history is the slow fallback."""
+    latest = getattr(run.data, "_metric_objs", None)
+    if latest is not None:
+        return {m.key: int(m.step) for m in latest}
+    return {key: max(m.step for m in _with_retry(client.get_metric_history, run.info.run_id, key))
+            for key in run.data.metrics}
 
 
 def _truncate(key: str, value: str, warn: bool = True) -> str:

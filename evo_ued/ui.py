@@ -42,6 +42,8 @@ def ui_env() -> dict[str, str]:
 
 
 def _check_port_free(host: str, port: int) -> None:
+    if not 1 <= int(port) <= 65535:
+        raise ValueError(f"port must be in 1..65535, got {port}")
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         try:
             s.bind((host, port))
@@ -62,8 +64,6 @@ def start_ui(
     `output`: where the server's stdout/stderr go (None: inherited). Raises RuntimeError if the
     server exits or is not ready within `timeout` seconds (the group is killed first).
     """
-    if not 1 <= int(port) <= 65535:
-        raise ValueError(f"port must be in 1..65535, got {port}")
     tracking_uri = resolve_tracking_uri(tracking_uri)
     _check_port_free(host, int(port))
     proc = subprocess.Popen(
@@ -155,7 +155,11 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
 
     Returns 0 after an interrupt, else the server's exit code.
     """
+    from .store import open_store
+
     uri = resolve_tracking_uri(tracking_uri)
+    _check_port_free(host, int(port))  # a port in use is bad input: one line, before anything starts
+    open_store(uri)  # created under the store lock, not by the server racing a training run
     print(f"Starting the MLflow UI for {uri} ...", file=sys.stderr, flush=True)
 
     def _terminate(signum, frame):

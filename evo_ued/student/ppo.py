@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,13 +40,25 @@ class PPOConfig:
     """Minibatches per epoch, each of whole env sequences (must divide num_envs)."""
 
     def validate(self) -> None:
-        if self.epochs < 1:
-            raise ValueError(f"epochs {self.epochs} must be >= 1")
-        if self.minibatches < 1:
-            raise ValueError(f"minibatches {self.minibatches} must be >= 1")
+        """ValueError naming the first bad setting and its allowed range (every setting is checked)."""
+        for name in ("epochs", "minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"'{name}' must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda", "clip", "value_clip", "value_coef", "entropy_coef", "lr", "adam_eps",
+                     "max_grad_norm"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"'{name}' must be a finite number, got {getattr(self, name)}")
+        # A zero clip, epsilon or gradient-norm cap divides by zero or freezes training in the first update.
         for name in ("clip", "value_clip", "lr", "adam_eps", "max_grad_norm"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} {getattr(self, name)} must be > 0")
+                raise ValueError(f"'{name}' must be > 0, got {getattr(self, name)}")
+        for name in ("value_coef", "entropy_coef"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"'{name}' must be >= 0 (a negative weight rewards the loss), got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"'gamma' must be in (0, 1], got {self.gamma}")
+        if not 0 <= self.gae_lambda <= 1:
+            raise ValueError(f"'gae_lambda' must be in [0, 1], got {self.gae_lambda}")
 
 
 def make_optimizer(student: Student, cfg: PPOConfig) -> torch.optim.Adam:

@@ -1,0 +1,105 @@
+"""The one complete check of a training run, done before anything is trained or an MLflow run exists.
+
+:func:`prepare` checks the config's values and names, the resume target (checkpoint, changed keys,
+the store holding the run), the folders it will write, and dry-runs every configured generator,
+operator and fitness function on a small level and rollout. Every problem is a one-line ValueError or
+CheckpointError; the CLI turns it into `evo-ued run: error: ...` and exit status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import checkpoint as ckpt
+from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
+from .store import StoreError, open_store
+from .tracking import _sqlite_path, resolve_tracking_uri, resumable_run
+
+
+@dataclass
+class Plan:
+    """A checked run: its config, the checkpoint it resumes (or None) and where it is tracked."""
+
+    cfg: RunConfig
+    state: dict[str, Any] | None
+    tracking_uri: str
+    experiment: str
+
+
+def experiment_name(cfg: RunConfig) -> str:
+    return cfg.experiment or f"evo-ued-{cfg.preset}"
+
+
+def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
+    """Check everything about a run that can be checked before it starts (see the module docstring)."""
+    state = None
+    if resume is not None:
+        _, state = ckpt.load_checkpoint(resume)
+        changed = [k for k in diff(from_dict(state["config"]), cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
+        if changed:
+            raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
+                                       f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
+    validate(cfg)
+    dry_run(cfg)
+    uri = resolve_tracking_uri(cfg.tracking_uri)
+    _check_writable(_sqlite_path(uri), "tracking store")
+    _check_writable(str(ckpt.CHECKPOINT_ROOT / "x"), "checkpoint")
+    if state is not None:
+        _check_resumable(uri, state["run_id"], experiment_name(cfg))
+    return Plan(cfg, state, uri, experiment_name(cfg))
+
+
+def dry_run(cfg: RunConfig) -> None:
+    """Call the configured generator, editor/operators and fitness once on a 2-level batch, exactly as
+    the loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
+    from .loop import Loop, level_metrics
+
+    small = dataclasses.replace(cfg, num_envs=2, num_steps=min(cfg.num_steps, 32), capacity=max(2, cfg.num_envs),
+                                train_on_new=False, threads=1, act_threads=1,
+                                ppo=dataclasses.replace(cfg.ppo, minibatches=1))
+    loop = Loop(small)
+    loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
+    if cfg.edit_levels:
+        parents = [loop._new_individual(loop.toolbox.generate()) for _ in range(small.num_envs)]
+        for p in parents:
+            p.metrics = level_metrics(p)
+        loop.edit(parents)
+
+
+def _check_writable(path: str | None, what: str) -> None:
+    """Create ``path``'s folder and write a probe file there (os.access says yes to root on any mode)."""
+    if path is None:
+        return
+    folder = Path(path).parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as exc:
+        raise ValueError(f"{what} folder {folder} is not writable ({exc.strerror or exc}); "
+                         "run from a writable folder or give another --tracking-uri") from None
+    if Path(path).exists() and not _file_writable(Path(path)):
+        raise ValueError(f"{what} {path} is read-only; make it writable or give another --tracking-uri")
+
+
+def _file_writable(path: Path) -> bool:
+    try:
+        with open(path, "r+b"):
+            return True
+    except OSError:
+        return False
+
+
+def _check_resumable(uri: str, run_id: str, experiment: str) -> None:
+    """The store must exist and hold the run in its experiment; nothing is created to find out."""
+    from mlflow.tracking import MlflowClient
+
+    path = _sqlite_path(uri)
+    if path is not None and not Path(path).is_file():
+        raise StoreError(f"cannot resume run {run_id!r}: tracking store {path} does not exist; give the store "
+                         "the run was recorded in with --tracking-uri")
+    open_store(uri)
+    resumable_run(MlflowClient(tracking_uri=uri), uri, run_id, experiment)
