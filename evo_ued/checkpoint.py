@@ -129,12 +129,11 @@ def load(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{path} is not a readable evo-ued checkpoint (empty file)")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
+    except pickle.UnpicklingError:
         # torch's message advises re-running with weights_only=False, i.e. executing the file's code:
         # never repeat that advice about a file that failed the safe loader.
-        why = ("it holds objects the safe loader refuses: a foreign or tampered file"
-               if "weights only" in str(exc).lower() else "garbage or torn: not a torch file")
-        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({why})") from None
+        raise CheckpointError(f"{path} is not a readable evo-ued checkpoint (garbage, torn, or objects the safe "
+                              "loader refuses)") from None
     except Exception as exc:  # torn or foreign files raise several types (RuntimeError, EOFError, ...)
         first = (str(exc).strip().splitlines() or ["truncated"])[0][:200]
         raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({type(exc).__name__}: {first})") from None
@@ -171,13 +170,19 @@ def latest(folder: Path) -> Path | None:
 def load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
     """The newest checkpoint of ``folder`` that loads, warning (stderr) about each newer bad file."""
     files = checkpoints(folder)
+    bad: list[CheckpointError] = []
     for p in reversed(files):
         try:
-            return p, load(p)
+            state = load(p)
         except CheckpointError as exc:
-            print(f"warning: skipping {exc}", file=sys.stderr)
-    if files:
-        raise CheckpointError(f"no readable checkpoint in {folder}: all {len(files)} ckpt-*.pt failed to load")
+            bad.append(exc)
+            continue
+        for exc in bad:
+            print(f"warning: skipping {exc}; using {p}", file=sys.stderr)
+        return p, state
+    if bad:
+        raise CheckpointError(f"no readable checkpoint in {folder}: none of its {len(bad)} ckpt-*.pt loads; "
+                              f"the newest: {bad[0]}")
     raise CheckpointError(f"{folder} holds no ckpt-*.pt")
 
 

@@ -45,11 +45,11 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
                                        f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
     validate(cfg)
     dry_run(cfg)
+    if state is not None:  # the run's store must exist already: nothing is created to find out
+        _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], experiment_name(cfg))
     uri = resolve_tracking_uri(cfg.tracking_uri)
     _check_writable(_sqlite_path(uri), "tracking store")
     _check_writable(str(ckpt.CHECKPOINT_ROOT / "x"), "checkpoint")
-    if state is not None:
-        _check_resumable(uri, state["run_id"], experiment_name(cfg))
     return Plan(cfg, state, uri, experiment_name(cfg))
 
 
@@ -94,7 +94,7 @@ def _file_writable(path: Path) -> bool:
 
 
 def _check_resumable(uri: str, run_id: str, experiment: str) -> None:
-    """The store must exist and hold the run in its experiment; nothing is created to find out."""
+    """The store must exist and hold the run in its experiment."""
     from mlflow.tracking import MlflowClient
 
     path = _sqlite_path(uri)

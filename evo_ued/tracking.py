@@ -57,10 +57,11 @@ def _sqlite_path(uri: str) -> str | None:
     return path
 
 
-def resolve_tracking_uri(cli_value: str | None = None) -> str:
+def resolve_tracking_uri(cli_value: str | None = None, create: bool = True) -> str:
     """The tracking URI to use: the flag, else $MLFLOW_TRACKING_URI, else `DEFAULT_TRACKING_URI`.
 
-    For an sqlite store, the database's folder is created (ValueError if that is impossible).
+    For an sqlite store, the database's folder is created (ValueError if that is impossible), unless
+    ``create`` is False (a store that must already exist).
     """
     uri = cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
     uri = uri.strip()
@@ -71,7 +72,7 @@ def resolve_tracking_uri(cli_value: str | None = None) -> str:
                 "use an sqlite store such as 'sqlite:///runs/mlflow.db'"
             )
     path = _sqlite_path(uri)
-    if path is not None:
+    if path is not None and create:
         parent = Path(path).parent
         try:
             parent.mkdir(parents=True, exist_ok=True)

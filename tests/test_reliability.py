@@ -1,7 +1,6 @@
 """Reliability: kill and resume, clean Ctrl-C, safe and atomic checkpoints, bad text never crashes the
 parser, non-finite values stop the run keeping the last good checkpoint."""
 
-import errno
 import os
 import signal
 import subprocess
@@ -143,17 +142,18 @@ def test_torn_or_foreign_files_are_clear_errors(tmp_path):
     assert np.array_equal(ckpt.load(good)["a"], np.arange(5))
 
 
-def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+def test_full_disk_keeps_the_previous_checkpoint(tmp_path):
     path = tmp_path / "ckpt-1.pt"
     ckpt.save({"n": 1}, path)
-
-    def no_space(*a, **k):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(torch, "save", no_space)
-    with pytest.raises(ckpt.CheckpointError, match="No space left on device; the previous checkpoint is kept"):
-        ckpt.save({"n": 2}, path)
-    monkeypatch.undo()
+    # A real ENOSPC: this process's temp file name points at /dev/full, which refuses every write
+    # (torch reports it as a RuntimeError from its C++ writer, not an OSError).
+    tmp = tmp_path / f".ckpt-1.pt{ckpt.TMP_MARK}{os.getpid()}"
+    tmp.symlink_to("/dev/full")
+    with pytest.raises(ckpt.CheckpointError) as info:
+        ckpt.save({"n": 2, "big": np.zeros(1 << 16)}, path)
+    msg = str(info.value)
+    assert msg == f"cannot write checkpoint {path}: disk full; the previous checkpoint is kept"
+    assert "enforce fail" not in msg and "\n" not in msg
     assert ckpt.load(path)["n"] == 1
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt-1.pt"]  # no temp file left
 
