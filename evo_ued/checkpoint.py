@@ -218,3 +218,8 @@ def load_checkpoint(spec: str) -> tuple[Path, dict[str, Any]]:
     if not folder.is_dir() or not checkpoints(folder):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
     return load_newest(folder)
+
+
+def find_checkpoint(spec: str) -> Path:
+    """The checkpoint file :func:`load_checkpoint` would use for ``spec``."""
+    return load_checkpoint(spec)[0]

@@ -115,7 +115,7 @@ def _log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], 
     from .store import open_store
     from .tracking import _sqlite_path, resolve_tracking_uri
 
-    uri = resolve_tracking_uri(tracking_uri)
+    uri = resolve_tracking_uri(tracking_uri, create=False)
     path = _sqlite_path(uri)
     if path is not None and not Path(path).is_file():
         raise ValueError(f"tracking store {path} does not exist (give the run's store with --tracking-uri)")

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint as ckpt
-from .checkpoint import CHECKPOINT_ROOT, checkpoint_dir, load_checkpoint  # noqa: F401 - re-exported
+from .checkpoint import CHECKPOINT_ROOT, checkpoint_dir, find_checkpoint, load_checkpoint  # noqa: F401 - re-exported
 from .config import RunConfig, changes, from_dict, split_list, to_dict
 from .evaluate import evaluate, results_metrics
 from .loop import LivelockError, Loop

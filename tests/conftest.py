@@ -11,3 +11,16 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+def cli_error(args, capsys) -> tuple[int, list[str], str]:
+    """Run `evo-ued ARGS` in-process (the same main() the console script calls, to keep the suite fast):
+    (exit status, the non-empty stderr lines, the whole stderr)."""
+    from evo_ued.cli import main
+
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    return code, [ln for ln in err.splitlines() if ln.strip()], err

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import cli_error
 
 from evo_ued import checkpoint as ckpt
 from evo_ued.config import apply_overrides, preset_config, to_dict
@@ -55,13 +56,10 @@ def fit_one_arg(rollout):
 EVIL = "from pathlib import Path\nPath(__file__).with_name('imported').touch()\ndef x(rollout, ctx):\n    return 0\n"
 
 
-@pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    """A folder with plugins on sys.path, an existing (empty) store, and checkpoints to resume."""
-    root = tmp_path_factory.mktemp("bad")
+def make_world(root: Path) -> str:
+    """Plugins, an existing (empty) store, checkpoints and files the cases use, in ``root``; the store URI."""
     (root / "rel14plug.py").write_text(PLUGINS)
     (root / "rel14evil.py").write_text(EVIL)
-    sys.path.insert(0, str(root))
     from mlflow.tracking import MlflowClient
 
     store = f"sqlite:///{root}/store.db"
@@ -74,6 +72,22 @@ def world(tmp_path_factory):
     (root / "empty.pt").write_bytes(b"")
     (root / "garbage.pt").write_bytes(b"\x80\x02garbage" * 50)
     (root / "long.txt").write_text("max_steps: 99999999999\n####\n#A.#\n#.G#\n####\n")
+    return store
+
+
+def case_args(args: list[str], root: Path, store: str, port: int) -> list[str]:
+    """A case's command line with its placeholders filled; run commands default to the empty store."""
+    args = [a.format(store=store, new=f"sqlite:///{root / 'new' / 'never.db'}", port=port) for a in args]
+    if args[0] == "run" and "--tracking-uri" not in args:
+        args += ["--tracking-uri", store]
+    return args
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    store = make_world(root)
+    sys.path.insert(0, str(root))
     yield root, store
     sys.path.remove(str(root))
 
@@ -133,21 +147,12 @@ CASES = [
 def test_bad_input_is_one_clean_line_and_creates_no_run(world, busy_port, monkeypatch, capsys, args, fragment):
     from mlflow.tracking import MlflowClient
 
-    from evo_ued.cli import main
-
     root, store = world
     new = root / "new" / "never.db"
-    args = [a.format(store=store, new=f"sqlite:///{new}", port=busy_port) for a in args]
-    if args[0] == "run" and "--tracking-uri" not in args:
-        args += ["--tracking-uri", store]
+    args = case_args(args, root, store, busy_port)
     monkeypatch.chdir(root)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
-    try:
-        code = main(args)
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    code, lines, err = cli_error(args, capsys)
     assert code == 2, err
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith(f"evo-ued {args[0]}: error: ") and fragment in lines[0], lines[0]

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import cli_error
 
 SMALL = ["--num-envs", "4", "--num-steps", "48", "--capacity", "8", "--grid-size", "7", "--max-steps", "20",
          "--threads", "1", "--act-threads", "1", "--eval-interval", "1", "--eval-episodes", "2", "--eval-mazes", "SixteenRooms,Maze",
@@ -88,6 +89,20 @@ def test_eval_logs_final_metrics_into_the_run(finished_run):
     assert [h.step for h in hist] == [2]
 
 
+def test_eval_results_survive_a_failed_log_back(finished_run):
+    tmp, uri, run_id = finished_run
+    other = tmp / "elsewhere" / "other.db"
+    proc = evo(["eval", run_id, "--mazes", "Maze", "--episodes", "2", "--tracking-uri", f"sqlite:///{other}"], cwd=tmp)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "Maze" in proc.stdout and "solved" in proc.stdout  # the table is printed
+    (line,) = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert line.startswith(f"evo-ued eval: could not log the results back (run {run_id}: tracking store {other} "
+                           "does not exist")
+    saved = Path(line.rsplit("the table is saved in ", 1)[1])
+    assert (tmp / saved).read_text().strip() == proc.stdout.strip()
+    assert not other.parent.exists()  # no empty store (or folder) made on the way
+
+
 def test_eval_of_several_runs_prints_method_statistics(finished_run):
     tmp, uri, run_id = finished_run
     ck = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
@@ -114,18 +129,10 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
     (["frobnicate"], "unknown command 'frobnicate'; allowed: run, eval, ui, show"),
 ])
 def test_bad_input_is_one_line_before_any_work(tmp_path, monkeypatch, capsys, args, fragment):
-    # In-process (the same main() the console script calls) to keep the suite fast.
-    from evo_ued.cli import main
-
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
-    try:
-        code = main(args)
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    err = capsys.readouterr().err
+    code, lines, err = cli_error(args, capsys)
     assert code == 2
-    lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1, err
     assert fragment in lines[0]
     assert not (tmp_path / "runs").exists()  # nothing written
