@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from . import checkpoint as ckpt
-from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
+from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, split_list, validate
 from .store import StoreError, open_store
 from .tracking import _sqlite_path, resolve_tracking_uri, resumable_run
 
@@ -54,9 +54,11 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
 
 
 def dry_run(cfg: RunConfig) -> None:
-    """Call the configured generator, editor/operators and fitness once on a 2-level batch, exactly as
-    the loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
+    """Call the configured generator, editor, every operator and the fitness on a 2-level batch, as the
+    loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
     from .loop import Loop, level_metrics
+    from .operators import get_operator
+    from .plugin_checks import checked_operator
 
     small = dataclasses.replace(cfg, num_envs=2, num_steps=min(cfg.num_steps, 32), capacity=max(2, cfg.num_envs),
                                 train_on_new=False, threads=1, act_threads=1,
@@ -67,6 +69,9 @@ def dry_run(cfg: RunConfig) -> None:
         parents = [loop._new_individual(loop.toolbox.generate()) for _ in range(small.num_envs)]
         for p in parents:
             p.metrics = level_metrics(p)
+        if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
+            for spec in split_list(cfg.operators):
+                checked_operator(get_operator(spec), spec)(loop._new_individual(None, parents[0]), loop.rng)
         loop.edit(parents)
 
 

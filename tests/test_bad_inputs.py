@@ -127,6 +127,9 @@ CASES = [
     (["run", "--resume", "z" * 32], "no readable checkpoint in"),
     (["run", *SMALL, "--operators", "rel14plug:op_42"], "operator 'rel14plug:op_42' returned int 42; it must edit"),
     (["run", *SMALL, "--operators", "add,rel14plug:op_none"], "operator 'rel14plug:op_none' returned NoneType None"),
+    # One edit per child from five operators: the dry run calls each operator, not only those drawn.
+    (["run", *SMALL, "--num-edits", "1", "--operators", "add,remove,move_goal,move_agent,rel14plug:op_42"],
+     "operator 'rel14plug:op_42' returned int 42"),
     (["run", *SMALL, "--operators", "rel14plug:op_wall_on_agent"], "left an invalid level: agent on a wall"),
     (["run", *SMALL, "--operators", "rel14plug:op_goal_on_agent"], "left an invalid level: agent and goal on the same"),
     (["run", *SMALL, "--operators", "rel14plug:op_no_rng"], "operator 'rel14plug:op_no_rng' raised TypeError"),
@@ -143,7 +146,7 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("args, fragment", CASES, ids=[" ".join(a)[:60] for a, _ in CASES])
+@pytest.mark.parametrize("args, fragment", CASES, ids=[" ".join(a).replace(" ".join(SMALL), "SMALL")[:80] for a, _ in CASES])
 def test_bad_input_is_one_clean_line_and_creates_no_run(world, busy_port, monkeypatch, capsys, args, fragment):
     from mlflow.tracking import MlflowClient
 
