@@ -172,12 +172,13 @@ def test_deap_varand_with_the_editor():
 
 
 def test_registries(tmp_path, monkeypatch):
-    assert OPERATORS.names() == sorted(["add", "remove", "move_goal", "move_agent", "add_lava", "remove_lava"])
-    assert EDITORS.names() == ["original", "random_ops"]
+    assert OPERATORS.names() == sorted(["add", "remove", "add_cell", "remove_cell", "move_goal", "move_agent",
+                                        "add_lava", "remove_lava"])
+    assert EDITORS.names() == ["original", "paper", "random_ops"]
     assert get_editor("random_ops") is edit and get_editor("original") is edit_original
     assert get_operator("move_goal") is move_goal
-    with pytest.raises(ValueError, match=r"^unknown operator 'x'; known: add, add_lava, move_agent, move_goal, "
-                                         r"remove, remove_lava; or module:function$"):
+    with pytest.raises(ValueError, match=r"^unknown operator 'x'; known: add, add_cell, add_lava, move_agent, "
+                                         r"move_goal, remove, remove_cell, remove_lava; or module:function$"):
         get_operator("x")
     (tmp_path / "my_op_plugin.py").write_text(textwrap.dedent("""
         def turn(ind, rng, **kw):

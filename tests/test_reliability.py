@@ -168,7 +168,7 @@ def test_nan_fitness_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch):
         "    global calls\n"
         "    calls += 1\n"
         "    s = pvl(rollout, ctx)\n"
-        "    return s if calls < 6 else s * np.nan\n")
+        "    return s if calls < 7 else s * np.nan\n")  # call 1 is the dry run before training
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     from evo_ued.cli import parse_run_args
