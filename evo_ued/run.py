@@ -89,7 +89,12 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     ckpt.remove_stale_temps(CHECKPOINT_ROOT)
     loop = Loop(cfg)
     if state is not None:
-        loop.load_state_dict(state["loop"])
+        try:
+            loop.load_state_dict(state["loop"])
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as exc:  # a well-formed but foreign file
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise ckpt.CheckpointError(f"the checkpoint of run {run_id} does not hold a complete evo-ued state "
+                                       f"({type(exc).__name__}: {first})") from None
 
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
     params = to_dict(cfg)

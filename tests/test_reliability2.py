@@ -156,7 +156,7 @@ def _runs(uri):
     return client, {r.info.run_name: r for r in client.search_runs([e.experiment_id for e in client.search_experiments()])}
 
 
-def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked(tmp_path):
+def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked(tmp_path, monkeypatch, capsys):
     (tmp_path / "killer.py").write_text(KILLER)
     uri = f"sqlite:///{tmp_path}/s.db"
     # DR trains every cycle; the dry run is the fitness's first call, cycle k its call k + 1.
@@ -199,3 +199,18 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     arts = [a.path for a in client.list_artifacts(run_id, "checkpoints")]
     assert arts == ["checkpoints/ckpt-6.pt"]
     assert [p.name for p in (tmp_path / "runs" / "checkpoints" / run_id).iterdir()] == ["ckpt-6.pt"]
+
+    # A well-formed checkpoint of this run that lacks the training state: one line, no run touched.
+    from conftest import cli_error
+
+    from evo_ued.config import from_dict, to_dict
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    state = ckpt.load(tmp_path / "runs" / "checkpoints" / run_id / "ckpt-6.pt")
+    ckpt.save({"config": to_dict(from_dict(state["config"])), "run_id": run_id, "loop": {"student": {}}},
+              tmp_path / "hollow.pt")
+    code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri],
+                                 capsys)
+    assert code == 2 and len(lines) == 1 and "does not hold a complete evo-ued state" in lines[0], err
+    assert client.get_run(run_id).info.status == "FINISHED"
