@@ -89,17 +89,22 @@ def test_eval_logs_final_metrics_into_the_run(finished_run):
     assert [h.step for h in hist] == [2]
 
 
-def test_eval_results_survive_a_failed_log_back(finished_run):
+def test_eval_results_survive_a_failed_log_back(finished_run, monkeypatch, capsys):
+    from evo_ued.cli import main
+
     tmp, uri, run_id = finished_run
     other = tmp / "elsewhere" / "other.db"
-    proc = evo(["eval", run_id, "--mazes", "Maze", "--episodes", "2", "--tracking-uri", f"sqlite:///{other}"], cwd=tmp)
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
-    assert "Maze" in proc.stdout and "solved" in proc.stdout  # the table is printed
-    (line,) = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    monkeypatch.chdir(tmp)
+    Path("tiny.txt").write_text("name: Tiny\nmax_steps: 20\n#####\n#A..#\n#..G#\n#####\n")
+    code = main(["eval", run_id, "--mazes", "tiny.txt", "--episodes", "2", "--tracking-uri", f"sqlite:///{other}"])
+    out, err = capsys.readouterr()
+    assert code == 1 and "Traceback" not in err, err
+    assert "Tiny" in out and "solved" in out  # the table is printed
+    (line,) = [ln for ln in err.splitlines() if ln.strip()]
     assert line.startswith(f"evo-ued eval: could not log the results back (run {run_id}: tracking store {other} "
                            "does not exist")
     saved = Path(line.rsplit("the table is saved in ", 1)[1])
-    assert (tmp / saved).read_text().strip() == proc.stdout.strip()
+    assert (tmp / saved).read_text().strip() == out.strip()
     assert not other.parent.exists()  # no empty store (or folder) made on the way
 
 
