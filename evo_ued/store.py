@@ -16,6 +16,7 @@ import sqlite3
 from pathlib import Path
 
 from .tracking import _sqlite_path as sqlite_path
+from .tracking import _with_retry
 
 # Tag on every run evo-ued starts or resumes: which process writes it (host, boot, pid, start time).
 PROCESS_TAG = "evo_ued.process"
@@ -144,15 +145,15 @@ def mark_stale_runs(uri: str) -> list[str]:
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=uri)
-    exp_ids = [e.experiment_id for e in client.search_experiments()]
+    exp_ids = [e.experiment_id for e in _with_retry(client.search_experiments)]
     if not exp_ids:
         return []
     host = socket.gethostname().replace("'", "")
-    runs = client.search_runs(exp_ids, filter_string=f"attributes.status = 'RUNNING' and "
-                                                     f"tags.`{PROCESS_TAG}` LIKE '{host}:%'")
+    runs = _with_retry(client.search_runs, exp_ids, filter_string=f"attributes.status = 'RUNNING' and "
+                                                                  f"tags.`{PROCESS_TAG}` LIKE '{host}:%'")
     stale = [r.info.run_id for r in runs if process_gone(r.data.tags.get(PROCESS_TAG, ""))]
     for run_id in stale:
-        client.set_tag(run_id, "evo_ued.stale", "its process ended without ending the run (killed); "
-                                                 "marked KILLED by the next start against this store")
-        client.set_terminated(run_id, "KILLED")
+        _with_retry(client.set_tag, run_id, "evo_ued.stale", "its process ended without ending the run (killed); "
+                                                             "marked KILLED by the next start against this store")
+        _with_retry(client.set_terminated, run_id, "KILLED")
     return stale
