@@ -1,4 +1,4 @@
-"""The `evo-ued` command: run, eval, ui, show.
+"""The `evo-ued` command: run, eval, ui, show, sweep, report.
 
 `evo-ued run` flags are generated from :class:`evo_ued.config.RunConfig` (the field docstrings are the
 --help text), so the config dataclass is the single source of truth for flags, help, logged params
@@ -26,6 +26,8 @@ commands:
   eval   zero-shot evaluation of runs or checkpoints on the held-out mazes (evo-ued eval --help)
   ui     MLflow's UI on the run store, bound to 127.0.0.1 (evo-ued ui --help)
   show   render a level file or held-out maze to PNG and print its metrics (evo-ued show --help)
+  sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
+  report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
 """
 
 
@@ -200,7 +202,19 @@ def cmd_show(argv: Sequence[str]) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show}
+def cmd_sweep(argv: Sequence[str]) -> int:
+    from .sweep import main as sweep_main
+
+    return sweep_main(argv)
+
+
+def cmd_report(argv: Sequence[str]) -> int:
+    from .report_cli import main as report_main
+
+    return report_main(argv)
+
+
+COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -92,8 +92,13 @@ class _Progress:
         self.bar.close()
 
 
-def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None) -> RunResult:
-    """Train as configured; returns the student, the population and the DEAP logbook."""
+def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
+        extra_tags: dict[str, str] | None = None, checkpoint_root: str | Path | None = None) -> RunResult:
+    """Train as configured; returns the student, the population and the DEAP logbook.
+
+    ``extra_tags`` are added to the run's tags (`evo-ued sweep` passes ``mlflow.parentRunId``, preset and
+    seed); ``checkpoint_root`` replaces ``runs/checkpoints`` (a sweep's shared, absolute location).
+    """
     state = None
     run_id = None
     if resume is not None:
@@ -113,6 +118,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     tracking_uri = resolve_tracking_uri(cfg.tracking_uri)
     experiment = cfg.experiment or f"evo-ued-{cfg.preset}"
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    tags.update(extra_tags or {})
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
@@ -123,7 +129,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     run_id = tracker.run_id
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
-    folder = checkpoint_dir(run_id)
+    folder = (Path(checkpoint_root) / run_id) if checkpoint_root is not None else checkpoint_dir(run_id)
     bar = _Progress(cfg.updates, loop.updates, progress)
     last_ckpt: Path | None = None
     status = "FINISHED"
@@ -147,6 +153,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                 before = loop.updates
                 stats = loop.cycle()
                 m = stats.metrics
+                m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
                 if loop.updates > u_start:
                     m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
                 tracker.log_metrics(m, step=loop.updates)

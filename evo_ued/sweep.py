@@ -1,0 +1,473 @@
+"""`evo-ued sweep`: a presets x seeds grid of training runs, each a Ray task, each an MLflow child run.
+
+Plain Ray tasks, not Ray Tune: every run already tracks itself in MLflow and checkpoints/resumes
+itself (`evo_ued.run`), which is what Tune would add; Tune's restore is not coordinated with MLflow
+(an interrupted trial gets a second MLflow run), and a grid needs no search algorithm or scheduler.
+
+Fault tolerance comes from making a cell's task idempotent: under a file lock per cell (held by the
+training process, so the OS releases it when that process dies however it dies) the task looks up its
+child run by tags; a FINISHED run is skipped, an unfinished one continues from its newest checkpoint
+in the same MLflow run, and one that died before its first checkpoint is deleted and started again.
+Ray re-runs a task whose worker died (`--max-retries`); `--resume SWEEP_ID` re-submits every cell
+that is not FINISHED after the driver itself stopped. A task orphaned by a killed driver still holds
+its lock, so a resumed sweep waits for it instead of training the same cell twice.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import re
+import shlex
+import socket
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import config as C
+
+SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
+SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
+RUN_FLAGS_OWNED = ("--preset", "--seed", "--resume", "--experiment", "--tracking-uri")
+
+
+class SweepError(ValueError):
+    """Bad sweep input (one line; exit status 2 before any work)."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    preset: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.preset}-s{self.seed}"
+
+
+@dataclass
+class SweepSpec:
+    """Everything that defines a sweep's cells; stored on the parent run so --resume rebuilds them."""
+
+    presets: list[str]
+    seeds: list[int]
+    run_args: list[str] = field(default_factory=list)
+    cpus_per_run: int = 1
+    max_retries: int = 3
+    checkpoint_root: str = ""
+
+    def cells(self) -> list[Cell]:
+        return [Cell(p, s) for p in self.presets for s in self.seeds]
+
+
+def parse_presets(text: str) -> list[str]:
+    names = C.split_list(text)
+    if not names:
+        raise SweepError("--presets is empty; give e.g. accel,plr-robust,dr")
+    for n in names:
+        if n not in C.PRESETS:
+            raise SweepError(f"unknown preset '{n}'; allowed: {', '.join(C.PRESETS)}")
+    if len(set(names)) != len(names):
+        raise SweepError(f"--presets names a preset twice: {text}")
+    return names
+
+
+_RANGE = re.compile(r"^(\d+)(?:-(\d+))?$")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-4' -> [0..4], '0,3,7', '0-2,9'; ValueError on anything else, empty or descending."""
+    seeds: list[int] = []
+    parts = [p.strip() for p in text.split(",")]
+    if not text.strip() or any(not p for p in parts):
+        raise SweepError(f"--seeds {text!r} is empty or malformed; use e.g. 0-4 or 0,2,5")
+    for part in parts:
+        m = _RANGE.match(part)
+        if m is None:
+            raise SweepError(f"--seeds: {part!r} is not a seed or a range A-B of non-negative integers")
+        lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+        if hi < lo:
+            raise SweepError(f"--seeds: range {part!r} is empty (end before start)")
+        seeds.extend(range(lo, hi + 1))
+    if len(set(seeds)) != len(seeds):
+        raise SweepError(f"--seeds {text!r} names a seed twice")
+    return seeds
+
+
+def cell_config(spec: SweepSpec, cell: Cell, tracking_uri: str, experiment: str) -> C.RunConfig:
+    """The cell's RunConfig, built exactly as `evo-ued run --preset P --seed S RUN_ARGS` builds it."""
+    from .cli import parse_run_args
+
+    cfg, _, _ = parse_run_args(["--preset", cell.preset, "--seed", str(cell.seed), *spec.run_args])
+    threads: dict[str, Any] = {}
+    # --cpus-per-run is both Ray's CPU request and the run's torch threads, unless set explicitly.
+    if not any(a.split("=")[0] == "--threads" for a in spec.run_args):
+        threads["threads"] = spec.cpus_per_run
+    if not any(a.split("=")[0] == "--act-threads" for a in spec.run_args):
+        threads["act_threads"] = spec.cpus_per_run
+    cfg = C.apply_overrides(cfg, {**threads, "tracking_uri": tracking_uri, "experiment": experiment}, "sweep")
+    return C.validate(cfg)
+
+
+def check_run_args(run_args: Sequence[str]) -> None:
+    for a in run_args:
+        if a.split("=")[0] in RUN_FLAGS_OWNED:
+            raise SweepError(f"{a.split('=')[0]} is set by the sweep (use --presets, --seeds, --resume SWEEP_ID, "
+                             "--experiment and --tracking-uri of `evo-ued sweep`)")
+
+
+# ----------------------------------------------------------------------------------- the store
+def absolute_uri(uri: str) -> str:
+    """An sqlite URI with an absolute path: Ray workers on a cluster run in another directory."""
+    from .tracking import _sqlite_path, resolve_tracking_uri
+
+    uri = resolve_tracking_uri(uri)
+    path = _sqlite_path(uri)
+    if path is None:
+        return uri
+    query = uri.split("?", 1)[1] if "?" in uri else ""
+    return f"sqlite:///{Path(path).resolve()}" + (f"?{query}" if query else "")
+
+
+def open_store(uri: str):
+    """An MlflowClient on ``uri`` whose schema exists: created and migrated here, once, under a file
+    lock, because several processes opening a fresh sqlite store at once can corrupt it."""
+    from filelock import FileLock
+    from mlflow.tracking import MlflowClient
+
+    from .tracking import _sqlite_path
+
+    path = _sqlite_path(uri)
+    client = MlflowClient(tracking_uri=uri)
+    if path is None:
+        client.search_experiments(max_results=1)
+        return client
+    with FileLock(path + ".lock"):
+        client.search_experiments(max_results=1)  # creates and migrates the schema if new
+    return client
+
+
+def default_checkpoint_root(uri: str) -> str:
+    """Next to an sqlite store (`<db folder>/checkpoints`), else ./runs/checkpoints; absolute."""
+    from .run import CHECKPOINT_ROOT
+    from .tracking import _sqlite_path
+
+    path = _sqlite_path(uri)
+    root = Path(path).parent / "checkpoints" if path else CHECKPOINT_ROOT
+    return str(root.resolve())
+
+
+def create_parent(client, uri: str, experiment: str, spec: SweepSpec, command: str) -> tuple[str, str]:
+    """(experiment id, parent run id): the sweep's experiment and its parent run, before any task."""
+    from .tracking import _get_or_create_experiment
+
+    exp_id = _get_or_create_experiment(client, uri, experiment)
+    tags = {
+        SWEEP_TAG: "true",
+        SPEC_TAG: json.dumps(asdict(spec)),
+        "sweep.command": command,
+        "sweep.grid": f"{','.join(spec.presets)} x seeds {','.join(map(str, spec.seeds))}",
+        "sweep.checkpoint_root": spec.checkpoint_root,
+        "sweep.host": socket.gethostname(),
+        "sweep.machine": machine_description(),
+    }
+    run = client.create_run(exp_id, run_name=f"sweep-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags)
+    pid = run.info.run_id
+    from mlflow.entities import Param
+
+    client.log_batch(pid, params=[Param("presets", ",".join(spec.presets)), Param("seeds", ",".join(map(str, spec.seeds))),
+                                  Param("run_args", " ".join(spec.run_args)[:6000]),
+                                  Param("cpus_per_run", str(spec.cpus_per_run))], synchronous=True)
+    return exp_id, pid
+
+
+def load_sweep(client, sweep_id: str) -> tuple[Any, SweepSpec]:
+    """The parent run and its spec; SweepError if ``sweep_id`` is not a sweep's parent run."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        run = client.get_run(sweep_id)
+    except MlflowException:
+        raise SweepError(f"'{sweep_id}' is not a run in this store (see --tracking-uri)") from None
+    if run.data.tags.get(SWEEP_TAG) != "true" or SPEC_TAG not in run.data.tags:
+        raise SweepError(f"run '{sweep_id}' is not a sweep (no {SWEEP_TAG} tag); give the sweep's parent run id")
+    return run, SweepSpec(**json.loads(run.data.tags[SPEC_TAG]))
+
+
+def children(client, exp_id: str, sweep_id: str) -> list[Any]:
+    """The sweep's active child runs (newest first)."""
+    return client.search_runs([exp_id], filter_string=f"tags.mlflow.parentRunId = '{sweep_id}'",
+                              max_results=5000, order_by=["attributes.start_time DESC"])
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{socket.gethostname()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+# ------------------------------------------------------------------------------------ the task
+def cell_tags(sweep_id: str, cell: Cell) -> dict[str, str]:
+    from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
+
+    return {MLFLOW_PARENT_RUN_ID: sweep_id, "sweep.id": sweep_id, "preset": cell.preset, "seed": str(cell.seed)}
+
+
+def find_child(client, exp_id: str, sweep_id: str, cell: Cell):
+    runs = client.search_runs([exp_id], filter_string=(f"tags.mlflow.parentRunId = '{sweep_id}' and "
+                                                       f"tags.preset = '{cell.preset}' and tags.seed = '{cell.seed}'"))
+    return runs[0] if runs else None
+
+
+def newest_checkpoint(client, run_id: str, root: Path) -> Path | None:
+    """The run's newest local checkpoint, else its newest checkpoint artifact downloaded into ``root``
+    (a worker on another node than the one that wrote it, when the checkpoint folder is not shared)."""
+    from . import checkpoint as ckpt
+
+    folder = root / run_id
+    local = ckpt.latest(folder) if folder.is_dir() else None
+    if local is not None:
+        return local
+    arts = [a.path for a in client.list_artifacts(run_id, "checkpoints") if re.search(r"ckpt-\d+\.pt$", a.path)]
+    if not arts:
+        return None
+    newest = max(arts, key=lambda p: int(re.search(r"ckpt-(\d+)\.pt$", p).group(1)))
+    folder.mkdir(parents=True, exist_ok=True)
+    return Path(client.download_artifacts(run_id, newest, str(folder))).rename(folder / Path(newest).name)
+
+
+def lock_dir(root: str | Path, sweep_id: str) -> Path:
+    return Path(root) / "sweeps" / sweep_id
+
+
+def train_cell(job: dict[str, Any]) -> dict[str, Any]:
+    """One cell, in a Ray worker: skip if finished, else train (resuming its newest checkpoint)."""
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    import torch
+    from filelock import FileLock
+
+    from .run import run
+
+    # Ray reuses workers and an imported torch ignores OMP_NUM_THREADS set later: set it here.
+    torch.set_num_threads(int(job["threads"]))
+    cell, sweep_id, root = Cell(job["preset"], int(job["seed"])), job["sweep_id"], Path(job["checkpoint_root"])
+    locks = lock_dir(root, sweep_id)
+    locks.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(locks / f"{cell.key}.lock")):
+        (locks / f"{cell.key}.worker").write_text(f"{os.getpid()} {socket.gethostname()}\n")
+        client = open_store(job["tracking_uri"])
+        child = find_child(client, job["experiment_id"], sweep_id, cell)
+        resume = None
+        if child is not None and child.info.status == "FINISHED":
+            return {"run_id": child.info.run_id, "status": "FINISHED", "skipped": True}
+        if child is not None:
+            resume = newest_checkpoint(client, child.info.run_id, root)
+            if resume is None:  # died before its first checkpoint: nothing to continue
+                client.set_tag(child.info.run_id, "sweep.discarded", "no checkpoint; the cell restarted")
+                client.delete_run(child.info.run_id)
+        result = run(C.from_dict(job["config"]), resume=None if resume is None else str(resume), progress=False,
+                     extra_tags=cell_tags(sweep_id, cell), checkpoint_root=root)
+        return {"run_id": result.run_id, "status": result.status, "skipped": False, "updates": result.updates}
+
+
+# ---------------------------------------------------------------------------------------- Ray
+def check_address(address: str) -> str:
+    """Fail fast on an unreachable cluster: `ray.init` on a dead address retries for minutes."""
+    if address == "auto":
+        found = os.environ.get("RAY_ADDRESS") or _current_cluster()
+        if not found:
+            raise SweepError("--address auto: no running Ray cluster found on this machine (start one with "
+                             "`ray start --head`, or give --address HOST:PORT)")
+        _tcp_check(found, address)
+        return address
+    _tcp_check(address, address)
+    return address
+
+
+def _current_cluster() -> str | None:
+    # Where `ray start --head` records the newest local cluster's address (what address="auto" reads).
+    import tempfile
+
+    path = Path(os.environ.get("RAY_TMPDIR", tempfile.gettempdir())) / "ray" / "ray_current_cluster"
+    try:
+        return path.read_text().strip() or None
+    except OSError:
+        return None
+
+
+def _tcp_check(target: str, shown: str, timeout: float = 5.0) -> None:
+    hostport = target.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        if target.startswith("ray://"):
+            host, port = hostport, "10001"
+        else:
+            raise SweepError(f"--address {shown!r}: use auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise SweepError(f"--address {shown!r}: cannot reach a Ray cluster at {host}:{port} ({exc.strerror or exc})") from None
+
+
+def start_ray(address: str | None) -> None:
+    import ray
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
+    if address is None:
+        # address="local": a private instance even while another cluster runs here (a plain
+        # ray.init() would join the newest `ray start` cluster and refuse num_cpus).
+        os.environ.setdefault("RAY_AUTH_MODE", "token")
+        ray.init(address="local", include_dashboard=False, **quiet)
+    else:
+        ray.init(address=address, **quiet)
+
+
+# ------------------------------------------------------------------------------------- driver
+def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spec: SweepSpec,
+              address: str | None, poll: float = 10.0, stream=None) -> int:
+    """Submit every cell that is not FINISHED, follow them, end the parent run; the exit status."""
+    import ray
+
+    from .sweep_progress import SweepProgress
+
+    stream = stream or sys.stderr
+    cells = spec.cells()
+    configs = {c: cell_config(spec, c, uri, experiment) for c in cells}
+    done = {(r.data.tags.get("preset"), r.data.tags.get("seed")) for r in children(client, exp_id, sweep_id)
+            if r.info.status == "FINISHED"}
+    todo = [c for c in cells if (c.preset, str(c.seed)) not in done]
+    progress = SweepProgress(cells, {c: configs[c].updates for c in cells}, stream)
+    client.update_run(sweep_id, status="RUNNING")
+    print(f"sweep {sweep_id}: {len(cells)} runs ({len(cells) - len(todo)} finished already) in experiment "
+          f"'{experiment}' of {uri}", file=stream, flush=True)
+    t0 = time.perf_counter()
+    start_ray(address)
+    client.set_tag(sweep_id, "sweep.ray_start_s", f"{time.perf_counter() - t0:.2f}")
+    # max_calls=1: a fresh process per run (clean torch thread state; frees the worker's memory after).
+    task = ray.remote(num_cpus=spec.cpus_per_run, max_retries=spec.max_retries, retry_exceptions=False,
+                      max_calls=1)(train_cell)
+    pending = {}
+    for c in todo:
+        job = {"preset": c.preset, "seed": c.seed, "sweep_id": sweep_id, "experiment_id": exp_id,
+               "tracking_uri": uri, "checkpoint_root": spec.checkpoint_root, "threads": configs[c].threads,
+               "config": C.to_dict(configs[c])}
+        pending[task.remote(job)] = c
+    failed: dict[Cell, str] = {}
+    status = "FINISHED"
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=poll)
+            for ref in ready:
+                c = pending.pop(ref)
+                try:
+                    res = ray.get(ref)
+                    if res["status"] != "FINISHED":
+                        failed[c] = f"ended {res['status']}"
+                except Exception as exc:  # RayTaskError (a Python error) or WorkerCrashedError (retries spent)
+                    failed[c] = str(exc).strip().splitlines()[-1][:300]
+            progress.update(children(client, exp_id, sweep_id), failed)
+    except KeyboardInterrupt:
+        status = "KILLED"
+        for ref in pending:
+            ray.cancel(ref)  # KeyboardInterrupt in the task: the run ends KILLED, its checkpoints kept
+    finally:
+        progress.update(children(client, exp_id, sweep_id), failed, final=True)
+        ray.shutdown()
+    if failed and status == "FINISHED":
+        status = "FAILED"
+        for c, why in failed.items():
+            print(f"  {c.key}: {why}", file=stream)
+    client.set_terminated(sweep_id, status)
+    if status != "FINISHED":
+        print(f"sweep {sweep_id} {status.lower()}; continue with: evo-ued sweep --resume {sweep_id} "
+              f"--tracking-uri {shlex.quote(uri)}", file=stream)
+        return 130 if status == "KILLED" else 1
+    print(f"sweep {sweep_id}: finished; report with: evo-ued report {sweep_id} --tracking-uri {shlex.quote(uri)} -o report",
+          file=stream)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------- CLI
+def _parser():
+    from .cli import _Parser
+
+    p = _Parser(prog="evo-ued sweep", description=(
+        "Run every (preset, seed) as its own training run (the code path of `evo-ued run`), each a Ray task "
+        "and an MLflow child run of the sweep's parent run. Every other option is an `evo-ued run` option "
+        "applied to every run (see evo-ued run --help)."))
+    p.add_argument("--presets", help="comma-separated presets, e.g. accel,plr-robust,dr")
+    p.add_argument("--seeds", help="seeds: 0-4, 0,2,5 or 0-2,7")
+    p.add_argument("--cpus-per-run", type=int, default=None, metavar="N",
+                   help="Ray CPUs per run, also the run's torch threads (default: 1)")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
+                   help="an existing Ray cluster (default: start a private local Ray on this machine)")
+    p.add_argument("--resume", metavar="SWEEP_ID", help="continue a stopped sweep (its parent run id)")
+    p.add_argument("--tracking-uri", default=None,
+                   help="MLflow store shared by every worker (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--experiment", default=None, help="the sweep's MLflow experiment (default: evo-ued-sweep-<date-time>)")
+    p.add_argument("--checkpoint-root", default=None, metavar="DIR",
+                   help="checkpoints of every run, shared by every worker (default: <store folder>/checkpoints)")
+    p.add_argument("--max-retries", type=int, default=None, metavar="N",
+                   help="times Ray re-runs a run whose worker died; each continues from its checkpoint (default: 3)")
+    p.add_argument("--poll", type=float, default=10.0, metavar="S", help="seconds between progress updates (default: 10)")
+    return p
+
+
+def main(argv: Sequence[str]) -> int:
+    """`evo-ued sweep`; every bad input is one line and status 2 before Ray or any run starts."""
+    from .checkpoint import CheckpointError
+    from .level import LevelError
+
+    ns, run_args = _parser().parse_known_args(list(argv))
+    try:
+        uri = absolute_uri(ns.tracking_uri)
+        if ns.address is not None:
+            check_address(ns.address)
+        if ns.resume:
+            if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
+                raise SweepError("--resume takes only --address, --tracking-uri, --cpus-per-run, --max-retries "
+                                 "and --poll: the grid and run options are the sweep's own")
+            client = open_store(uri)
+            parent, spec = load_sweep(client, ns.resume)
+            if ns.cpus_per_run is not None or ns.max_retries is not None:
+                spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
+                spec.max_retries = spec.max_retries if ns.max_retries is None else ns.max_retries
+                client.set_tag(ns.resume, SPEC_TAG, json.dumps(asdict(spec)))
+            exp_id, sweep_id = parent.info.experiment_id, ns.resume
+            experiment = client.get_experiment(exp_id).name
+            for c in spec.cells():
+                cell_config(spec, c, uri, experiment)
+        else:
+            if not ns.presets or not ns.seeds:
+                raise SweepError("give --presets and --seeds (or --resume SWEEP_ID)")
+            check_run_args(run_args)
+            spec = SweepSpec(parse_presets(ns.presets), parse_seeds(ns.seeds), list(run_args),
+                             cpus_per_run=1 if ns.cpus_per_run is None else ns.cpus_per_run,
+                             max_retries=3 if ns.max_retries is None else ns.max_retries,
+                             checkpoint_root=str(Path(ns.checkpoint_root).resolve()) if ns.checkpoint_root
+                             else default_checkpoint_root(uri))
+            if spec.cpus_per_run < 1 or spec.max_retries < 0:
+                raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
+            experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+            for c in spec.cells():  # every cell's config is checked before anything is created
+                cell_config(spec, c, uri, experiment)
+            client = open_store(uri)
+            command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
+            exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)
+    except SystemExit as exc:  # argparse inside parse_run_args already printed its one line
+        return int(exc.code or 2)
+    except (SweepError, C.ConfigError, LevelError, ValueError, CheckpointError) as exc:
+        print(f"evo-ued sweep: error: {exc}", file=sys.stderr)
+        return 2
+    return run_sweep(client, uri, exp_id, sweep_id, experiment, spec, ns.address, poll=ns.poll)
