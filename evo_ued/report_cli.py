@@ -1,0 +1,170 @@
+"""`evo-ued report SWEEP_ID|EXPERIMENT|RUN_ID... -o DIR`: table, figures and report.md, from MLflow.
+
+Writes ``table.md``, ``table.csv``, ``fig1_solved_rate.png``, ``fig2_complexity.png``,
+``fig3_per_maze.png``, ``fig4_levels.png`` and ``report.md`` to DIR, and logs them as artifacts
+``report/`` of the sweep's parent run (when the runs come from a sweep).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import report as R
+from . import report_figures as F
+
+FILES = ("table.md", "table.csv", "fig1_solved_rate.png", "fig2_complexity.png", "fig3_per_maze.png",
+         "fig4_levels.png", "report.md")
+
+
+def _parser():
+    from .cli import _Parser
+
+    p = _Parser(prog="evo-ued report", description=(
+        "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
+        "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95%% stratified bootstrap CIs, "
+        "the probability of improvement of the baseline over each method, and four figures. Runs without a "
+        "final evaluation are evaluated from their newest checkpoint (as evo-ued eval) and it is logged back."))
+    p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--mazes", default="all", help="all, or comma-separated held-out maze names (default: all)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per maze for a final evaluation (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation and bootstrap seed (default: 0)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replicates (default: 2000)")
+    p.add_argument("--baseline", default="ACCEL", help="method whose probability of improvement is reported (default: ACCEL)")
+    p.add_argument("--levels", type=int, default=8, help="fittest levels shown per method (default: 8)")
+    p.add_argument("--checkpoint-root", default=None, metavar="DIR",
+                   help="where the runs' checkpoints are (default: the sweep's, else runs/checkpoints; "
+                        "else the checkpoint artifacts are downloaded)")
+    return p
+
+
+def main(argv: Sequence[str]) -> int:
+    from .evaluation_cli import maze_list
+    from .level import LevelError
+    from .sweep import open_store
+    from .tracking import resolve_tracking_uri
+
+    import os
+
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
+    ns = _parser().parse_args(list(argv))
+    try:
+        if ns.episodes < 1 or ns.reps < 1 or ns.levels < 0:
+            raise ValueError("--episodes and --reps must be >= 1, --levels >= 0")
+        mazes = maze_list(ns.mazes)
+        uri = resolve_tracking_uri(ns.tracking_uri)
+        client = open_store(uri)
+        runs, parent = R.collect(client, ns.targets)
+    except (R.ReportError, LevelError, ValueError) as exc:
+        print(f"evo-ued report: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(ns.out)
+    out.mkdir(parents=True, exist_ok=True)
+    root = Path(ns.checkpoint_root or (parent.data.tags.get("sweep.checkpoint_root") if parent else None)
+                or "runs/checkpoints")
+    try:
+        build(client, uri, runs, parent, mazes, ns, root, out, argv)
+    except R.ReportError as exc:
+        print(f"evo-ued report: error: {exc}", file=sys.stderr)
+        return 1
+    if parent is not None:
+        client.log_artifacts(parent.info.run_id, str(out), "report")
+    print(f"report of {len(runs)} runs in {out}/report.md" +
+          (f"; logged to sweep {parent.info.run_id} as artifacts report/" if parent is not None else ""))
+    return 0
+
+
+def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, root: Path, out: Path,
+          argv: Sequence[str]) -> list[R.RunRecord]:
+    records = []
+    for run in runs:
+        rec = R.record(run)
+        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, root)
+        records.append(rec)
+    methods = R.method_order(records, ns.baseline)
+    rows = R.table(records, mazes, ns.baseline, reps=ns.reps, seed=ns.seed)
+    R.write_csv(rows, out / "table.csv")
+    md_table = R.markdown(rows, methods)
+    (out / "table.md").write_text(md_table, encoding="utf-8")
+
+    by_method = {m: [r for r in records if r.method == m] for m in methods}
+    F.learning_curves({m: [R.metric_curve(client, r.run_id, "eval/mean/solved_rate") for r in rs]
+                       for m, rs in by_method.items()}, out / "fig1_solved_rate.png", reps=ns.reps, seed=ns.seed)
+    F.complexity_curves({m: complexity(client, rs) for m, rs in by_method.items()}, out / "fig2_complexity.png")
+    scores = R.score_matrices(records, mazes)
+    F.per_maze_bars({m: scores[m] for m in methods}, mazes, out / "fig3_per_maze.png")
+    F.level_grid({m: fittest_levels(client, rs[0].run_id, ns.levels, out) for m, rs in by_method.items()},
+                 out / "fig4_levels.png")
+    (out / "report.md").write_text(report_md(records, parent, md_table, ns, argv), encoding="utf-8")
+    return records
+
+
+def complexity(client, records: Sequence[R.RunRecord]) -> dict[str, list[dict[int, float]]]:
+    """Per COMPLEXITY metric, each run's curve: the population's, else its generated levels' (DR)."""
+    out = {}
+    for key, fallback, _ in F.COMPLEXITY:
+        curves = [R.metric_curve(client, r.run_id, key) for r in records]
+        if not all(curves):
+            curves = [R.metric_curve(client, r.run_id, fallback) for r in records]
+        out[key] = curves
+    return out
+
+
+def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, float]]:
+    """The k highest-scored levels of the run's final population (its lineage table + level files)."""
+    import tempfile
+
+    from .level import Level
+
+    with tempfile.TemporaryDirectory(dir=tmp) as d:
+        try:
+            text = Path(client.download_artifacts(run_id, "population/lineage.csv", d)).read_text(encoding="utf-8")
+        except Exception:
+            return []  # an unfinished run has no final population yet
+        rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
+        rows.sort(key=lambda r: -float(r["score"]))
+        out = []
+        for r in rows[:k]:
+            level = Level.from_file(client.download_artifacts(run_id, f"population/levels/{r['uid']}.txt", d))
+            out.append((level, float(r["score"])))
+    return out
+
+
+def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, argv: Sequence[str]) -> str:
+    from .sweep import machine_description
+
+    tags = parent.data.tags if parent is not None else {}
+    lines = ["# evo-ued report", ""]
+    if parent is not None:
+        lines += [f"Sweep `{parent.info.run_id}` (experiment id {parent.info.experiment_id}), status "
+                  f"{parent.info.status}.", "", "Sweep command:", "", "```", tags.get("sweep.command", "?"), "```", ""]
+    lines += ["Report command:", "", "```", "evo-ued report " + " ".join(shlex.quote(a) for a in argv), "```", "",
+              f"Training machine: {tags.get('sweep.machine', 'unknown (not a sweep)')}  ",
+              f"Report machine: {machine_description()}  ",
+              f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, Python {platform.python_version()}.", "",
+              "## Runs", "", "| method | preset | seed | run | status | updates |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r.method} | {r.preset} | {r.seed} | `{r.run_id}` | {r.status} | {r.updates} |" for r in records]
+    lines += ["", "## Zero-shot transfer", "",
+              f"Solved rate per held-out maze, {ns.episodes} episodes per maze for evaluations made by this report "
+              "(the runs' own `eval/final/*` otherwise): mean ± standard error over seeds. IQM and optimality gap "
+              f"(over runs x mazes) and P({ns.baseline} > method) come from rliable with 95% stratified bootstrap "
+              f"CIs ({ns.reps} replicates, seed {ns.seed}); with few seeds these CIs are coarse.", "", md_table,
+              "![held-out solved rate during training](fig1_solved_rate.png)", "",
+              "Figure 1: held-out mean solved rate (the training-time `eval/mean/solved_rate`, its own maze list "
+              "and episode count) vs student updates; mean and 95% bootstrap CI over seeds.", "",
+              "![per-maze solved rate](fig3_per_maze.png)", "",
+              "Figure 3: final solved rate per held-out maze, mean ± standard error over seeds (the paper's Figure 6).", "",
+              "## Complexity of the training levels", "", "![complexity](fig2_complexity.png)", "",
+              "Figure 2: population mean walls, mean shortest path and fraction solvable vs updates (for a method "
+              "without a population, DR, its generated training levels), mean ± standard error over seeds "
+              "(the paper's Figure 5a).", "", "![fittest levels](fig4_levels.png)", "",
+              "Figure 4: the fittest levels of each method's final population (first seed), by score.", ""]
+    return "\n".join(lines)
