@@ -96,7 +96,11 @@ def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], ep
                  checkpoint_root: Path) -> dict[str, float]:
     """maze -> solved rate of the run's final student: logged ones if they are of its last update,
     else evaluated from its newest checkpoint (as `evo-ued eval`) and logged back into the run."""
-    hist = {k: client.get_metric_history(rec.run_id, f"{FINAL}/{k}/solved_rate") for k in mazes}
+    from .evaluate import resolve_maze
+
+    # A maze is a held-out name or a level file; its metrics are keyed by the maze's name.
+    hist = {resolve_maze(k).name: client.get_metric_history(rec.run_id, f"{FINAL}/{resolve_maze(k).name}/solved_rate")
+            for k in mazes}
     if all(h and max(x.step for x in h) >= rec.updates for h in hist.values()):
         return {k: max(h, key=lambda x: (x.step, x.timestamp)).value for k, h in hist.items()}
     from . import checkpoint as ckpt

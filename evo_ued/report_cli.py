@@ -26,7 +26,7 @@ FILES = ("table.md", "table.csv", "fig1_solved_rate.png", "fig2_complexity.png",
 def _parser():
     from .cli import _Parser
 
-    p = _Parser(prog="evo-ued report", description=(
+    p = _Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
         "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95%% stratified bootstrap CIs, "
         "the probability of improvement of the baseline over each method, and four figures. Runs without a "
@@ -89,6 +89,9 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
         rec = R.record(run)
         rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, root)
         records.append(rec)
+    from .evaluate import resolve_maze
+
+    mazes = [resolve_maze(m).name for m in mazes]
     methods = R.method_order(records, ns.baseline)
     rows = R.table(records, mazes, ns.baseline, reps=ns.reps, seed=ns.seed)
     R.write_csv(rows, out / "table.csv")

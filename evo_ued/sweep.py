@@ -319,7 +319,7 @@ def _tcp_check(target: str, shown: str, timeout: float = 5.0) -> None:
         raise SweepError(f"--address {shown!r}: cannot reach a Ray cluster at {host}:{port} ({exc.strerror or exc})") from None
 
 
-def start_ray(address: str | None) -> None:
+def start_ray(address: str | None, cpus: int | None = None) -> None:
     import ray
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -328,14 +328,14 @@ def start_ray(address: str | None) -> None:
         # address="local": a private instance even while another cluster runs here (a plain
         # ray.init() would join the newest `ray start` cluster and refuse num_cpus).
         os.environ.setdefault("RAY_AUTH_MODE", "token")
-        ray.init(address="local", include_dashboard=False, **quiet)
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
     else:
         ray.init(address=address, **quiet)
 
 
 # ------------------------------------------------------------------------------------- driver
 def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spec: SweepSpec,
-              address: str | None, poll: float = 10.0, stream=None) -> int:
+              address: str | None, poll: float = 10.0, stream=None, cpus: int | None = None) -> int:
     """Submit every cell that is not FINISHED, follow them, end the parent run; the exit status."""
     import ray
 
@@ -351,8 +351,13 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
     client.update_run(sweep_id, status="RUNNING")
     print(f"sweep {sweep_id}: {len(cells)} runs ({len(cells) - len(todo)} finished already) in experiment "
           f"'{experiment}' of {uri}", file=stream, flush=True)
+    if not todo:
+        progress.update(children(client, exp_id, sweep_id), {}, final=True)
+        client.set_terminated(sweep_id, "FINISHED")
+        print(f"sweep {sweep_id}: every run had finished already; nothing to train", file=stream)
+        return 0
     t0 = time.perf_counter()
-    start_ray(address)
+    start_ray(address, cpus)
     client.set_tag(sweep_id, "sweep.ray_start_s", f"{time.perf_counter() - t0:.2f}")
     # max_calls=1: a fresh process per run (clean torch thread state; frees the worker's memory after).
     task = ray.remote(num_cpus=spec.cpus_per_run, max_retries=spec.max_retries, retry_exceptions=False,
@@ -402,7 +407,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
 def _parser():
     from .cli import _Parser
 
-    p = _Parser(prog="evo-ued sweep", description=(
+    p = _Parser(prog="evo-ued sweep", allow_abbrev=False, description=(
         "Run every (preset, seed) as its own training run (the code path of `evo-ued run`), each a Ray task "
         "and an MLflow child run of the sweep's parent run. Every other option is an `evo-ued run` option "
         "applied to every run (see evo-ued run --help)."))
@@ -410,6 +415,8 @@ def _parser():
     p.add_argument("--seeds", help="seeds: 0-4, 0,2,5 or 0-2,7")
     p.add_argument("--cpus-per-run", type=int, default=None, metavar="N",
                    help="Ray CPUs per run, also the run's torch threads (default: 1)")
+    p.add_argument("--cpus", type=int, default=None, metavar="N",
+                   help="CPUs of the local Ray (default: all of this machine's); runs queue when they are taken")
     p.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
                    help="an existing Ray cluster (default: start a private local Ray on this machine)")
     p.add_argument("--resume", metavar="SWEEP_ID", help="continue a stopped sweep (its parent run id)")
@@ -432,6 +439,8 @@ def main(argv: Sequence[str]) -> int:
     ns, run_args = _parser().parse_known_args(list(argv))
     try:
         uri = absolute_uri(ns.tracking_uri)
+        if ns.cpus is not None and (ns.cpus < 1 or ns.address is not None):
+            raise SweepError("--cpus (>= 1) sizes the local Ray; a cluster given by --address has its own CPUs")
         if ns.address is not None:
             check_address(ns.address)
         if ns.resume:
@@ -446,6 +455,7 @@ def main(argv: Sequence[str]) -> int:
                 client.set_tag(ns.resume, SPEC_TAG, json.dumps(asdict(spec)))
             exp_id, sweep_id = parent.info.experiment_id, ns.resume
             experiment = client.get_experiment(exp_id).name
+            check_fits(spec, ns.cpus, ns.address)
             for c in spec.cells():
                 cell_config(spec, c, uri, experiment)
         else:
@@ -460,6 +470,7 @@ def main(argv: Sequence[str]) -> int:
             if spec.cpus_per_run < 1 or spec.max_retries < 0:
                 raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
             experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+            check_fits(spec, ns.cpus, ns.address)
             for c in spec.cells():  # every cell's config is checked before anything is created
                 cell_config(spec, c, uri, experiment)
             client = open_store(uri)
@@ -470,4 +481,11 @@ def main(argv: Sequence[str]) -> int:
     except (SweepError, C.ConfigError, LevelError, ValueError, CheckpointError) as exc:
         print(f"evo-ued sweep: error: {exc}", file=sys.stderr)
         return 2
-    return run_sweep(client, uri, exp_id, sweep_id, experiment, spec, ns.address, poll=ns.poll)
+    return run_sweep(client, uri, exp_id, sweep_id, experiment, spec, ns.address, poll=ns.poll, cpus=ns.cpus)
+
+
+def check_fits(spec: SweepSpec, cpus: int | None, address: str | None) -> None:
+    """A run asking for more CPUs than a local Ray has would wait forever: refuse it up front."""
+    have = cpus or os.cpu_count() or 1
+    if address is None and spec.cpus_per_run > have:
+        raise SweepError(f"--cpus-per-run {spec.cpus_per_run} is more than the local Ray's {have} CPUs")
