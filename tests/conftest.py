@@ -88,7 +88,7 @@ def ray_head(tmp_path_factory):
             time.sleep(0.5)
     time.sleep(3)  # the GCS port opens before the raylet has registered
     yield f"127.0.0.1:{port}"
-    stop_group(proc)
+    stop_group(proc, grace=5.0)
     log.close()
 
 

@@ -11,26 +11,28 @@ from scipy.stats import trim_mean
 from conftest import evo_cli
 from evo_ued.report_cli import FILES
 
-# A maze a barely trained student solves by chance at varied rates (2 steps ahead), so the table's
-# statistics are computed on spread-out numbers, not on zeros.
-NEAR = """name: Near
-max_steps: 8
-#####
-#A.G#
-#...#
-#...#
-#####
-"""
+# Final evaluations logged by hand into three of the four runs (varied numbers, so the statistics
+# are checked on spread-out values, not on a barely trained student's zeros); the fourth run, dr
+# seed 1, has none and is evaluated by the report from its newest checkpoint.
+INJECTED = {("accel", "0"): (0.9, 0.6), ("accel", "1"): (0.7, 0.8), ("dr", "0"): (0.2, 0.5)}
+MAZES = ("SixteenRooms", "Maze")
 
 
 @pytest.fixture(scope="module")
 def report(cluster_sweep, tmp_path_factory):
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
     tmp, uri, sweep_id, _ = cluster_sweep
+    client = MlflowClient(uri)
+    for r in client.search_runs([client.get_run(sweep_id).info.experiment_id], f"tags.mlflow.parentRunId = '{sweep_id}'"):
+        values = INJECTED.get((r.data.tags["preset"], r.data.tags["seed"]))
+        if values:
+            client.log_batch(r.info.run_id, metrics=[Metric(f"eval/final/{m}/solved_rate", v, 0, 3)
+                                                     for m, v in zip(MAZES, values)])
     out = tmp_path_factory.mktemp("report")
-    near = out / "near.txt"
-    near.write_text(NEAR)
-    proc = evo_cli(["report", sweep_id, "-o", str(out / "rep"), "--tracking-uri", uri, "--mazes", f"SixteenRooms,{near}",
-                    "--episodes", "20", "--reps", "300", "--levels", "4"], cwd=tmp)
+    proc = evo_cli(["report", sweep_id, "-o", str(out / "rep"), "--tracking-uri", uri, "--mazes", ",".join(MAZES),
+                    "--episodes", "10", "--reps", "300", "--levels", "4"], cwd=tmp)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return out / "rep", uri, sweep_id
 
@@ -43,7 +45,7 @@ def _stored_scores(uri, sweep_id):
     by = {}
     for r in sorted(kids, key=lambda r: r.data.params["seed"]):
         by.setdefault(r.data.tags["algorithm"], []).append(
-            [r.data.metrics[f"eval/final/{m}/solved_rate"] for m in ("SixteenRooms", "Near")])
+            [r.data.metrics[f"eval/final/{m}/solved_rate"] for m in MAZES])
     return {k: np.array(v) for k, v in by.items()}
 
 
@@ -66,7 +68,7 @@ def test_table_equals_a_computation_by_hand(report):
     out, uri, sweep_id = report
     scores = _stored_scores(uri, sweep_id)
     assert set(scores) == {"ACCEL", "DR"} and all(s.shape == (2, 2) for s in scores.values())
-    assert len({float(v) for s in scores.values() for v in s[:, 1]}) > 1  # the Near maze gives varied rates
+    assert scores["ACCEL"].tolist() == [[0.9, 0.6], [0.7, 0.8]] and scores["DR"][0].tolist() == [0.2, 0.5]
     rows = {(r["method"], r["row"]): r for r in csv.DictReader(open(out / "table.csv"))}
     assert len(rows) == 2 * 5 + 1
 
@@ -75,7 +77,7 @@ def test_table_equals_a_computation_by_hand(report):
 
     for method, s in scores.items():
         n = len(s)
-        for j, maze in enumerate(("SixteenRooms", "Near")):
+        for j, maze in enumerate(MAZES):
             assert val(method, maze) == pytest.approx(s[:, j].mean(), abs=1e-6)
             assert val(method, maze, "se") == pytest.approx(s[:, j].std(ddof=1) / np.sqrt(n), abs=1e-6)
         per_run = s.mean(axis=1)
@@ -93,9 +95,23 @@ def test_table_equals_a_computation_by_hand(report):
     assert 0 <= val("DR", "P(ACCEL > method)", "ci_low") <= poi + 1e-9 <= val("DR", "P(ACCEL > method)", "ci_high") + 2e-9
     md = (out / "table.md").read_text().splitlines()
     assert md[0] == "| | ACCEL (n=2) | DR (n=2) |"
-    near = next(l for l in md if l.startswith("| Near |"))
-    assert near == f"| Near | {a[:, 1].mean():.2f} ± {a[:, 1].std(ddof=1) / np.sqrt(2):.2f} | " \
+    maze = next(l for l in md if l.startswith("| Maze |"))
+    assert maze == f"| Maze | {a[:, 1].mean():.2f} ± {a[:, 1].std(ddof=1) / np.sqrt(2):.2f} | " \
                    f"{d[:, 1].mean():.2f} ± {d[:, 1].std(ddof=1) / np.sqrt(2):.2f} |"
+
+
+def test_a_run_without_a_final_evaluation_is_evaluated_from_its_checkpoint(report):
+    from mlflow.tracking import MlflowClient
+
+    out, uri, sweep_id = report
+    client = MlflowClient(uri)
+    kids = client.search_runs([client.get_run(sweep_id).info.experiment_id], f"tags.mlflow.parentRunId = '{sweep_id}'")
+    for r in kids:
+        for m in MAZES:
+            hist = client.get_metric_history(r.info.run_id, f"eval/final/{m}/solved_rate")
+            assert [h.step for h in hist] == [3]  # injected, or logged back by the report at the last update
+            if (r.data.tags["preset"], r.data.tags["seed"]) == ("dr", "1"):
+                assert hist[0].value in [k / 10 for k in range(11)]  # 10 episodes
 
 
 def test_figures_are_nonempty_images_of_the_expected_size(report):

@@ -128,3 +128,141 @@ def test_default_sweep_starts_a_private_local_ray(tmp_path):
     assert [(r.data.tags["preset"], r.data.tags["seed"], r.info.status) for r in kids] == [("dr", "5", "FINISHED")]
     assert float(client.get_run(sweep_id).data.tags["sweep.ray_start_s"]) > 0
     assert (tmp_path / "checkpoints" / kids[0].info.run_id / "ckpt-1.pt").is_file()  # next to the store
+
+
+def _wait(what, predicate, timeout=400, every=0.5):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(every)
+
+
+RESUME_FLAGS = ["--presets", "accel,dr", "--seeds", "0", "--cpus", "1", "--cpus-per-run", "1", "--poll", "1",
+                "--updates", "12", "--grid-size", "7", "--num-envs", "4", "--num-steps", "16", "--capacity", "16",
+                "--max-steps", "20", "--eval-interval", "2", "--eval-episodes", "2", "--eval-mazes", "SixteenRooms",
+                "--checkpoint-interval", "2", "--image-interval", "0"]
+COMPARED = ("eval/mean/solved_rate", "student/policy_loss", "student/value_loss", "population/walls_mean",
+            "levels/new/walls")
+
+
+@pytest.mark.slow
+def test_sigkill_of_worker_and_driver_then_resume_equals_an_uninterrupted_sweep(tmp_path):
+    """A worker SIGKILLed mid-run (Ray retries it, from its checkpoint), then, with that run mid-run
+    again, the driver SIGKILLed (and the worker it orphaned, as a machine restart would), then
+    `--resume`: every result equals an uninterrupted sweep's at 1 thread, bit for bit; finished runs
+    are not touched, and no update is trained twice beyond those since the checkpoint resumed from."""
+    import torch
+    from mlflow.entities import ViewType
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued import checkpoint as ckpt
+
+    (tmp_path / "ref").mkdir()
+    (tmp_path / "cut").mkdir()
+    ref_uri, uri = f"sqlite:///{tmp_path}/ref/store.db", f"sqlite:///{tmp_path}/cut/store.db"
+    ref = evo_cli(["sweep", *RESUME_FLAGS, "--tracking-uri", ref_uri, "--experiment", "ref"], cwd=tmp_path / "ref")
+    assert ref.returncode == 0, ref.stderr[-4000:]
+
+    log = open(tmp_path / "driver.log", "w")
+    driver = subprocess.Popen([sys.executable, "-m", "evo_ued.cli", "sweep", *RESUME_FLAGS, "--tracking-uri", uri,
+                               "--experiment", "cut"], cwd=tmp_path / "cut", env=cli_env(), stdout=log,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        sid = _wait("the sweep id", lambda: (m := re.search(r"sweep ([0-9a-f]{32}):", (tmp_path / "driver.log").read_text()))
+                    and m.group(1))
+        root = tmp_path / "cut" / "checkpoints"
+        locks = root / "sweeps" / sid
+        client = MlflowClient(uri)
+        exp_id = client.get_run(sid).info.experiment_id
+
+        def child(preset):
+            runs = client.search_runs([exp_id], f"tags.mlflow.parentRunId = '{sid}' and tags.preset = '{preset}'",
+                                      run_view_type=ViewType.ALL)
+            assert len(runs) <= 1, "a cell got a second run"
+            return runs[0] if runs else None
+
+        def newest(preset):
+            r = child(preset)
+            found = ckpt.latest(root / r.info.run_id) if r is not None and (root / r.info.run_id).is_dir() else None
+            return int(found.stem.split("-")[1]) if found is not None else 0
+
+        def worker(preset):
+            f = locks / f"{preset}-s0.worker"
+            return int(f.read_text().split()[0]) if f.is_file() else None
+
+        # 1. SIGKILL the worker of whichever run went first, once it has a checkpoint.
+        cell = _wait("a run with a checkpoint", lambda: next((p for p in ("accel", "dr") if 2 <= newest(p) <= 6), None))
+        run_id, pid, k = child(cell).info.run_id, worker(cell), newest(cell)
+        os.kill(pid, signal.SIGKILL)
+        # Ray re-runs the task in a new worker (behind queued work), which continues the same run.
+        _wait("Ray's retry", lambda: worker(cell) not in (None, pid), timeout=600)
+        _wait("a checkpoint of the retried run", lambda: newest(cell) >= k + 2)
+        assert 2 <= k + 2 <= newest(cell) < 12, "the retried run finished before the driver could be killed"
+        assert child(cell).info.run_id == run_id
+        # 2. SIGKILL the driver while that run is mid-run again, and the worker it orphaned.
+        orphan = worker(cell)
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=30)
+        try:
+            os.kill(orphan, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        assert child(cell).info.status == "RUNNING"  # nobody ended it
+        finished = {p: child(p).info.end_time for p in ("accel", "dr") if child(p) and child(p).info.status == "FINISHED"}
+        # 3. Resume.
+        res = evo_cli(["sweep", "--resume", sid, "--tracking-uri", uri, "--poll", "1", "--cpus", "1"], cwd=tmp_path / "cut")
+        assert res.returncode == 0, res.stderr[-4000:]
+        assert f"({len(finished)} finished already)" in res.stderr
+    finally:
+        stop_group(driver)  # the killed driver's local Ray, if any of it is left
+        log.close()
+
+    assert client.get_run(sid).info.status == "FINISHED"
+    for p, end in finished.items():
+        assert child(p).info.end_time == end  # a finished run was not touched
+    assert child(cell).info.run_id == run_id and child(cell).info.status == "FINISHED"
+    rclient = MlflowClient(ref_uri)
+    ref_exp = rclient.get_experiment_by_name("ref").experiment_id
+    for preset in ("accel", "dr"):
+        mine = child(preset)
+        (theirs,) = rclient.search_runs([ref_exp], f"tags.preset = '{preset}'")
+        a = ckpt.load(root / mine.info.run_id / "ckpt-12.pt")["loop"]
+        b = ckpt.load(tmp_path / "ref" / "checkpoints" / theirs.info.run_id / "ckpt-12.pt")["loop"]
+        assert a["counters"] == b["counters"]
+        for key, v in b["student"].items():
+            assert torch.equal(a["student"][key], v), (preset, key)
+        for key in COMPARED:
+            ref_hist = {m.step: m.value for m in rclient.get_metric_history(theirs.info.run_id, key)}
+            hist = client.get_metric_history(mine.info.run_id, key)
+            assert {m.step for m in hist} == set(ref_hist), (preset, key)
+            # Steps logged twice (after the checkpoint a killed run resumed from) hold equal values.
+            assert all(m.value == ref_hist[m.step] or (m.value != m.value and ref_hist[m.step] != ref_hist[m.step])
+                       for m in hist), (preset, key)
+            if key == "student/policy_loss":  # one value per update: at most 2 redone per kill
+                assert len(hist) <= len(ref_hist) + (4 if preset == cell else 0), (preset, len(hist), len(ref_hist))
+
+
+def test_progress_redraws_in_place_on_a_terminal(cluster_sweep):
+    import io
+
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.sweep_progress import SweepProgress
+
+    _, uri, sweep_id, _ = cluster_sweep
+    client = MlflowClient(uri)
+    runs = S.children(client, client.get_run(sweep_id).info.experiment_id, sweep_id)
+    cells = [S.Cell(p, s) for p in ("accel", "dr") for s in (0, 1)] + [S.Cell("dr", 7)]
+    out = io.StringIO()
+    bar = SweepProgress(cells, {c: 3 for c in cells}, out, tty=True)
+    bar.update(runs, {S.Cell("dr", 7): "worker crashed"})
+    bar.update(runs, {S.Cell("dr", 7): "worker crashed"})
+    text = out.getvalue()
+    first, second = text.split("\x1b[6F")  # cursor up over 5 run lines + the bar, then redrawn
+    assert first.count("\x1b[2K") == 6 and second == first
+    assert "0/3" in first and "failed: worker crashed" in first
+    assert "4/5 runs finished, 12/15 updates (80%)" in first
