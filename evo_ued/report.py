@@ -85,9 +85,12 @@ def collect(client, targets: Sequence[str]) -> tuple[list[Any], Any | None]:
     return sorted(unique.values(), key=lambda r: (r.data.tags.get("algorithm", ""), int(r.data.params.get("seed", 0)))), parent
 
 
-def record(run: Any) -> RunRecord:
+def record(client, run: Any) -> RunRecord:
     p, m = run.data.params, run.data.metrics
-    updates = int(m.get("perf/updates", 0))
+    if "perf/updates" in m:
+        updates = int(m["perf/updates"])
+    else:  # a run from before perf/updates was logged: the step of its last cycle
+        updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
     return RunRecord(run.info.run_id, run.data.tags.get("algorithm", p.get("preset", "?")), p.get("preset", "?"),
                      int(p.get("seed", 0)), run.info.status, updates)
 

@@ -86,7 +86,7 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
           argv: Sequence[str]) -> list[R.RunRecord]:
     records = []
     for run in runs:
-        rec = R.record(run)
+        rec = R.record(client, run)
         rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, root)
         records.append(rec)
     from .evaluate import resolve_maze

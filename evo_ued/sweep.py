@@ -386,6 +386,11 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         status = "KILLED"
         for ref in pending:
             ray.cancel(ref)  # KeyboardInterrupt in the task: the run ends KILLED, its checkpoints kept
+        print("stopping: waiting up to 60 s for the runs to close (Ctrl-C again to leave them)", file=stream)
+        ray.wait(list(pending), num_returns=len(pending), timeout=60)
+    except BaseException:
+        client.set_terminated(sweep_id, "FAILED")
+        raise
     finally:
         progress.update(children(client, exp_id, sweep_id), failed, final=True)
         ray.shutdown()

@@ -236,14 +236,21 @@ def test_sigkill_of_worker_and_driver_then_resume_equals_an_uninterrupted_sweep(
         for key, v in b["student"].items():
             assert torch.equal(a["student"][key], v), (preset, key)
         for key in COMPARED:
-            ref_hist = {m.step: m.value for m in rclient.get_metric_history(theirs.info.run_id, key)}
-            hist = client.get_metric_history(mine.info.run_id, key)
-            assert {m.step for m in hist} == set(ref_hist), (preset, key)
-            # Steps logged twice (after the checkpoint a killed run resumed from) hold equal values.
-            assert all(m.value == ref_hist[m.step] or (m.value != m.value and ref_hist[m.step] != ref_hist[m.step])
-                       for m in hist), (preset, key)
-            if key == "student/policy_loss":  # one value per update: at most 2 redone per kill
-                assert len(hist) <= len(ref_hist) + (4 if preset == cell else 0), (preset, len(hist), len(ref_hist))
+            ref_hist, hist = _by_step(rclient, theirs.info.run_id, key), _by_step(client, mine.info.run_id, key)
+            # Same steps, and at each step the same values (a step logs one value per cycle; the
+            # cycles after the checkpoint a killed run resumed from logged theirs twice, equal).
+            assert hist == ref_hist, (preset, key)
+        policy = client.get_metric_history(mine.info.run_id, "student/policy_loss")
+        ref_policy = rclient.get_metric_history(theirs.info.run_id, "student/policy_loss")
+        # One value per update: at most the 2 updates after a checkpoint are redone per kill.
+        assert len(policy) <= len(ref_policy) + (4 if preset == cell else 0), (preset, len(policy), len(ref_policy))
+
+
+def _by_step(client, run_id, key):
+    out = {}
+    for m in client.get_metric_history(run_id, key):
+        out.setdefault(m.step, set()).add("nan" if m.value != m.value else m.value)
+    return out
 
 
 def test_progress_redraws_in_place_on_a_terminal(cluster_sweep):
