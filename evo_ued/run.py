@@ -77,16 +77,20 @@ class _Progress:
         self.bar.close()
 
 
-def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None) -> RunResult:
+def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
+        extra_tags: dict[str, str] | None = None, checkpoint_root: str | Path | None = None) -> RunResult:
     """Train as configured; returns the student, the population and the DEAP logbook.
 
     Everything is checked (:func:`evo_ued.preflight.prepare`) before the MLflow run is created: a bad
     value, plugin, store or resume target is a one-line ValueError / CheckpointError with nothing written.
-    A failure after the start marks the run FAILED and is a one-line RuntimeError."""
+    A failure after the start marks the run FAILED and is a one-line RuntimeError.
+    ``extra_tags`` are added to the run's tags (`evo-ued sweep` passes ``mlflow.parentRunId``, preset and
+    seed); ``checkpoint_root`` replaces ``runs/checkpoints`` (a sweep's shared, absolute location)."""
     plan = prepare(cfg, resume)
     state = plan.state
     run_id = state["run_id"] if state is not None else None
-    ckpt.remove_stale_temps(CHECKPOINT_ROOT)
+    root = Path(checkpoint_root) if checkpoint_root is not None else CHECKPOINT_ROOT
+    ckpt.remove_stale_temps(root)
     loop = Loop(cfg)
     if state is not None:
         try:
@@ -97,6 +101,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                                        f"({type(exc).__name__}: {first})") from None
 
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    tags.update(extra_tags or {})
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
@@ -107,7 +112,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     run_id = tracker.run_id
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
-    folder = checkpoint_dir(run_id)
+    folder = root / run_id
     steps = _StepMetrics(tracker, state.get("metrics_pending") if state is not None else None)
     bar = _Progress(cfg.updates, loop.updates, progress)
     last_ckpt: Path | None = None
@@ -134,6 +139,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                 before = loop.updates
                 stats = loop.cycle()
                 m = stats.metrics
+                m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
                 if loop.updates > u_start:
                     m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
                 steps.add(m, loop.updates)
