@@ -17,12 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from .errors import CheckpointError  # re-exported; defined torch-free for the CLI
+
 FORMAT_VERSION = 1
 _ND = "__ndarray__"
-
-
-class CheckpointError(RuntimeError):
-    """A missing, unreadable or incompatible checkpoint; one line."""
 
 
 def pack(obj: Any) -> Any:

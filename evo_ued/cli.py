@@ -122,7 +122,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
 
 
 def cmd_run(argv: Sequence[str]) -> int:
-    from .checkpoint import CheckpointError
+    from .errors import CheckpointError
     from .level import LevelError
 
     try:
@@ -156,7 +156,7 @@ def cmd_eval(argv: Sequence[str]) -> int:
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
     ns = parser.parse_args(argv)
-    from .checkpoint import CheckpointError
+    from .errors import CheckpointError
     from .evaluation_cli import run_eval
     from .level import LevelError
 

@@ -10,7 +10,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .student.ppo import PPOConfig
+from .ppo_config import PPOConfig
 
 
 class ConfigError(ValueError):

@@ -166,3 +166,21 @@ def test_help_documents_every_field(capsys):
     for name in field_names(PPOConfig):
         assert "--ppo." + name.replace("_", "-") in out
     assert "Budget in student gradient updates" in out
+
+
+def test_help_is_fast_and_imports_no_heavy_library():
+    # The goal is < 1 s (measured ~0.25 s on an idle 2-core machine); the bound is generous for a loaded CI box.
+    import statistics
+    import time
+
+    probe = ("import sys\nfrom evo_ued.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+             "print(sorted(m for m in ('torch', 'mlflow', 'numba', 'minigrid', 'scipy') if m in sys.modules))")
+    for args in (["--help"], ["run", "--help"], ["eval", "--help"]):
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, timeout=60)
+            times.append(time.perf_counter() - t0)
+            assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.strip().splitlines()[-1] == "[]", (args, proc.stdout[-300:])
+        assert statistics.median(times) < 3.0, (args, times)
