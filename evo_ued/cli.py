@@ -79,14 +79,19 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre.add_argument("--preset")
     pre.add_argument("--config")
     pre.add_argument("--resume")
+    pre.add_argument("--tracking-uri")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
     if known.resume:
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
-        from .checkpoint import load
-        from .run import find_checkpoint
+        from pathlib import Path
 
-        base = C.from_dict(load(find_checkpoint(known.resume))["config"])
+        from .checkpoint import load
+        from .locate import absolute_uri, find_checkpoint, store_uri
+
+        base = C.from_dict(load(find_checkpoint(known.resume, known.tracking_uri))["config"])
+        if not Path(known.resume).is_file():  # found through a store: the run goes on in that store
+            base = C.apply_overrides(base, {"tracking_uri": absolute_uri(store_uri(known.tracking_uri))}, "--resume")
         if known.preset:
             base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
     else:
@@ -101,9 +106,11 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         "PPO settings in a [ppo] table), then flags."))
     parser.add_argument("--config", metavar="FILE.toml", help="TOML file of config values (flags override it)")
     parser.add_argument("--resume", metavar="RUN_ID|CHECKPOINT",
-                        help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run")
+                        help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run; "
+                             "a run id is looked up in --tracking-uri's store, from any directory")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                        help="progress bar (default: only when stderr is a terminal)")
+                        help="progress bar (default: when stderr is a terminal with a width; otherwise, and with "
+                             "--no-progress, a status line every --status-every seconds)")
     _add_fields(parser, C.RunConfig, base)
     ns = parser.parse_args(argv)
     flags: dict[str, Any] = {}

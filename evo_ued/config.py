@@ -76,7 +76,7 @@ class RunConfig:
     eval_interval: int = 250
     """Evaluate on held-out mazes every this many updates (0: never during training)."""
     eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
-    """Held-out mazes evaluated during training (comma-separated names)."""
+    """Held-out mazes evaluated during training (comma-separated names, or all: the whole suite of the run's setting, 14 mazes, about 5x the default's evaluation time)."""
     eval_episodes: int = 10
     """Episodes per held-out maze during training."""
     image_interval: int = 1000
@@ -87,18 +87,23 @@ class RunConfig:
     """Write a checkpoint every this many updates (and at a clean stop)."""
     keep_checkpoints: int = 3
     """How many recent checkpoints to keep on disk."""
+    status_every: int = 60
+    """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
     tracking_uri: str | None = None
     """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
     experiment: str | None = None
-    """MLflow experiment name (default: evo-ued-<preset>)."""
+    """MLflow experiment name (default: evo-ued, one experiment for every preset so that all runs of a study compare at once)."""
     run_name: str | None = None
     """MLflow run name (default: <preset>-s<seed>)."""
+    checkpoint_dir: str | None = None
+    """Folder for checkpoints, one subfolder per run id (default: beside the tracking store, <store folder>/checkpoints)."""
 
 
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "experiment", "run_name",
+    "checkpoint_dir", "status_every",
 })
 
 # The whole grid as the student's input, centred on the agent and turned to its heading: the absolute
@@ -239,7 +244,7 @@ def validate(cfg: RunConfig) -> RunConfig:
         get_operator(op)
     get_fitness(cfg.fitness)
     get_generator(cfg.generator)
-    for name in split_list(cfg.eval_mazes):
+    for name in heldout.eval_mazes(cfg.eval_mazes, cfg.observation):
         heldout.get(name)
     p = cfg.ppo
     if p.epochs < 1 or p.minibatches < 1 or cfg.num_envs % p.minibatches:

@@ -8,9 +8,10 @@ import numpy as np
 
 from . import checkpoint as ckpt
 from . import heldout
-from .config import from_dict, split_list
+from .config import from_dict
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
-from .run import algorithm_name, find_checkpoint
+from .locate import find_checkpoint
+from .run import algorithm_name
 from .stats import iqm_ci, mean_stderr
 from .threads import torch_threads
 from .loop import make_student
@@ -19,9 +20,9 @@ from .student import Student
 
 def maze_list(spec: str, setting: str = "maze") -> list[str]:
     """``all`` is the whole suite of the run's setting (mazes, or the lava sets for full-view students)."""
+    mazes = heldout.eval_mazes(spec, "view" if setting == "maze" else "full")
     if spec.strip().lower() == "all":
-        return heldout.names(setting)
-    mazes = split_list(spec)
+        return mazes
     for m in mazes:
         resolve_maze(m)  # fail before any work on a bad name or file
     return mazes
@@ -41,7 +42,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
     loaded = []
     for t in targets:
-        path = find_checkpoint(t)
+        path = find_checkpoint(t, tracking_uri)
         loaded.append((t, path, ckpt.load(path)))
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []

@@ -27,7 +27,7 @@ import numpy as np
 
 from .level import Level, LevelError
 
-__all__ = ["HeldoutMaze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "get", "load_level", "perfect_maze",
+__all__ = ["HeldoutMaze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
            "lava_room", "level_from_minigrid", "goal_candidates"]
 
 # The mazes evaluated periodically during training.
@@ -192,6 +192,16 @@ def names(setting: str = "maze") -> list[str]:
     if setting == "lava":
         return list(_LAVA_SETS)
     raise ValueError(f"unknown held-out setting {setting!r}; allowed: {', '.join(SETTINGS)}")
+
+
+def eval_mazes(spec: str, observation: str = "view") -> list[str]:
+    """The mazes a comma-separated ``spec`` names; ``all`` is the whole suite of the student's setting
+    (the maze suite for the egocentric view, the lava sets for a whole-grid observation)."""
+    if spec.strip().lower() == "all":
+        return names("maze" if observation == "view" else "lava")
+    from .config import split_list
+
+    return split_list(spec)
 
 
 def get(name: str) -> HeldoutMaze:

@@ -1,16 +1,20 @@
 """`evo_ued.run(config)`: a whole tracked training run (the CLI's `evo-ued run` wraps it).
 
-Tracking: params = the resolved config, tags = algorithm / operators / fitness / generator /
-versions / git commit, metrics every cycle at ``step`` = student gradient updates, held-out
-evaluation every ``eval_interval`` updates, an image grid of the fittest levels every
-``image_interval`` updates, checkpoints every ``checkpoint_interval`` updates and at a clean stop,
-and at the end the population (level files + lineage table) and the DEAP logbook.
+Tracking: params = the resolved config (experiment, run name, store and checkpoint folder filled in),
+tags = algorithm / preset / operators / fitness / generator / versions / git commit of the package
+source, metrics once per student update at ``step`` = student gradient updates (cycles that do not
+update, e.g. the warm-up that fills the population, are merged into the next update's point: the
+last value of each metric; every cycle is in the DEAP logbook), held-out evaluation every
+``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates,
+checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at the end the population
+(level files + lineage table) and the DEAP logbook.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import io
 import json
 import signal
@@ -25,13 +29,17 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint as ckpt
-from .config import RunConfig, RESUMABLE_KEYS, changes, diff, from_dict, split_list, to_dict, validate
+from .config import RunConfig, RESUMABLE_KEYS, changes, diff, from_dict, to_dict, validate
 from .evaluate import evaluate, results_metrics
+from .heldout import eval_mazes
+from .locate import absolute_uri, default_checkpoint_root, find_checkpoint
 from .loop import Loop
+from .status import Status, banner, status_mode
 from .threads import torch_threads
 from .tracking import Tracker, resolve_tracking_uri, standard_tags
+from .uiview import ensure_saved_view, run_color
 
-CHECKPOINT_ROOT = Path("runs") / "checkpoints"
+DEFAULT_EXPERIMENT = "evo-ued"
 
 
 @dataclass
@@ -53,53 +61,31 @@ def algorithm_name(cfg: RunConfig) -> str:
     return "PLR" if cfg.train_on_new else "PLR-robust"
 
 
-def checkpoint_dir(run_id: str) -> Path:
-    return CHECKPOINT_ROOT / run_id
-
-
-def find_checkpoint(spec: str) -> Path:
-    """A checkpoint file path, or an MLflow run id whose newest local checkpoint is used."""
-    p = Path(spec)
-    if p.is_file():
-        return p
-    folder = checkpoint_dir(spec)
-    found = ckpt.latest(folder) if folder.is_dir() else None
-    if found is None:
-        raise ckpt.CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
-    return found
-
-
-class _Progress:
-    """tqdm bar over updates; silent when stderr is not a terminal."""
-
-    def __init__(self, total: int, initial: int, enabled: bool | None) -> None:
-        from tqdm import tqdm
-
-        enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.bar = tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, disable=not enabled)
-
-    def update(self, updates: int, metrics: dict[str, float]) -> None:
-        self.bar.n = updates
-        ret = metrics.get("student/replay_return", metrics.get("student/new_return", float("nan")))
-        self.bar.set_postfix({
-            "sps": f"{metrics.get('perf/env_steps_per_s', 0):.0f}",
-            "ret": f"{ret:.3f}",
-            "pop": int(metrics.get("population/size", 0)),
-            "fit": f"{metrics.get('population/fitness_mean', float('nan')):.4f}",
-        }, refresh=True)
-
-    def close(self) -> None:
-        self.bar.close()
+def resolve_locations(cfg: RunConfig) -> RunConfig:
+    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None."""
+    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri))
+    folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
+    return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
+                               run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}", checkpoint_dir=str(folder))
 
 
 def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None) -> RunResult:
-    """Train as configured; returns the student, the population and the DEAP logbook."""
+    """Train as configured; returns the student, the population and the DEAP logbook.
+
+    ``progress``: True a bar, False status lines (every ``cfg.status_every`` s), None (default) a bar
+    on a terminal with a width, else lines.
+    """
     state = None
     run_id = None
+    experiment_given = cfg.experiment
+    cfg = resolve_locations(cfg)
     if resume is not None:
-        path = find_checkpoint(resume)
+        path = find_checkpoint(resume, cfg.tracking_uri)
         state = ckpt.load(path)
         saved = from_dict(state["config"])
+        if saved.experiment is None and experiment_given is None:
+            # Runs from before the one default experiment live in evo-ued-<preset>.
+            cfg = dataclasses.replace(cfg, experiment=f"evo-ued-{cfg.preset}")
         changed = [k for k in diff(saved, cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
         if changed:
             raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
@@ -110,21 +96,26 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     if state is not None:
         loop.load_state_dict(state["loop"])
 
-    tracking_uri = resolve_tracking_uri(cfg.tracking_uri)
-    experiment = cfg.experiment or f"evo-ued-{cfg.preset}"
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    tags["preset"] = cfg.preset
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
         params = state["config"]
         tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
-    tracker = Tracker.start(tracking_uri, experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
+    else:
+        tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
+    tracker = Tracker.start(cfg.tracking_uri, cfg.experiment, run_name=cfg.run_name,
                             params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
+    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
-    folder = checkpoint_dir(run_id)
-    bar = _Progress(cfg.updates, loop.updates, progress)
+    folder = Path(cfg.checkpoint_dir) / run_id
+    print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None),
+          file=sys.stderr, flush=True)
+    bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every)
+    pending: dict[str, float] = {}  # metrics of the cycles since the last update, logged with the next one
     last_ckpt: Path | None = None
     status = "FINISHED"
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
@@ -149,15 +140,20 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
                 m = stats.metrics
                 if loop.updates > u_start:
                     m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
-                tracker.log_metrics(m, step=loop.updates)
+                pending.update(m)
                 bar.update(loop.updates, m)
                 if loop.updates == before:
                     continue
+                # One point per update: no pile-up of warm-up cycles at step 0.
+                tracker.log_metrics(pending, step=loop.updates)
+                pending = {}
                 if due["eval"] and loop.updates >= due["eval"]:
                     with torch_threads(cfg.act_threads):
-                        res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
+                        res = evaluate(loop.student, eval_mazes(cfg.eval_mazes, cfg.observation), cfg.eval_episodes,
                                        seed=cfg.seed + loop.updates, reward=cfg.reward)
-                    tracker.log_metrics(results_metrics(res), step=loop.updates)
+                    em = results_metrics(res)
+                    tracker.log_metrics(em, step=loop.updates)
+                    bar.update(loop.updates, em, eval_step=loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
                     _log_top_levels(tracker, loop, cfg.image_count)
@@ -180,6 +176,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     if stop.requested or aborted:
         status = "KILLED"
     try:
+        if pending and not aborted:
+            tracker.log_metrics(pending, step=loop.updates)  # cycles after the last update, at a stop
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)

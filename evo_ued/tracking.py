@@ -12,7 +12,6 @@ import math
 import os
 import queue
 import re
-import subprocess
 import threading
 import time
 import warnings
@@ -162,17 +161,6 @@ def _with_retry(fn, *args, attempts: int = 8, **kwargs):
     raise AssertionError("unreachable")
 
 
-def _git_commit(cwd: str | os.PathLike | None = None) -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = out.stdout.strip()
-    return commit if out.returncode == 0 and commit else "unknown"
-
-
 def _version(dist: str) -> str:
     try:
         return importlib.metadata.version(dist)
@@ -185,8 +173,10 @@ def standard_tags(
 ) -> dict[str, str]:
     """The tags every evo-ued run carries: what ran, and which code and library versions ran it."""
     from . import __version__
+    from .provenance import source_revision
 
     ops = operators if isinstance(operators, str) else ",".join(operators)
+    rev = source_revision()
     return {
         "algorithm": str(algorithm),
         "operators": ops,
@@ -194,7 +184,11 @@ def standard_tags(
         "generator": str(generator),
         "evo_ued.version": __version__,
         "torch.version": _version("torch"),
-        "git.commit": _git_commit(),
+        # The installed package's own checkout, wherever the run was started from.
+        "git.commit": rev.commit,
+        "git.dirty": rev.dirty,
+        # MLflow's own source tag would name the commit of the entry point's folder; the UI shows this one.
+        **({"mlflow.source.git.commit": rev.commit} if rev.commit != "unknown" else {}),
     }
 
 

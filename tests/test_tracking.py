@@ -97,19 +97,37 @@ def test_import_disables_telemetry_unless_user_chose():
     assert out.stdout.strip() == "false"
 
 
-def test_standard_tags_git_commit(tmp_path, monkeypatch):
+def test_standard_tags_git_commit_is_the_package_source(tmp_path, monkeypatch):
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"]
+    # The working directory is another repository: its commit must not be recorded.
     monkeypatch.chdir(tmp_path)
+    subprocess.run(git + ["init", "-q"], check=True)
+    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "x"], check=True)
     tags = standard_tags("accel", ["add", "remove"], "pvl", "empty")
-    assert tags["git.commit"] == "unknown"
     assert tags["operators"] == "add,remove" and tags["algorithm"] == "accel"
     assert tags["evo_ued.version"] == __import__("evo_ued").__version__
     assert tags["torch.version"].startswith("2.")
+    pkg = Path(__import__("evo_ued").__file__).parent
+    head = subprocess.run(["git", "-C", str(pkg), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # an editable install from a checkout (this project's CI)
+        assert tags["git.commit"] == head.stdout.strip() and tags["git.dirty"] in ("true", "false")
+    else:
+        assert tags["git.commit"] == "unknown"
 
-    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"]
-    subprocess.run(git + ["init", "-q"], check=True)
-    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "x"], check=True)
-    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    assert standard_tags("dr", "add", "maxmc", "dr")["git.commit"] == head
+    from evo_ued.provenance import source_revision
+
+    # A package folder inside a repository that does not track it (a venv in a project): unknown.
+    (tmp_path / "site" / "evo_ued").mkdir(parents=True)
+    (tmp_path / "site" / "evo_ued" / "__init__.py").write_text("")
+    assert source_revision(tmp_path / "site" / "evo_ued").commit == "unknown"
+    # A tracked package folder: its commit, and dirty once a tracked file changes.
+    subprocess.run(git + ["add", "site"], check=True)
+    subprocess.run(git + ["commit", "-q", "-m", "pkg"], check=True)
+    rev = source_revision(tmp_path / "site" / "evo_ued")
+    own = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    assert (rev.commit, rev.dirty) == (own, "false")
+    (tmp_path / "site" / "evo_ued" / "__init__.py").write_text("x = 1\n")
+    assert source_revision(tmp_path / "site" / "evo_ued").dirty == "true"
 
 
 # -- runs against the store ----------------------------------------------------------------------

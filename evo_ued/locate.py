@@ -1,0 +1,95 @@
+"""Where a run's files live, and how a run id alone finds its checkpoint from any directory.
+
+Checkpoints sit beside the tracking store by default (``<store folder>/checkpoints/<run id>`` for an
+sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-dir``. A run id is
+looked up in the store: the folder the run logged as its ``checkpoint_dir`` param, then the default
+folder beside the store, then the run's ``checkpoints/`` artifacts (downloaded beside the store).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from .errors import CheckpointError
+
+_RUN_ID = re.compile(r"^[0-9a-f]{32}$")
+_CKPT = re.compile(r"^ckpt-(\d+)\.pt$")
+FALLBACK_ROOT = Path("runs") / "checkpoints"
+
+
+def store_uri(cli_value: str | None = None) -> str:
+    """The tracking URI a command means (flag, else $MLFLOW_TRACKING_URI, else the default), creating nothing."""
+    from .tracking import DEFAULT_TRACKING_URI
+
+    return (cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI).strip()
+
+
+def absolute_uri(uri: str) -> str:
+    """An sqlite URI with its database path made absolute (other URIs unchanged): runs record where they went."""
+    from .tracking import _sqlite_path
+
+    path = _sqlite_path(uri)
+    if path is None or Path(path).is_absolute():
+        return uri
+    query = uri.split("?", 1)[1] if "?" in uri else ""
+    return "sqlite:///" + str(Path(path).resolve()) + (f"?{query}" if query else "")
+
+
+def default_checkpoint_root(tracking_uri: str) -> Path:
+    """``<store folder>/checkpoints`` for an sqlite store, else ``./runs/checkpoints`` (absolute)."""
+    from .tracking import _sqlite_path
+
+    path = _sqlite_path(tracking_uri)
+    root = Path(path).parent / "checkpoints" if path is not None else FALLBACK_ROOT
+    return root.resolve()
+
+
+def find_checkpoint(spec: str, tracking_uri: str | None = None) -> Path:
+    """A checkpoint file, or the newest checkpoint of the MLflow run ``spec`` in the store ``tracking_uri``."""
+    p = Path(spec)
+    if p.is_file():
+        return p
+    if not _RUN_ID.match(spec):
+        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
+    from .tracking import _sqlite_path
+
+    uri = store_uri(tracking_uri)
+    db = _sqlite_path(uri)
+    if db is not None and not Path(db).is_file():
+        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
+                              "(give --tracking-uri)")
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    from .checkpoint import latest
+
+    client = MlflowClient(tracking_uri=uri)
+    try:
+        run = client.get_run(spec)
+    except MlflowException:
+        raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)") from None
+    folders = [default_checkpoint_root(uri) / spec, FALLBACK_ROOT / spec]
+    logged = run.data.params.get("checkpoint_dir")
+    if logged and logged != "None":
+        folders.insert(0, Path(logged) / spec)
+    for folder in folders:
+        found = latest(folder) if folder.is_dir() else None
+        if found is not None:
+            return found
+    # Not on this machine's disk: the checkpoint the run logged as an artifact.
+    names = [(int(m.group(1)), a.path) for a in client.list_artifacts(spec, "checkpoints")
+             if (m := _CKPT.match(Path(a.path).name))]
+    if not names:
+        raise CheckpointError(f"no checkpoint for run '{spec}': none in {', '.join(map(str, folders))} "
+                              "and none logged as an artifact")
+    import tempfile
+
+    dest = default_checkpoint_root(uri) / spec
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=dest) as tmp:
+        got = Path(client.download_artifacts(spec, max(names)[1], tmp))
+        target = dest / got.name
+        os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
+    return target
