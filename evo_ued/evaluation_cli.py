@@ -62,10 +62,12 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
             lines.append(f"  {r.name:<22} {r.solved_rate:>7.2f} {r.mean_return:>7.3f}")
         lines.append(f"  {'mean':<22} {np.mean([r.solved_rate for r in results]):>7.2f} "
                      f"{np.mean([r.mean_return for r in results]):>7.3f}")
-    if len(loaded) > 1:
+    # Statistics over runs only where a method has several: one run has no standard error.
+    several = {method: runs for method, runs in by_method.items() if len(runs) > 1}
+    if several:
         lines.append("")
         lines.append("per method: solved rate mean ± standard error over runs; IQM over runs x mazes [95% bootstrap CI]")
-        for method, runs in by_method.items():
+        for method, runs in several.items():
             solved = np.array([[r.solved_rate for r in res] for res in runs])  # [runs, mazes]
             lines.append(f"{method} ({len(runs)} runs)")
             for j, name in enumerate(r.name for r in runs[0]):

@@ -21,19 +21,25 @@ def evo(args, cwd, timeout=300):
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    # Started in one folder, recorded in a store in another: nothing may depend on the start folder.
     tmp = tmp_path_factory.mktemp("cli")
-    uri = f"sqlite:///{tmp}/store.db"
+    (tmp / "start").mkdir()
+    uri = f"sqlite:///{tmp}/store/store.db"
     proc = evo(["run", "--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", "--tracking-uri", uri,
-                *SMALL], cwd=tmp)
+                *SMALL], cwd=tmp / "start")
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_id = proc.stdout.split("run ")[1].split(":")[0]
-    return tmp, uri, run_id
+    return tmp, uri, run_id, proc.stderr
+
+
+def checkpoints_of(tmp, run_id):
+    return sorted((tmp / "store" / "checkpoints" / run_id).glob("ckpt-*.pt"), key=lambda p: int(p.stem[5:]))
 
 
 def test_run_records_params_tags_metrics_artifacts(finished_run):
     from mlflow.tracking import MlflowClient
 
-    tmp, uri, run_id = finished_run
+    tmp, uri, run_id, _ = finished_run
     client = MlflowClient(uri)
     run = client.get_run(run_id)
     assert run.info.status == "FINISHED"
@@ -43,11 +49,18 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     t = run.data.tags
     assert t["algorithm"] == "ACCEL" and t["fitness"] == "pvl" and t["generator"] == "empty"
     assert t["operators"] == "add,remove,move_goal" and "torch.version" in t and "evo_ued.version" in t
-    assert len(t["git.commit"]) >= 7
+    assert t["preset"] == "accel" and t["mlflow.runColor"].startswith("#")
+    # The package's own checkout (this project's editable install), although the run started in a plain folder.
+    head = subprocess.run(["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"], capture_output=True, text=True)
+    assert t["git.commit"] == head.stdout.strip() and t["git.dirty"] in ("true", "false")
+    assert p["experiment"] == "evo-ued" and p["run_name"] == "accel-s1"  # resolved names, never None
+    assert p["tracking_uri"] == uri and p["checkpoint_dir"] == str(tmp / "store" / "checkpoints")
+    assert client.get_experiment(run.info.experiment_id).name == "evo-ued"
     hist = client.get_metric_history(run_id, "student/policy_loss")
     assert sorted(m.step for m in hist) == [1, 2]
     sizes = client.get_metric_history(run_id, "population/size")
-    assert sizes and min(m.step for m in sizes) == 0  # cycles before the first update log at step 0
+    # One point per update: the warm-up cycles before the first update are merged into step 1's point.
+    assert sorted(m.step for m in sizes) == [1, 2]
     for name in ("eval/SixteenRooms/solved_rate", "eval/Maze/return", "eval/mean/solved_rate"):
         assert sorted(m.step for m in client.get_metric_history(run_id, name)) == [1, 2]
     assert client.get_metric_history(run_id, "perf/env_steps_per_s")
@@ -69,17 +82,20 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     from evo_ued import Level
 
     assert Level.from_text(first).meta["scored_at_update"].isdigit() and "fitness: " in first
-    ckpts = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
-    assert [c.name for c in ckpts][-1] == "ckpt-2.pt"
+    assert [c.name for c in checkpoints_of(tmp, run_id)][-1] == "ckpt-2.pt"  # beside the store
+    assert not (tmp / "start" / "runs").exists()  # nothing in the folder the run was started from
 
 
 def test_eval_logs_final_metrics_into_the_run(finished_run):
     from mlflow.tracking import MlflowClient
 
-    tmp, uri, run_id = finished_run
-    proc = evo(["eval", run_id, "--mazes", "SixteenRooms,Labyrinth", "--episodes", "3", "--tracking-uri", uri], cwd=tmp)
+    tmp, uri, run_id, _ = finished_run
+    (tmp / "elsewhere").mkdir(exist_ok=True)
+    proc = evo(["eval", run_id, "--mazes", "SixteenRooms,Labyrinth", "--episodes", "3", "--tracking-uri", uri],
+               cwd=tmp / "elsewhere")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "SixteenRooms" in proc.stdout and "Labyrinth" in proc.stdout
+    assert "±" not in proc.stdout and "runs)" not in proc.stdout  # one run: no standard error over runs
     client = MlflowClient(uri)
     m = client.get_run(run_id).data.metrics
     assert 0.0 <= m["eval/final/SixteenRooms/solved_rate"] <= 1.0
@@ -89,8 +105,8 @@ def test_eval_logs_final_metrics_into_the_run(finished_run):
 
 
 def test_eval_of_several_runs_prints_method_statistics(finished_run):
-    tmp, uri, run_id = finished_run
-    ck = sorted((tmp / "runs" / "checkpoints" / run_id).glob("ckpt-*.pt"))
+    tmp, uri, run_id, _ = finished_run
+    ck = checkpoints_of(tmp, run_id)
     proc = evo(["eval", str(ck[0]), str(ck[-1]), "--mazes", "Maze", "--episodes", "2", "--no-log"], cwd=tmp)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "ACCEL (2 runs)" in proc.stdout and "IQM" in proc.stdout
@@ -107,8 +123,10 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
     (["run", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
     (["run", "--eval-mazes", "Atlantis"], "unknown held-out maze 'Atlantis'"),
     (["run", "--resume", "no-such-run"], "no checkpoint for 'no-such-run'"),
+    (["run", "--resume", "0123456789abcdef0123456789abcdef"], "the store sqlite:///runs/mlflow.db does not exist"),
     (["run", "--config", "missing.toml"], "missing.toml: cannot read config file"),
     (["eval", "no-such-run"], "no checkpoint for 'no-such-run'"),
+    (["run", "--eval-mazes", "all,Atlantis"], "unknown held-out maze 'all'"),
     (["eval", "x", "--mazes", "nowhere/level.txt"], "neither a held-out maze"),
     (["show", "nowhere/level.txt"], "neither a held-out maze"),
     (["frobnicate"], "unknown command 'frobnicate'; allowed: run, eval, ui, show"),
@@ -184,3 +202,64 @@ def test_help_is_fast_and_imports_no_heavy_library():
             assert proc.returncode == 0, proc.stderr
         assert proc.stdout.strip().splitlines()[-1] == "[]", (args, proc.stdout[-300:])
         assert statistics.median(times) < 3.0, (args, times)
+
+
+def test_start_banner_and_status_lines_without_a_terminal(finished_run):
+    tmp, uri, run_id, stderr = finished_run
+    lines = stderr.splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("evo-ued run "))
+    head = lines[first:first + 5]
+    assert head[0] == f"evo-ued run {run_id} (accel-s1, new run) in experiment 'evo-ued'"
+    assert head[1].split() == ["store", uri]
+    assert head[2].split() == ["checkpoints", str(tmp / "store" / "checkpoints" / run_id)]
+    assert f"evo-ued ui --tracking-uri '{uri}'" in head[3] and f"/runs/{run_id}" in head[3]
+    assert head[4].startswith("  config       preset accel, 2 updates; differs from the preset in: ")
+    assert "num_envs=4" in head[4] and "seed=1" in head[4] and "tracking_uri" not in head[4]
+    # Output piped (no terminal): one-line status reports, the last at the end of the run.
+    status = [ln for ln in lines if ln.startswith("[evo-ued] ")]
+    assert status, stderr[-2000:]
+    last = status[-1]
+    for field in ("2/2 updates", "s/update", "ETA", "return", "held-out solved", "(@2)", "walls", "path"):
+        assert field in last, last
+
+
+def test_status_mode_falls_back_to_lines_on_a_zero_column_terminal():
+    import fcntl
+    import struct
+    import termios
+
+    from evo_ued.status import status_mode, terminal_columns
+
+    master, slave = os.openpty()
+    try:
+        with os.fdopen(slave, "w") as tty:
+            fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 0, 0, 0))
+            assert tty.isatty() and terminal_columns(tty) == 0 and status_mode(None, tty) == "lines"
+            fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+            assert terminal_columns(tty) == 120 and status_mode(None, tty) == "bar"
+            assert status_mode(False, tty) == "lines"
+    finally:
+        os.close(master)
+
+
+def test_resume_by_run_id_from_another_directory_falls_back_to_the_artifact(finished_run):
+    import shutil
+
+    from mlflow.tracking import MlflowClient
+
+    tmp, uri, run_id, _ = finished_run
+    # The local checkpoint folder is gone (another machine, a cleaned disk): the logged artifact is used.
+    folder = tmp / "store" / "checkpoints" / run_id
+    kept = tmp / "kept-checkpoints"
+    folder.rename(kept)
+    try:
+        (tmp / "other").mkdir(exist_ok=True)
+        proc = evo(["run", "--resume", run_id, "--updates", "3", "--tracking-uri", uri], cwd=tmp / "other")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert f"evo-ued run {run_id} (accel-s1, resumed at update 2)" in proc.stderr
+        assert (folder / "ckpt-3.pt").is_file() and (folder / "ckpt-2.pt").is_file()  # downloaded, then continued
+        assert MlflowClient(uri).get_run(run_id).data.tags["resume.updates"] == "3"
+        assert not (tmp / "other" / "runs").exists()
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+        kept.rename(folder)
