@@ -12,38 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import heldout
+from .heldout import FileMaze, resolve_maze  # re-exported: they live torch-free in heldout
 from .envs import BatchedMaze
 from .level import Level
 from .student.network import LeanActor, Student
-
-
-@dataclass(frozen=True)
-class FileMaze:
-    """A user's level file evaluated like a held-out maze (horizon from its max_steps header, else 2*W*H)."""
-
-    name: str
-    level: Level
-    max_steps: int
-    see_through_walls: bool = True
-
-    def levels(self, n: int, seed: int) -> list[Level]:
-        return [self.level.copy() for _ in range(n)]
-
-
-def resolve_maze(spec: str) -> "heldout.HeldoutMaze | FileMaze":
-    """A held-out maze by name, or a level file; LevelError / ValueError name what is allowed."""
-    try:
-        return heldout.get(spec)
-    except ValueError:
-        pass
-    level = heldout.load_level(spec)
-    raw = level.meta.get("max_steps", str(2 * level.width * level.height))
-    try:
-        max_steps = int(raw)
-    except ValueError:
-        raise ValueError(f"{spec}: max_steps header {raw!r} is not an integer") from None
-    return FileMaze(level.meta.get("name", spec), level, max_steps)
 
 
 @dataclass(frozen=True)

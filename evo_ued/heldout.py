@@ -27,7 +27,7 @@ import numpy as np
 
 from .level import Level, LevelError
 
-__all__ = ["HeldoutMaze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
+__all__ = ["HeldoutMaze", "FileMaze", "resolve_maze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
            "lava_room", "level_from_minigrid", "goal_candidates"]
 
 # The mazes evaluated periodically during training.
@@ -231,6 +231,34 @@ def load_level(spec: str) -> Level:
         raise LevelError(f"{spec!r} is neither a held-out maze ({', '.join(names() + names('lava'))}) "
                          "nor an existing level file")
     return Level.from_file(spec)
+
+
+@dataclass(frozen=True)
+class FileMaze:
+    """A user's level file evaluated like a held-out maze (horizon from its max_steps header, else 2*W*H)."""
+
+    name: str
+    level: Level
+    max_steps: int
+    see_through_walls: bool = True
+
+    def levels(self, n: int, seed: int) -> list[Level]:
+        return [self.level.copy() for _ in range(n)]
+
+
+def resolve_maze(spec: str) -> "HeldoutMaze | FileMaze":
+    """A held-out maze by name, or a level file; LevelError / ValueError name what is allowed."""
+    try:
+        return get(spec)
+    except ValueError:
+        pass
+    level = load_level(spec)
+    raw = level.meta.get("max_steps", str(2 * level.width * level.height))
+    try:
+        max_steps = int(raw)
+    except ValueError:
+        raise ValueError(f"{spec}: max_steps header {raw!r} is not an integer") from None
+    return FileMaze(level.meta.get("name", spec), level, max_steps)
 
 
 # --------------------------------------------------------------------- level sources

@@ -338,3 +338,37 @@ def test_gymnasium_id_and_render():
     assert u.grid.get(6, 6).type == "goal" and u.grid.get(4, 4).type == "lava" and u.grid.get(0, 0).type == "wall"
     _, r, te, tr, _ = env.step(FORWARD)
     assert tuple(u.agent_pos) == (1, 3) and r == 0 and not te and not tr
+
+
+def test_gymnasium_make_by_id_and_maze_name_right_after_import_gymnasium(tmp_path):
+    # A fresh interpreter that imports only gymnasium: Gymnasium's "module:id" form loads evo_ued itself.
+    import subprocess
+    import sys
+
+    lv = room(size=7, agent=(1, 1), goal=(5, 5))
+    path = tmp_path / "mine.txt"
+    path.write_text("max_steps: 77\n" + lv.to_text())
+    code = (
+        "import sys, warnings, gymnasium\n"
+        "from gymnasium.utils.env_checker import check_env\n"
+        "warnings.simplefilter('ignore')\n"
+        "for spec in ('SixteenRooms', sys.argv[1]):\n"
+        "    env = gymnasium.make('evo_ued:EvoUED-Level-v0', level=spec)\n"
+        "    check_env(env.unwrapped)\n"
+        "    obs, _ = env.reset(seed=0)\n"
+        "    u = env.unwrapped\n"
+        "    print(spec == sys.argv[1], u.width, u.max_steps, u.see_through_walls, obs['image'].shape)\n"
+        "print('EvoUED-Level-v0' in gymnasium.registry)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split("\n")[:3] == ["False 15 450 True (5, 5, 3)", "True 7 77 True (5, 5, 3)", "True"]
+
+
+def test_level_env_rejects_a_bad_level():
+    from evo_ued.envs import LevelEnv
+
+    with pytest.raises(ValueError, match="neither a held-out maze"):
+        LevelEnv("Atlantis")
+    with pytest.raises(ValueError, match="must be an evo_ued.level.Level, a held-out maze name or a level file"):
+        LevelEnv(42)

@@ -1,7 +1,8 @@
 """Environments: the numba-batched maze and its MiniGrid twin.
 
-Importing this package registers the Gymnasium id ``EvoUED-Level-v0``
-(``gymnasium.make("EvoUED-Level-v0", level=lv, view_size=5, see_through_walls=True, max_steps=250)``).
+``import evo_ued`` registers the Gymnasium id ``EvoUED-Level-v0``:
+``gymnasium.make("evo_ued:EvoUED-Level-v0", level="SixteenRooms")`` (a Level, a held-out maze name or a
+level file; ``view_size``, ``see_through_walls``, ``max_steps`` as keywords).
 """
 
 from .batched import OBSERVATIONS, REWARDS, BatchedMaze, centred_view_size
