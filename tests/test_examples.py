@@ -1,0 +1,57 @@
+"""The shipped examples work as the README says: the TOML configs and the user plugins through the CLI."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+TINY = ["--updates", "2", "--grid-size", "7", "--num-envs", "4", "--num-steps", "16", "--capacity", "16",
+        "--max-steps", "20", "--threads", "1", "--act-threads", "1", "--eval-interval", "0", "--image-interval", "0",
+        "--checkpoint-interval", "0"]
+
+
+@pytest.mark.parametrize("preset", ["accel", "plr-robust", "dr"])
+def test_example_config_is_its_preset_and_valid(preset):
+    from evo_ued.cli import parse_run_args
+    from evo_ued.config import changes, preset_config, validate
+
+    cfg, _, _ = parse_run_args(["--config", str(EXAMPLES / f"{preset}.toml"), "--seed", "3"])
+    validate(cfg)
+    # The commented file spells out the preset's paper settings; only the flag differs.
+    assert changes(preset_config(preset), cfg) == {"seed": 3}
+
+
+def test_user_operator_adds_two_neighbouring_walls():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        from my_operators import add_wall_pair
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    from evo_ued.level import Level
+
+    lv = Level.empty(9, goal=(7, 7), agent=(1, 1))
+    (out,) = add_wall_pair(lv, np.random.default_rng(0))
+    new = np.argwhere(out.walls[1:-1, 1:-1])
+    assert out is lv and len(new) == 2 and np.abs(new[0] - new[1]).sum() == 1
+    assert out.goal == (7, 7) and out.agent == (1, 1) and out.validate() is out
+
+
+def test_user_operator_and_fitness_run_through_the_cli(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/m.db"
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(EXAMPLES)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "evo_ued.cli", "run", "--config", str(EXAMPLES / "accel.toml"),
+         "--operators", "add,remove,my_operators:add_wall_pair", "--fitness", "my_fitness:pvl_times_uncertainty",
+         "--tracking-uri", uri, *TINY], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_id = proc.stdout.split("run ")[1].split(":")[0]
+    run = MlflowClient(uri).get_run(run_id)
+    assert run.data.params["fitness"] == "my_fitness:pvl_times_uncertainty"
+    assert run.data.params["operators"] == "add,remove,my_operators:add_wall_pair"
+    assert run.info.status == "FINISHED" and "population/fitness_mean" in run.data.metrics
