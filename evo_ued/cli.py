@@ -84,14 +84,11 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     file_values = C.load_toml(known.config) if known.config else {}
     if known.resume:
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
-        from pathlib import Path
-
+        # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
         from .checkpoint import load
-        from .locate import absolute_uri, find_checkpoint, store_uri
+        from .locate import find_checkpoint
 
         base = C.from_dict(load(find_checkpoint(known.resume, known.tracking_uri))["config"])
-        if not Path(known.resume).is_file():  # found through a store: the run goes on in that store
-            base = C.apply_overrides(base, {"tracking_uri": absolute_uri(store_uri(known.tracking_uri))}, "--resume")
         if known.preset:
             base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
     else:

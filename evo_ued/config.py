@@ -76,7 +76,7 @@ class RunConfig:
     eval_interval: int = 250
     """Evaluate on held-out mazes every this many updates (0: never during training)."""
     eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
-    """Held-out mazes evaluated during training (comma-separated names, or all: the whole suite of the run's setting, 14 mazes, about 5x the default's evaluation time)."""
+    """Held-out mazes evaluated during training (comma-separated names, or all: the whole suite of the run's setting; for the 14 mazes that is about 20x the default's evaluation time, e.g. 67 s instead of 3 s at 10 episodes for an untrained student, ~10% of a paper-settings run at eval_interval 250)."""
     eval_episodes: int = 10
     """Episodes per held-out maze during training."""
     image_interval: int = 1000

@@ -2,8 +2,9 @@
 
 Checkpoints sit beside the tracking store by default (``<store folder>/checkpoints/<run id>`` for an
 sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-dir``. A run id is
-looked up in the store: the folder the run logged as its ``checkpoint_dir`` param, then the default
-folder beside the store, then the run's ``checkpoints/`` artifacts (downloaded beside the store).
+looked up in ``./runs/checkpoints`` (the default store's folder), then in the store: the folder the
+run logged as its ``checkpoint_dir`` param, the default folder beside the store, and last the run's
+``checkpoints/`` artifacts (downloaded beside the store).
 """
 
 from __future__ import annotations
@@ -53,7 +54,12 @@ def find_checkpoint(spec: str, tracking_uri: str | None = None) -> Path:
         return p
     if not _RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
+    from .checkpoint import latest
     from .tracking import _sqlite_path
+
+    local = FALLBACK_ROOT / spec  # the default store's folder, and where earlier versions wrote them
+    if local.is_dir() and (found := latest(local)) is not None:
+        return found
 
     uri = store_uri(tracking_uri)
     db = _sqlite_path(uri)
@@ -63,14 +69,12 @@ def find_checkpoint(spec: str, tracking_uri: str | None = None) -> Path:
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from .checkpoint import latest
-
     client = MlflowClient(tracking_uri=uri)
     try:
         run = client.get_run(spec)
     except MlflowException:
         raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)") from None
-    folders = [default_checkpoint_root(uri) / spec, FALLBACK_ROOT / spec]
+    folders = [default_checkpoint_root(uri) / spec]
     logged = run.data.params.get("checkpoint_dir")
     if logged and logged != "None":
         folders.insert(0, Path(logged) / spec)

@@ -224,7 +224,10 @@ def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
     top = loop.top_levels(k)
     if top:
         labels = [f"{ind.fitness.values[0]:.3f}" if ind.fitness.valid else "" for ind in top]
-        tracker.log_image(render_grid(top, labels=labels), key="levels/top_fitness", step=loop.updates)
+        grid = render_grid(top, labels=labels)
+        tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
+        # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
+        tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
 
 
 def _log_final(tracker: Tracker, loop: Loop) -> None:

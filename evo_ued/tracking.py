@@ -326,6 +326,11 @@ class Tracker:
         self._check_error()
         _with_retry(self.client.log_image, self.run_id, arr, key=key, step=int(step), synchronous=True)
 
+    def log_image_file(self, rgb: np.ndarray, artifact_file: str) -> None:
+        """Store one image under a plain artifact name (e.g. "levels/top_fitness/step-001000.png")."""
+        self._check_error()
+        _with_retry(self.client.log_image, self.run_id, np.asarray(rgb), artifact_file=artifact_file)
+
     def log_text(self, text: str, artifact_file: str) -> None:
         """Write `text` to the run artifact `artifact_file` (e.g. "levels/best.txt")."""
         self.client.log_text(self.run_id, text, artifact_file)

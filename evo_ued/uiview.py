@@ -20,6 +20,7 @@ from typing import Any
 VIEW_ID = "evo-ued-curves"
 VIEW_NAME = "evo-ued curves"
 VIEW_TAG = f"mlflow.sharedViewState.{VIEW_ID}"
+KIND_TAG = "mlflow.experimentKind"
 IMAGE_KEY = "levels/top_fitness"
 SECTION = "evo-ued curves"
 
@@ -31,6 +32,13 @@ CURVES: tuple[tuple[str, str], ...] = (
     ("student/new_return", "student return on new levels (DR)"),
     ("population/walls_mean", "population: walls (mean)"),
     ("population/shortest_path_mean", "population: shortest path (mean)"),
+)
+
+# Runs table columns, as (kind, name): MLflow's column ids are kind.`name`.
+TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("attributes", "Duration"), ("tags", "algorithm"), ("tags", "preset"), ("params", "seed"),
+    ("params", "updates"), ("metrics", "eval/mean/solved_rate"), ("metrics", "eval/final/mean/solved_rate"),
+    ("metrics", "population/walls_mean"), ("metrics", "population/shortest_path_mean"),
 )
 
 # One hue family per algorithm, a shade per seed: methods stand apart, seeds of one method stay close.
@@ -84,6 +92,8 @@ def view_state(image_step: int = 0) -> dict[str, Any]:
         "globalLineChartConfig": {"xAxisKey": "step", "lineSmoothness": 0, "selectedXAxisMetricKey": ""},
         "viewMaximized": False,
         "runListHidden": False,
+        # The runs table: what ran, and the latest held-out solved rate and population walls.
+        "selectedColumns": [f"{kind}.`{name}`" for kind, name in TABLE_COLUMNS],
     }
 
 
@@ -95,7 +105,7 @@ def saved_view_tag(image_step: int = 0, now_ms: int | None = None) -> str:
 
 
 def ensure_saved_view(client: Any, experiment_id: str, image_step: int = 0) -> bool:
-    """Write the saved view into the experiment unless it is there (a user's edits to it are kept).
+    """Write the saved view (and the experiment kind) into the experiment unless there (a user's edits are kept).
 
     False when the store refused: the layout is a convenience, never a reason to stop a run.
     """
@@ -103,6 +113,9 @@ def ensure_saved_view(client: Any, experiment_id: str, image_step: int = 0) -> b
         exp = client.get_experiment(experiment_id)
         if VIEW_TAG not in exp.tags:
             client.set_experiment_tag(experiment_id, VIEW_TAG, saved_view_tag(image_step))
+        if KIND_TAG not in exp.tags:
+            # MLflow 3 opens an experiment of unknown kind in its GenAI layout; these are training runs.
+            client.set_experiment_tag(experiment_id, KIND_TAG, "custom_model_development")
     except Exception:  # noqa: BLE001 - any store error: the run goes on without the view
         return False
     return True

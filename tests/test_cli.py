@@ -70,6 +70,7 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
 
     images = names("images")
     assert any("step+1+" in n for n in images) and any("step+2+" in n for n in images)
+    assert names("levels/top_fitness") == ["levels/top_fitness/step-000001.png", "levels/top_fitness/step-000002.png"]
     assert "config.json" in names("")
     assert "population/lineage.csv" in names("population")
     lineage = Path(client.download_artifacts(run_id, "population/lineage.csv", str(tmp))).read_text().splitlines()

@@ -43,7 +43,7 @@ def _wait_for(pattern_dir: Path, name: str, proc: subprocess.Popen, timeout: flo
 
 
 def _final_state(folder: Path) -> dict:
-    (run_dir,) = list((folder / "runs" / "checkpoints").iterdir())
+    (run_dir,) = list((folder / "checkpoints").iterdir())
     return ckpt.load(ckpt.latest(run_dir))
 
 
@@ -66,10 +66,10 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
 
     proc = subprocess.Popen(evo_cmd("run", "--updates", "4", "--tracking-uri", f"sqlite:///{b}/s.db", *SMALL),
                             cwd=b, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(b / "runs" / "checkpoints", "ckpt-1.pt", proc)
+    _wait_for(b / "checkpoints", "ckpt-1.pt", proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    (run_dir,) = list((b / "runs" / "checkpoints").iterdir())
+    (run_dir,) = list((b / "checkpoints").iterdir())
     run_id = run_dir.name
     assert ckpt.latest(run_dir) is not None
     resumed = subprocess.run(evo_cmd("run", "--resume", run_id, "--tracking-uri", f"sqlite:///{b}/s.db"),
@@ -90,10 +90,11 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
     from evo_ued.run import run
 
     os.chdir(b)
-    cfg, resume, _ = parse_run_args(["--resume", run_id, "--seed", "7", "--ppo.lr", "0.01"])
+    cfg, resume, _ = parse_run_args(["--resume", run_id, "--seed", "7", "--ppo.lr", "0.01",
+                                     "--tracking-uri", f"sqlite:///{b}/s.db"])
     with pytest.raises(ckpt.CheckpointError, match=r"config differs from the checkpoint's in ppo\.lr, seed"):
         run(cfg, resume=resume, progress=False)
-    cfg, _, _ = parse_run_args(["--resume", run_id, "--updates", "5"])
+    cfg, _, _ = parse_run_args(["--resume", run_id, "--updates", "5", "--tracking-uri", f"sqlite:///{b}/s.db"])
     assert cfg.updates == 5 and cfg.seed == 2
 
 
@@ -101,14 +102,14 @@ def test_ctrl_c_stops_cleanly_and_marks_the_run_killed(tmp_path):
     uri = f"sqlite:///{tmp_path}/s.db"
     proc = subprocess.Popen(evo_cmd("run", "--updates", "200", "--tracking-uri", uri, *SMALL), cwd=tmp_path,
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(tmp_path / "runs" / "checkpoints", "ckpt-1.pt", proc)
+    _wait_for(tmp_path / "checkpoints", "ckpt-1.pt", proc)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert "resume with: evo-ued run --resume" in err
     from mlflow.tracking import MlflowClient
 
-    (run_dir,) = list((tmp_path / "runs" / "checkpoints").iterdir())
+    (run_dir,) = list((tmp_path / "checkpoints").iterdir())
     assert MlflowClient(uri).get_run(run_dir.name).info.status == "KILLED"
     state = ckpt.load(ckpt.latest(run_dir))
     assert 1 <= state["loop"]["counters"]["updates"] < 200
@@ -178,7 +179,7 @@ def test_nan_fitness_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch):
                                 "--tracking-uri", f"sqlite:///{tmp_path}/s.db", *SMALL])
     with pytest.raises(RuntimeError, match=r"returned NaN or \+inf .* the last good checkpoint is .*ckpt-5\.pt"):
         run(cfg, progress=False)
-    (run_dir,) = list((tmp_path / "runs" / "checkpoints").iterdir())
+    (run_dir,) = list((tmp_path / "checkpoints").iterdir())
     assert ckpt.load(ckpt.latest(run_dir))["loop"]["counters"]["updates"] == 5
     from mlflow.tracking import MlflowClient
 
