@@ -152,7 +152,8 @@ def cmd_run(argv: Sequence[str]) -> int:
 def cmd_eval(argv: Sequence[str]) -> int:
     parser = _Parser(prog="evo-ued eval", description="Zero-shot evaluation with the paper's protocol "
                      "(sampled actions, solved = return > 0, each maze's own horizon); logged back into each run "
-                     "as eval/final/*. Several runs give per-method mean, standard error and IQM with a bootstrap CI.")
+                     "as eval/final/*. Several runs of a method give its mean, standard error and IQM with a bootstrap CI. "
+                     "A run id is looked up in --tracking-uri's store, from any directory.")
     parser.add_argument("targets", nargs="+", metavar="RUN_ID|CHECKPOINT")
     parser.add_argument("--mazes", default="all", help="all, comma-separated held-out names, or level files (default: all)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per maze (default: 100)")

@@ -176,15 +176,15 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None)
     if stop.requested or aborted:
         status = "KILLED"
     try:
-        if pending and not aborted:
-            tracker.log_metrics(pending, step=loop.updates)  # cycles after the last update, at a stop
+        # Cycles after the last update at a stop stay unlogged (kept in the logbook): one point per update.
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)
     finally:
         tracker.finish(status)
     if status == "KILLED":
-        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
+        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
+              f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
 
 
