@@ -20,15 +20,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from .errors import CheckpointError  # re-exported; defined torch-free for the CLI
+
 FORMAT_VERSION = 1
 _ND = "__ndarray__"
 # Local checkpoints of a run: runs/checkpoints/<run_id>/ckpt-<updates>.pt (relative to the current folder).
-CHECKPOINT_ROOT = Path("runs") / "checkpoints"
 TMP_MARK = ".tmp-"  # ".ckpt-12.pt.tmp-<pid>": a write in progress by process <pid>
-
-
-class CheckpointError(RuntimeError):
-    """A missing, unreadable or incompatible checkpoint; one line."""
 
 
 def pack(obj: Any) -> Any:
@@ -205,21 +202,3 @@ def remove_stale_temps(root: Path) -> list[Path]:
     return removed
 
 
-def checkpoint_dir(run_id: str) -> Path:
-    return CHECKPOINT_ROOT / run_id
-
-
-def load_checkpoint(spec: str) -> tuple[Path, dict[str, Any]]:
-    """A checkpoint file, or the newest readable local checkpoint of MLflow run id ``spec``."""
-    p = Path(spec)
-    if p.is_file():
-        return p, load(p)
-    folder = checkpoint_dir(spec)
-    if not folder.is_dir() or not checkpoints(folder):
-        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and {folder} holds no ckpt-*.pt")
-    return load_newest(folder)
-
-
-def find_checkpoint(spec: str) -> Path:
-    """The checkpoint file :func:`load_checkpoint` would use for ``spec``."""
-    return load_checkpoint(spec)[0]

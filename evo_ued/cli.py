@@ -81,14 +81,16 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre.add_argument("--preset")
     pre.add_argument("--config")
     pre.add_argument("--resume")
+    pre.add_argument("--tracking-uri")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
     resume_path = None
     if known.resume:
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
-        from .checkpoint import load_checkpoint
+        # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
+        from .locate import load_checkpoint
 
-        path, state = load_checkpoint(known.resume)
+        path, state = load_checkpoint(known.resume, known.tracking_uri)
         resume_path = str(path)
         base = C.from_dict(state["config"])
         if known.preset:
@@ -105,9 +107,11 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         "PPO settings in a [ppo] table), then flags."))
     parser.add_argument("--config", metavar="FILE.toml", help="TOML file of config values (flags override it)")
     parser.add_argument("--resume", metavar="RUN_ID|CHECKPOINT",
-                        help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run")
+                        help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run; "
+                             "a run id is looked up in --tracking-uri's store, from any directory")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                        help="progress bar (default: only when stderr is a terminal)")
+                        help="progress bar (default: when stderr is a terminal with a width; otherwise, and with "
+                             "--no-progress, a status line every --status-every seconds)")
     parser.add_argument("--trust-plugins", action="store_true",
                         help="with --resume: import the module:function plugins the checkpoint's config names")
     _add_fields(parser, C.RunConfig, base)
@@ -140,10 +144,11 @@ def _refuse_checkpoint_plugins(saved: C.RunConfig, given: dict[str, Any]) -> Non
 
 
 def cmd_run(argv: Sequence[str]) -> int:
-    from .checkpoint import CheckpointError
+    from .errors import CheckpointError
+
+    cfg, resume, progress = parse_run_args(argv)  # before the heavy imports: `run --help` stays fast
     from .run import run
 
-    cfg, resume, progress = parse_run_args(argv)
     try:
         result = run(cfg, resume=resume, progress=progress)
     except CheckpointError:
@@ -158,7 +163,8 @@ def cmd_run(argv: Sequence[str]) -> int:
 def cmd_eval(argv: Sequence[str]) -> int:
     parser = _Parser(prog="evo-ued eval", description="Zero-shot evaluation with the paper's protocol "
                      "(sampled actions, solved = return > 0, each maze's own horizon); logged back into each run "
-                     "as eval/final/*. Several runs give per-method mean, standard error and IQM with a bootstrap CI.")
+                     "as eval/final/*. Several runs of a method give its mean, standard error and IQM with a bootstrap CI. "
+                     "A run id is looked up in --tracking-uri's store, from any directory.")
     parser.add_argument("targets", nargs="+", metavar="RUN_ID|CHECKPOINT")
     parser.add_argument("--mazes", default="all", help="all, comma-separated held-out names, or level files (default: all)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per maze (default: 100)")
@@ -226,7 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"evo-ued: error: unknown command '{argv[0]}'; allowed: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    from .checkpoint import CheckpointError
+    from .errors import CheckpointError
 
     try:
         return cmd(argv[1:])

@@ -11,7 +11,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .student.ppo import PPOConfig
+from .ppo_config import PPOConfig
 
 
 class ConfigError(ValueError):
@@ -77,7 +77,7 @@ class RunConfig:
     eval_interval: int = 250
     """Evaluate on held-out mazes every this many updates (0: never during training)."""
     eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
-    """Held-out mazes evaluated during training (comma-separated names)."""
+    """Held-out mazes evaluated during training (comma-separated names, or all: the whole suite of the run's setting; for the 14 mazes that is about 20x the default's evaluation time, e.g. 67 s instead of 3 s at 10 episodes for an untrained student, ~10% of a paper-settings run at eval_interval 250)."""
     eval_episodes: int = 10
     """Episodes per held-out maze during training."""
     image_interval: int = 1000
@@ -88,18 +88,23 @@ class RunConfig:
     """Write a checkpoint every this many updates (and at a clean stop)."""
     keep_checkpoints: int = 3
     """How many recent checkpoints to keep on disk."""
+    status_every: int = 60
+    """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
     tracking_uri: str | None = None
     """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
     experiment: str | None = None
-    """MLflow experiment name (default: evo-ued-<preset>)."""
+    """MLflow experiment name (default: evo-ued, one experiment for every preset so that all runs of a study compare at once)."""
     run_name: str | None = None
     """MLflow run name (default: <preset>-s<seed>)."""
+    checkpoint_dir: str | None = None
+    """Folder for checkpoints, one subfolder per run id (default: beside the tracking store, <store folder>/checkpoints)."""
 
 
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
+    "checkpoint_dir", "status_every",
 })
 # Not the experiment: an MLflow run cannot move to another one.
 
@@ -271,7 +276,7 @@ def validate(cfg: RunConfig) -> RunConfig:
         get_operator(op)
     get_fitness(cfg.fitness)
     get_generator(cfg.generator)
-    for name in split_list(cfg.eval_mazes):
+    for name in heldout.eval_mazes(cfg.eval_mazes, cfg.observation):
         heldout.get(name)
     try:
         cfg.ppo.validate()

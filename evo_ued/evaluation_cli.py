@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint as ckpt
 from . import heldout
-from .config import from_dict, split_list
+from .config import from_dict
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
+from .locate import load_checkpoint
 from .run import algorithm_name
 from .stats import iqm_ci, mean_stderr
 from .threads import torch_threads
@@ -21,9 +21,9 @@ from .student import Student
 
 def maze_list(spec: str, setting: str = "maze") -> list[str]:
     """``all`` is the whole suite of the run's setting (mazes, or the lava sets for full-view students)."""
+    mazes = heldout.eval_mazes(spec, "view" if setting == "maze" else "full")
     if spec.strip().lower() == "all":
-        return heldout.names(setting)
-    mazes = split_list(spec)
+        return mazes
     for m in mazes:
         resolve_maze(m)  # fail before any work on a bad name or file
     return mazes
@@ -48,7 +48,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
     loaded = []
     for t in targets:
-        path, state = ckpt.load_checkpoint(t)
+        path, state = load_checkpoint(t, tracking_uri)
         loaded.append((t, path, state))
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []
@@ -72,10 +72,12 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
             lines.append(f"  {r.name:<22} {r.solved_rate:>7.2f} {r.mean_return:>7.3f}")
         lines.append(f"  {'mean':<22} {np.mean([r.solved_rate for r in results]):>7.2f} "
                      f"{np.mean([r.mean_return for r in results]):>7.3f}")
-    if len(loaded) > 1:
+    # Statistics over runs only where a method has several: one run has no standard error.
+    several = {method: runs for method, runs in by_method.items() if len(runs) > 1}
+    if several:
         lines.append("")
         lines.append("per method: solved rate mean ± standard error over runs; IQM over runs x mazes [95% bootstrap CI]")
-        for method, runs in by_method.items():
+        for method, runs in several.items():
             solved = np.array([[r.solved_rate for r in res] for res in runs])  # [runs, mazes]
             lines.append(f"{method} ({len(runs)} runs)")
             for j, name in enumerate(r.name for r in runs[0]):

@@ -25,9 +25,9 @@ from importlib import resources
 
 import numpy as np
 
-from .level import Level, LevelError
+from .level import MAX_EPISODE_STEPS, Level, LevelError
 
-__all__ = ["HeldoutMaze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "get", "load_level", "perfect_maze",
+__all__ = ["HeldoutMaze", "FileMaze", "resolve_maze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
            "lava_room", "level_from_minigrid", "goal_candidates"]
 
 # The mazes evaluated periodically during training.
@@ -194,6 +194,16 @@ def names(setting: str = "maze") -> list[str]:
     raise ValueError(f"unknown held-out setting {setting!r}; allowed: {', '.join(SETTINGS)}")
 
 
+def eval_mazes(spec: str, observation: str = "view") -> list[str]:
+    """The mazes a comma-separated ``spec`` names; ``all`` is the whole suite of the student's setting
+    (the maze suite for the egocentric view, the lava sets for a whole-grid observation)."""
+    if spec.strip().lower() == "all":
+        return names("maze" if observation == "view" else "lava")
+    from .config import split_list
+
+    return split_list(spec)
+
+
 def get(name: str) -> HeldoutMaze:
     """The held-out set called ``name`` (canonical name, paper alias or original env id; any case), of
     either setting."""
@@ -221,6 +231,36 @@ def load_level(spec: str) -> Level:
         raise LevelError(f"{spec!r} is neither a held-out maze ({', '.join(names() + names('lava'))}) "
                          "nor an existing level file")
     return Level.from_file(spec)
+
+
+@dataclass(frozen=True)
+class FileMaze:
+    """A user's level file evaluated like a held-out maze (horizon from its max_steps header, else 2*W*H)."""
+
+    name: str
+    level: Level
+    max_steps: int
+    see_through_walls: bool = True
+
+    def levels(self, n: int, seed: int) -> list[Level]:
+        return [self.level.copy() for _ in range(n)]
+
+
+def resolve_maze(spec: str) -> "HeldoutMaze | FileMaze":
+    """A held-out maze by name, or a level file; LevelError / ValueError name what is allowed."""
+    try:
+        return get(spec)
+    except ValueError:
+        pass
+    level = load_level(spec)
+    raw = level.meta.get("max_steps", str(2 * level.width * level.height))
+    try:
+        max_steps = int(raw)
+    except ValueError:
+        raise ValueError(f"{spec}: max_steps header {raw!r} is not an integer") from None
+    if not 1 <= max_steps <= MAX_EPISODE_STEPS:
+        raise ValueError(f"{spec}: max_steps header {max_steps} is out of range; allowed: 1 to {MAX_EPISODE_STEPS}")
+    return FileMaze(level.meta.get("name", spec), level, max_steps)
 
 
 # --------------------------------------------------------------------- level sources

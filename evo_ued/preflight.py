@@ -16,6 +16,7 @@ from typing import Any
 
 from . import checkpoint as ckpt
 from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, split_list, validate
+from .locate import load_checkpoint, resolve_locations
 from .store import StoreError, open_store
 from .tracking import _sqlite_path, resolve_tracking_uri, resumable_run
 
@@ -30,27 +31,32 @@ class Plan:
     experiment: str
 
 
-def experiment_name(cfg: RunConfig) -> str:
-    return cfg.experiment or f"evo-ued-{cfg.preset}"
-
-
 def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
-    """Check everything about a run that can be checked before it starts (see the module docstring)."""
+    """Check everything about a run that can be checked before it starts (see the module docstring);
+    the plan's config has its store, experiment, run name and checkpoint folder resolved."""
     state = None
+    experiment_given = cfg.experiment
+    cfg = resolve_locations(cfg)
     if resume is not None:
-        _, state = ckpt.load_checkpoint(resume)
-        changed = [k for k in diff(from_dict(state["config"]), cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
+        _, state = load_checkpoint(resume, cfg.tracking_uri)
+        saved = from_dict(state["config"])
+        if saved.experiment is None:
+            # Runs from before the one default experiment live in evo-ued-<preset>; _check_resumable
+            # below refuses an --experiment the run is not in.
+            cfg = dataclasses.replace(cfg, experiment=experiment_given or f"evo-ued-{cfg.preset}")
+            saved = dataclasses.replace(saved, experiment=cfg.experiment)
+        changed = [k for k in diff(saved, cfg) if k.split(".")[0] not in RESUMABLE_KEYS]
         if changed:
             raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
                                        f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
     validate(cfg)
     dry_run(cfg)
     if state is not None:  # the run's store must exist already: nothing is created to find out
-        _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], experiment_name(cfg))
+        _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], cfg.experiment)
     uri = resolve_tracking_uri(cfg.tracking_uri)
     _check_writable(_sqlite_path(uri), "tracking store")
-    _check_writable(str(ckpt.CHECKPOINT_ROOT / "x"), "checkpoint")
-    return Plan(cfg, state, uri, experiment_name(cfg))
+    _check_writable(str(Path(cfg.checkpoint_dir) / "x"), "checkpoint")
+    return Plan(cfg, state, uri, cfg.experiment)
 
 
 def dry_run(cfg: RunConfig) -> None:

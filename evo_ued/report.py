@@ -95,8 +95,8 @@ def record(client, run: Any) -> RunRecord:
                      int(p.get("seed", 0)), run.info.status, updates)
 
 
-def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int, seed: int,
-                 checkpoint_root: Path) -> dict[str, float]:
+def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
+                 seed: int) -> dict[str, float]:
     """maze -> solved rate of the run's final student: logged ones if they are of its last update,
     else evaluated from its newest checkpoint (as `evo-ued eval`) and logged back into the run."""
     from .evaluate import resolve_maze
@@ -106,17 +106,17 @@ def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], ep
             for k in mazes}
     if all(h and max(x.step for x in h) >= rec.updates for h in hist.values()):
         return {k: max(h, key=lambda x: (x.step, x.timestamp)).value for k, h in hist.items()}
-    from . import checkpoint as ckpt
     from .config import from_dict
+    from .errors import CheckpointError
     from .evaluate import evaluate, results_metrics
     from .evaluation_cli import _log_back, load_student
-    from .sweep import newest_checkpoint
+    from .locate import load_checkpoint
     from .threads import torch_threads
 
-    path = newest_checkpoint(client, rec.run_id, checkpoint_root)
-    if path is None:
-        raise ReportError(f"run {rec.run_id} has no final evaluation and no checkpoint to evaluate")
-    state = ckpt.load(path)
+    try:
+        _, state = load_checkpoint(rec.run_id, tracking_uri)
+    except CheckpointError as exc:
+        raise ReportError(f"run {rec.run_id} has no final evaluation and no checkpoint to evaluate ({exc})") from None
     cfg = from_dict(state["config"])
     with torch_threads(cfg.act_threads):
         results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)

@@ -40,16 +40,13 @@ def _parser():
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replicates (default: 2000)")
     p.add_argument("--baseline", default="ACCEL", help="method whose probability of improvement is reported (default: ACCEL)")
     p.add_argument("--levels", type=int, default=8, help="fittest levels shown per method (default: 8)")
-    p.add_argument("--checkpoint-root", default=None, metavar="DIR",
-                   help="where the runs' checkpoints are (default: the sweep's, else runs/checkpoints; "
-                        "else the checkpoint artifacts are downloaded)")
     return p
 
 
 def main(argv: Sequence[str]) -> int:
     from .evaluation_cli import maze_list
     from .level import LevelError
-    from .sweep import open_store
+    from .store import client_for
     from .tracking import resolve_tracking_uri
 
     import os
@@ -61,17 +58,15 @@ def main(argv: Sequence[str]) -> int:
             raise ValueError("--episodes and --reps must be >= 1, --levels >= 0")
         mazes = maze_list(ns.mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
-        client = open_store(uri)
+        client = client_for(uri)
         runs, parent = R.collect(client, ns.targets)
     except (R.ReportError, LevelError, ValueError) as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)
         return 2
     out = Path(ns.out)
     out.mkdir(parents=True, exist_ok=True)
-    root = Path(ns.checkpoint_root or (parent.data.tags.get("sweep.checkpoint_root") if parent else None)
-                or "runs/checkpoints")
     try:
-        build(client, uri, runs, parent, mazes, ns, root, out, argv)
+        build(client, uri, runs, parent, mazes, ns, out, argv)
     except R.ReportError as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)
         return 1
@@ -82,12 +77,12 @@ def main(argv: Sequence[str]) -> int:
     return 0
 
 
-def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, root: Path, out: Path,
+def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, out: Path,
           argv: Sequence[str]) -> list[R.RunRecord]:
     records = []
     for run in runs:
         rec = R.record(client, run)
-        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, root)
+        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed)
         records.append(rec)
     from .evaluate import resolve_maze
 

@@ -1,16 +1,20 @@
 """`evo_ued.run(config)`: a whole tracked training run (the CLI's `evo-ued run` wraps it).
 
-Tracking: params = the resolved config, tags = algorithm / operators / fitness / generator /
-versions / git commit, metrics every cycle at ``step`` = student gradient updates, held-out
-evaluation every ``eval_interval`` updates, an image grid of the fittest levels every
-``image_interval`` updates, checkpoints every ``checkpoint_interval`` updates and at a clean stop,
-and at the end the population (level files + lineage table) and the DEAP logbook.
+Tracking: params = the resolved config (experiment, run name, store and checkpoint folder filled in),
+tags = algorithm / preset / operators / fitness / generator / versions / git commit of the package
+source, metrics once per student update at ``step`` = student gradient updates (cycles that do not
+update, e.g. the warm-up that fills the population, are merged into the next update's point: the
+last value of each metric; every cycle is in the DEAP logbook), held-out evaluation every
+``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates,
+checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at the end the population
+(level files + lineage table) and the DEAP logbook.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import io
 import json
 import signal
@@ -25,14 +29,16 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint as ckpt
-from .checkpoint import CHECKPOINT_ROOT, checkpoint_dir, find_checkpoint, load_checkpoint  # noqa: F401 - re-exported
-from .config import RunConfig, changes, from_dict, split_list, to_dict
+from .config import RunConfig, changes, from_dict, to_dict
 from .evaluate import evaluate, results_metrics
+from .heldout import eval_mazes
 from .loop import LivelockError, Loop
 from .plugin_checks import PluginError
 from .preflight import prepare
+from .status import Status, banner, status_mode
 from .threads import torch_threads
 from .tracking import Tracker, TrackingError, standard_tags
+from .uiview import ensure_saved_view, run_color
 
 
 @dataclass
@@ -54,43 +60,20 @@ def algorithm_name(cfg: RunConfig) -> str:
     return "PLR" if cfg.train_on_new else "PLR-robust"
 
 
-class _Progress:
-    """tqdm bar over updates; silent when stderr is not a terminal."""
-
-    def __init__(self, total: int, initial: int, enabled: bool | None) -> None:
-        from tqdm import tqdm
-
-        enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.bar = tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, disable=not enabled)
-
-    def update(self, updates: int, metrics: dict[str, float]) -> None:
-        self.bar.n = updates
-        ret = metrics.get("student/replay_return", metrics.get("student/new_return", float("nan")))
-        self.bar.set_postfix({
-            "sps": f"{metrics.get('perf/env_steps_per_s', 0):.0f}",
-            "ret": f"{ret:.3f}",
-            "pop": int(metrics.get("population/size", 0)),
-            "fit": f"{metrics.get('population/fitness_mean', float('nan')):.4f}",
-        }, refresh=True)
-
-    def close(self) -> None:
-        self.bar.close()
-
-
 def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
-        extra_tags: dict[str, str] | None = None, checkpoint_root: str | Path | None = None) -> RunResult:
+        extra_tags: dict[str, str] | None = None) -> RunResult:
     """Train as configured; returns the student, the population and the DEAP logbook.
 
     Everything is checked (:func:`evo_ued.preflight.prepare`) before the MLflow run is created: a bad
     value, plugin, store or resume target is a one-line ValueError / CheckpointError with nothing written.
     A failure after the start marks the run FAILED and is a one-line RuntimeError.
-    ``extra_tags`` are added to the run's tags (`evo-ued sweep` passes ``mlflow.parentRunId``, preset and
-    seed); ``checkpoint_root`` replaces ``runs/checkpoints`` (a sweep's shared, absolute location)."""
+    ``progress``: True a bar, False status lines (every ``cfg.status_every`` s), None (default) a bar
+    on a terminal with a width, else lines. ``extra_tags`` join the run's tags (`evo-ued sweep` passes
+    ``mlflow.parentRunId``, preset and seed)."""
     plan = prepare(cfg, resume)
-    state = plan.state
+    cfg, state = plan.cfg, plan.state
     run_id = state["run_id"] if state is not None else None
-    root = Path(checkpoint_root) if checkpoint_root is not None else CHECKPOINT_ROOT
-    ckpt.remove_stale_temps(root)
+    ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
     loop = Loop(cfg)
     if state is not None:
         try:
@@ -101,20 +84,26 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                                        f"({type(exc).__name__}: {first})") from None
 
     tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    tags["preset"] = cfg.preset
     tags.update(extra_tags or {})
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
         params = state["config"]
         tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
-    tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}",
+    else:
+        tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
+    tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
                             params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
+    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
-    folder = root / run_id
+    folder = Path(cfg.checkpoint_dir) / run_id
     steps = _StepMetrics(tracker, state.get("metrics_pending") if state is not None else None)
-    bar = _Progress(cfg.updates, loop.updates, progress)
+    print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None),
+          file=sys.stderr, flush=True)
+    bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every)
     last_ckpt: Path | None = None
     status = "FINISHED"
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
@@ -148,9 +137,11 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                     continue
                 if due["eval"] and loop.updates >= due["eval"]:
                     with torch_threads(cfg.act_threads):
-                        res = evaluate(loop.student, split_list(cfg.eval_mazes), cfg.eval_episodes,
+                        res = evaluate(loop.student, eval_mazes(cfg.eval_mazes, cfg.observation), cfg.eval_episodes,
                                        seed=cfg.seed + loop.updates, reward=cfg.reward)
-                    steps.add(results_metrics(res), loop.updates)
+                    em = results_metrics(res)
+                    steps.add(em, loop.updates)
+                    bar.update(loop.updates, em, eval_step=loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
                     _log_top_levels(tracker, loop, cfg.image_count)
@@ -176,6 +167,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     if stop.requested or aborted:
         status = "KILLED"
     try:
+        # Cycles after the last update at a stop stay unlogged (kept in the logbook): one point per update.
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)
@@ -183,7 +175,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     finally:
         tracker.finish(status)
     if status == "KILLED":
-        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id}", file=sys.stderr)
+        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
+              f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
 
 
@@ -249,7 +242,10 @@ def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
     top = loop.top_levels(k)
     if top:
         labels = [f"{ind.fitness.values[0]:.3f}" if ind.fitness.valid else "" for ind in top]
-        tracker.log_image(render_grid(top, labels=labels), key="levels/top_fitness", step=loop.updates)
+        grid = render_grid(top, labels=labels)
+        tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
+        # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
+        tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
 
 
 def _log_final(tracker: Tracker, loop: Loop) -> None:

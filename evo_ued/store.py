@@ -51,6 +51,14 @@ def open_store(uri: str) -> None:
     mark_stale_runs(uri)
 
 
+def client_for(uri: str):
+    """An MlflowClient on ``uri`` after :func:`open_store` (the store created and migrated once)."""
+    from mlflow.tracking import MlflowClient
+
+    open_store(uri)
+    return MlflowClient(tracking_uri=uri)
+
+
 def _first_client_use(uri: str, path: str) -> None:
     from mlflow.tracking import MlflowClient
 

@@ -29,6 +29,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import config as C
+from .locate import absolute_uri, default_checkpoint_root
+from .store import client_for
+from .tracking import resolve_tracking_uri
 
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
@@ -109,7 +112,8 @@ def cell_config(spec: SweepSpec, cell: Cell, tracking_uri: str, experiment: str)
         threads["threads"] = spec.cpus_per_run
     if not any(a.split("=")[0] == "--act-threads" for a in spec.run_args):
         threads["act_threads"] = spec.cpus_per_run
-    cfg = C.apply_overrides(cfg, {**threads, "tracking_uri": tracking_uri, "experiment": experiment}, "sweep")
+    cfg = C.apply_overrides(cfg, {**threads, "tracking_uri": tracking_uri, "experiment": experiment,
+                                  "checkpoint_dir": spec.checkpoint_root}, "sweep")
     return C.validate(cfg)
 
 
@@ -121,46 +125,6 @@ def check_run_args(run_args: Sequence[str]) -> None:
 
 
 # ----------------------------------------------------------------------------------- the store
-def absolute_uri(uri: str) -> str:
-    """An sqlite URI with an absolute path: Ray workers on a cluster run in another directory."""
-    from .tracking import _sqlite_path, resolve_tracking_uri
-
-    uri = resolve_tracking_uri(uri)
-    path = _sqlite_path(uri)
-    if path is None:
-        return uri
-    query = uri.split("?", 1)[1] if "?" in uri else ""
-    return f"sqlite:///{Path(path).resolve()}" + (f"?{query}" if query else "")
-
-
-def open_store(uri: str):
-    """An MlflowClient on ``uri`` whose schema exists: created and migrated here, once, under a file
-    lock, because several processes opening a fresh sqlite store at once can corrupt it."""
-    from filelock import FileLock
-    from mlflow.tracking import MlflowClient
-
-    from .tracking import _sqlite_path
-
-    path = _sqlite_path(uri)
-    client = MlflowClient(tracking_uri=uri)
-    if path is None:
-        client.search_experiments(max_results=1)
-        return client
-    with FileLock(path + ".lock"):
-        client.search_experiments(max_results=1)  # creates and migrates the schema if new
-    return client
-
-
-def default_checkpoint_root(uri: str) -> str:
-    """Next to an sqlite store (`<db folder>/checkpoints`), else ./runs/checkpoints; absolute."""
-    from .run import CHECKPOINT_ROOT
-    from .tracking import _sqlite_path
-
-    path = _sqlite_path(uri)
-    root = Path(path).parent / "checkpoints" if path else CHECKPOINT_ROOT
-    return str(root.resolve())
-
-
 def create_parent(client, uri: str, experiment: str, spec: SweepSpec, command: str) -> tuple[str, str]:
     """(experiment id, parent run id): the sweep's experiment and its parent run, before any task."""
     from .tracking import _get_or_create_experiment
@@ -229,21 +193,16 @@ def find_child(client, exp_id: str, sweep_id: str, cell: Cell):
     return runs[0] if runs else None
 
 
-def newest_checkpoint(client, run_id: str, root: Path) -> Path | None:
-    """The run's newest local checkpoint, else its newest checkpoint artifact downloaded into ``root``
-    (a worker on another node than the one that wrote it, when the checkpoint folder is not shared)."""
-    from . import checkpoint as ckpt
+def newest_checkpoint(uri: str, run_id: str) -> Path | None:
+    """The run's newest readable checkpoint (found through the store, else its downloaded artifact:
+    a worker on another node than the one that wrote it); None if it has none."""
+    from .errors import CheckpointError
+    from .locate import load_checkpoint
 
-    folder = root / run_id
-    local = ckpt.latest(folder) if folder.is_dir() else None
-    if local is not None:
-        return local
-    arts = [a.path for a in client.list_artifacts(run_id, "checkpoints") if re.search(r"ckpt-\d+\.pt$", a.path)]
-    if not arts:
+    try:
+        return load_checkpoint(run_id, uri)[0]
+    except CheckpointError:
         return None
-    newest = max(arts, key=lambda p: int(re.search(r"ckpt-(\d+)\.pt$", p).group(1)))
-    folder.mkdir(parents=True, exist_ok=True)
-    return Path(client.download_artifacts(run_id, newest, str(folder))).rename(folder / Path(newest).name)
 
 
 def lock_dir(root: str | Path, sweep_id: str) -> Path:
@@ -265,18 +224,18 @@ def train_cell(job: dict[str, Any]) -> dict[str, Any]:
     locks.mkdir(parents=True, exist_ok=True)
     with FileLock(str(locks / f"{cell.key}.lock")):
         (locks / f"{cell.key}.worker").write_text(f"{os.getpid()} {socket.gethostname()}\n")
-        client = open_store(job["tracking_uri"])
+        client = client_for(job["tracking_uri"])
         child = find_child(client, job["experiment_id"], sweep_id, cell)
         resume = None
         if child is not None and child.info.status == "FINISHED":
             return {"run_id": child.info.run_id, "status": "FINISHED", "skipped": True}
         if child is not None:
-            resume = newest_checkpoint(client, child.info.run_id, root)
+            resume = newest_checkpoint(job["tracking_uri"], child.info.run_id)
             if resume is None:  # died before its first checkpoint: nothing to continue
                 client.set_tag(child.info.run_id, "sweep.discarded", "no checkpoint; the cell restarted")
                 client.delete_run(child.info.run_id)
         result = run(C.from_dict(job["config"]), resume=None if resume is None else str(resume), progress=False,
-                     extra_tags=cell_tags(sweep_id, cell), checkpoint_root=root)
+                     extra_tags=cell_tags(sweep_id, cell))
         return {"run_id": result.run_id, "status": result.status, "skipped": False, "updates": result.updates}
 
 
@@ -443,7 +402,7 @@ def main(argv: Sequence[str]) -> int:
 
     ns, run_args = _parser().parse_known_args(list(argv))
     try:
-        uri = absolute_uri(ns.tracking_uri)
+        uri = absolute_uri(resolve_tracking_uri(ns.tracking_uri))
         if ns.cpus is not None and (ns.cpus < 1 or ns.address is not None):
             raise SweepError("--cpus (>= 1) sizes the local Ray; a cluster given by --address has its own CPUs")
         if ns.address is not None:
@@ -452,7 +411,7 @@ def main(argv: Sequence[str]) -> int:
             if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
                 raise SweepError("--resume takes only --address, --tracking-uri, --cpus-per-run, --max-retries "
                                  "and --poll: the grid and run options are the sweep's own")
-            client = open_store(uri)
+            client = client_for(uri)
             parent, spec = load_sweep(client, ns.resume)
             if ns.cpus_per_run is not None or ns.max_retries is not None:
                 spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
@@ -471,14 +430,14 @@ def main(argv: Sequence[str]) -> int:
                              cpus_per_run=1 if ns.cpus_per_run is None else ns.cpus_per_run,
                              max_retries=3 if ns.max_retries is None else ns.max_retries,
                              checkpoint_root=str(Path(ns.checkpoint_root).resolve()) if ns.checkpoint_root
-                             else default_checkpoint_root(uri))
+                             else str(default_checkpoint_root(uri)))
             if spec.cpus_per_run < 1 or spec.max_retries < 0:
                 raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
             experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
             check_fits(spec, ns.cpus, ns.address)
             for c in spec.cells():  # every cell's config is checked before anything is created
                 cell_config(spec, c, uri, experiment)
-            client = open_store(uri)
+            client = client_for(uri)
             command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
             exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)
     except SystemExit as exc:  # argparse inside parse_run_args already printed its one line

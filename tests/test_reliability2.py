@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from evo_ued import checkpoint as ckpt
+from evo_ued.locate import FALLBACK_ROOT, load_checkpoint
 from evo_ued.config import apply_overrides, preset_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -90,13 +91,13 @@ def test_a_population_that_cannot_fill_stops_the_loop(tmp_path, monkeypatch, ove
 
 def test_a_bad_newest_checkpoint_falls_back_to_the_newest_readable(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    folder = ckpt.checkpoint_dir("r" * 32)
+    folder = FALLBACK_ROOT / ("r" * 32)
     ckpt.save({"n": 1}, folder / "ckpt-1.pt")
     good = ckpt.save({"n": 2, "a": np.arange(1000)}, folder / "ckpt-2.pt")
     (folder / "ckpt-3.pt").write_bytes(good.read_bytes()[:300])  # torn
     (folder / "ckpt-4.pt").write_bytes(os.urandom(2000))  # garbage
     (folder / "ckpt-5.pt").write_bytes(b"")  # zero bytes (torch's EOFError has no message)
-    path, state = ckpt.load_checkpoint("r" * 32)
+    path, state = load_checkpoint("r" * 32)
     assert path == good and state["n"] == 2
     warnings = capsys.readouterr().err.splitlines()
     assert [w.split("ckpt-")[1][:4] for w in warnings] == ["5.pt", "4.pt", "3.pt"]

@@ -1,0 +1,55 @@
+"""The PPO settings, torch-free so that `evo-ued --help` and config parsing never import torch."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass
+class PPOConfig:
+    """The paper's PPO settings."""
+
+    gamma: float = 0.995
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip: float = 0.2
+    """Clip range of the surrogate objective."""
+    value_clip: float = 0.2
+    """Clip range of the value prediction around the rollout's value."""
+    value_coef: float = 0.5
+    """Weight of the clipped value loss."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus (0 in the paper)."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    epochs: int = 5
+    """Epochs over the rollout per update."""
+    minibatches: int = 1
+    """Minibatches per epoch, each of whole env sequences (must divide num_envs)."""
+
+    def validate(self) -> None:
+        """ValueError naming the first bad setting and its allowed range (every setting is checked)."""
+        for name in ("epochs", "minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"'{name}' must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda", "clip", "value_clip", "value_coef", "entropy_coef", "lr", "adam_eps",
+                     "max_grad_norm"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"'{name}' must be a finite number, got {getattr(self, name)}")
+        # A zero clip, epsilon or gradient-norm cap divides by zero or freezes training in the first update.
+        for name in ("clip", "value_clip", "lr", "adam_eps", "max_grad_norm"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"'{name}' must be > 0, got {getattr(self, name)}")
+        for name in ("value_coef", "entropy_coef"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"'{name}' must be >= 0 (a negative weight rewards the loss), got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"'gamma' must be in (0, 1], got {self.gamma}")
+        if not 0 <= self.gae_lambda <= 1:
+            raise ValueError(f"'gae_lambda' must be in [0, 1], got {self.gae_lambda}")
