@@ -131,7 +131,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                 m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
                 if loop.updates > u_start:
                     m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
-                steps.add(m, loop.updates)
+                # A cycle without an update joins the next update's point (no pile-up at step 0).
+                steps.add(m, loop.updates if loop.updates > before else loop.updates + 1)
                 bar.update(loop.updates, m)
                 if loop.updates == before:
                     continue
@@ -155,7 +156,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         bar.close()
         msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         with contextlib.suppress(Exception):  # the store itself may be what failed
-            steps.write()
+            steps.write(upto=loop.updates)
             tracker.set_tags({"evo_ued.failure": msg[:5000]})
         tracker.finish("FAILED")
         raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}") from None
@@ -171,7 +172,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)
-        steps.write()
+        steps.write(upto=loop.updates)
     finally:
         tracker.finish(status)
     if status == "KILLED":
@@ -181,9 +182,9 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
 
 
 class _StepMetrics:
-    """Metrics written once per (key, step): the cycles that end at one update count (replay and new
-    cycles without a gradient step share it) are merged, the last value of a key winning, and written
-    when the count moves on. The open step travels in checkpoints, so a resumed run neither loses nor
+    """Metrics written once per (key, step): the cycles assigned to one step (an update's own cycle and
+    the cycles without an update before it) are merged, the last value of a key winning, and written
+    when the step moves on. The open step travels in checkpoints, so a resumed run neither loses nor
     repeats it; with :attr:`Tracker.logged_steps` the replayed cycles after a kill -9 write nothing twice."""
 
     def __init__(self, tracker: Tracker, pending: dict[str, Any] | None = None) -> None:
@@ -197,8 +198,10 @@ class _StepMetrics:
             self.step = step
         self.values.update(metrics)
 
-    def write(self) -> None:
-        if self.values:
+    def write(self, upto: int | None = None) -> None:
+        """Write the open step, unless it is past ``upto`` (cycles after the last update at a stop stay
+        in the checkpoint for a resume, not in the run's curves)."""
+        if self.values and (upto is None or self.step <= upto):
             self.tracker.log_metrics(self.values, step=self.step)
             self.values = {}
 

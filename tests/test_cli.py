@@ -109,11 +109,13 @@ def test_eval_logs_final_metrics_into_the_run(finished_run):
 def test_eval_results_survive_a_failed_log_back(finished_run, monkeypatch, capsys):
     from evo_ued.cli import main
 
-    tmp, uri, run_id = finished_run
-    other = tmp / "elsewhere" / "other.db"
+    tmp, uri, run_id, _ = finished_run
+    other = tmp / "no-such-store" / "other.db"
     monkeypatch.chdir(tmp)
     Path("tiny.txt").write_text("name: Tiny\nmax_steps: 20\n#####\n#A..#\n#..G#\n#####\n")
-    code = main(["eval", run_id, "--mazes", "tiny.txt", "--episodes", "2", "--tracking-uri", f"sqlite:///{other}"])
+    # The checkpoint file itself (a run id would be looked up in the missing store and refused before
+    # any work); the log-back then targets its run in a store that does not hold it.
+    code = main(["eval", str(checkpoints_of(tmp, run_id)[-1]), "--mazes", "tiny.txt", "--episodes", "2", "--tracking-uri", f"sqlite:///{other}"])
     out, err = capsys.readouterr()
     assert code == 1 and "Traceback" not in err, err
     assert "Tiny" in out and "solved" in out  # the table is printed
