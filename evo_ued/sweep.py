@@ -324,13 +324,21 @@ def start_ray(address: str | None, cpus: int | None = None) -> None:
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
-    if address is None:
-        # address="local": a private instance even while another cluster runs here (a plain
-        # ray.init() would join the newest `ray start` cluster and refuse num_cpus).
-        os.environ.setdefault("RAY_AUTH_MODE", "token")
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
-    else:
+    if address is not None:
         ray.init(address=address, **quiet)
+        return
+    # address="local": a private instance even while another cluster runs here (a plain ray.init()
+    # would join the newest `ray start` cluster and refuse num_cpus).
+    os.environ.setdefault("RAY_AUTH_MODE", "token")
+    for attempt in range(3):
+        try:
+            ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
+            return
+        except Exception:
+            # Ray waits a fixed 30 s for its raylet; an overloaded machine can miss that: try again.
+            ray.shutdown()
+            if attempt == 2:
+                raise
 
 
 # ------------------------------------------------------------------------------------- driver
@@ -357,7 +365,13 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         print(f"sweep {sweep_id}: every run had finished already; nothing to train", file=stream)
         return 0
     t0 = time.perf_counter()
-    start_ray(address, cpus)
+    try:
+        start_ray(address, cpus)
+    except Exception as exc:
+        client.set_terminated(sweep_id, "FAILED")
+        print(f"evo-ued sweep: error: cannot start Ray: {str(exc).strip().splitlines()[0][:300]}; retry with "
+              f"evo-ued sweep --resume {sweep_id} --tracking-uri {shlex.quote(uri)}", file=stream)
+        return 1
     client.set_tag(sweep_id, "sweep.ray_start_s", f"{time.perf_counter() - t0:.2f}")
     # max_calls=1: a fresh process per run (clean torch thread state; frees the worker's memory after).
     task = ray.remote(num_cpus=spec.cpus_per_run, max_retries=spec.max_retries, retry_exceptions=False,
