@@ -24,14 +24,14 @@ KIND_TAG = "mlflow.experimentKind"
 IMAGE_KEY = "levels/top_fitness"
 SECTION = "evo-ued curves"
 
-# (metric, chart title) in the order the charts view shows them.
-CURVES: tuple[tuple[str, str], ...] = (
-    ("eval/mean/solved_rate", "held-out solved rate (training eval)"),
-    ("eval/mean/return", "held-out return (training eval)"),
-    ("student/replay_return", "student return on replayed levels"),
-    ("student/new_return", "student return on new levels (DR)"),
-    ("population/walls_mean", "population: walls (mean)"),
-    ("population/shortest_path_mean", "population: shortest path (mean)"),
+# The curves in the order the charts view shows them (MLflow titles line charts by metric key).
+CURVES: tuple[str, ...] = (
+    "eval/mean/solved_rate",          # held-out solved rate of the training-time evaluations
+    "eval/mean/return",
+    "student/replay_return",          # the student's return on replayed levels (ACCEL, PLR)
+    "student/new_return",             # ... on new levels (DR trains on these)
+    "population/walls_mean",
+    "population/shortest_path_mean",
 )
 
 # Runs table columns, as (kind, name): MLflow's column ids are kind.`name`.
@@ -62,11 +62,11 @@ def view_url(experiment_id: str, port: int = 5000) -> str:
             f"?viewStateShareKey={VIEW_ID}&compareRunsMode=CHART")
 
 
-def _line(key: str, title: str, section: str) -> dict[str, Any]:
+def _line(key: str, section: str) -> dict[str, Any]:
     # The fields of MLflow 3.18's line chart card (RunsChartsLineCardConfig), all set explicitly.
     return {
         "uuid": str(uuid.uuid4()), "type": "LINE", "runsCountToCompare": 10, "metricSectionId": section,
-        "deleted": False, "isGenerated": False, "displayName": title, "metricKey": key,
+        "deleted": False, "isGenerated": False, "displayName": key, "metricKey": key,
         "selectedMetricKeys": [key], "lineSmoothness": 0, "xAxisScaleType": "linear", "scaleType": "linear",
         "range": {}, "xAxisKey": "step", "selectedXAxisMetricKey": "", "yAxisKey": "metric",
         "yAxisExpressions": [], "ignoreOutliers": False, "useGlobalXaxisKey": True, "useGlobalLineSmoothing": True,
@@ -76,7 +76,7 @@ def _line(key: str, title: str, section: str) -> dict[str, Any]:
 def view_state(image_step: int = 0) -> dict[str, Any]:
     """The runs page state of the saved view: one section of the curves and the level images."""
     section = str(uuid.uuid4())
-    charts = [_line(key, title, section) for key, title in CURVES]
+    charts = [_line(key, section) for key in CURVES]
     charts.append({
         "uuid": str(uuid.uuid4()), "type": "IMAGE", "runsCountToCompare": 10, "metricSectionId": section,
         "deleted": False, "isGenerated": False, "displayName": "fittest levels",

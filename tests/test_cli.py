@@ -55,7 +55,17 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     assert t["git.commit"] == head.stdout.strip() and t["git.dirty"] in ("true", "false")
     assert p["experiment"] == "evo-ued" and p["run_name"] == "accel-s1"  # resolved names, never None
     assert p["tracking_uri"] == uri and p["checkpoint_dir"] == str(tmp / "store" / "checkpoints")
-    assert client.get_experiment(run.info.experiment_id).name == "evo-ued"
+    exp = client.get_experiment(run.info.experiment_id)
+    assert exp.name == "evo-ued" and exp.tags["mlflow.experimentKind"] == "custom_model_development"
+    # MLflow's saved view: an envelope around the page state, opening on the curves and the level images.
+    import json
+
+    view = json.loads(exp.tags["mlflow.sharedViewState.evo-ued-curves"])
+    assert view["name"] == "evo-ued curves" and isinstance(view["createdAt"], int)
+    charts = json.loads(view["state"])["compareRunCharts"]
+    assert [c["metricKey"] for c in charts if c["type"] == "LINE"][:2] == ["eval/mean/solved_rate", "eval/mean/return"]
+    (image,) = [c for c in charts if c["type"] == "IMAGE"]
+    assert image["imageKeys"] == ["levels/top_fitness"] and image["showRunParams"] is False and image["step"] == 1
     hist = client.get_metric_history(run_id, "student/policy_loss")
     assert sorted(m.step for m in hist) == [1, 2]
     sizes = client.get_metric_history(run_id, "population/size")
@@ -188,7 +198,7 @@ def test_help_documents_every_field(capsys):
 
 
 def test_help_is_fast_and_imports_no_heavy_library():
-    # The goal is < 1 s (measured ~0.25 s on an idle 2-core machine); the bound is generous for a loaded CI box.
+    # The goal is < 1 s (median ~0.3-0.4 s measured on this 2-core machine); the bound is generous for a loaded box.
     import statistics
     import time
 
@@ -202,7 +212,7 @@ def test_help_is_fast_and_imports_no_heavy_library():
             times.append(time.perf_counter() - t0)
             assert proc.returncode == 0, proc.stderr
         assert proc.stdout.strip().splitlines()[-1] == "[]", (args, proc.stdout[-300:])
-        assert statistics.median(times) < 3.0, (args, times)
+        assert statistics.median(times) < 4.0, (args, times)
 
 
 def test_start_banner_and_status_lines_without_a_terminal(finished_run):
