@@ -353,7 +353,7 @@ def test_gymnasium_make_by_id_and_maze_name_right_after_import_gymnasium(tmp_pat
         "from gymnasium.utils.env_checker import check_env\n"
         "warnings.simplefilter('ignore')\n"
         "for spec in ('SixteenRooms', sys.argv[1]):\n"
-        "    env = gymnasium.make('evo_ued:EvoUED-Level-v0', level=spec)\n"
+        "    env = gymnasium.make('evo_ued.envs:EvoUED-Level-v0', level=spec)\n"
         "    check_env(env.unwrapped)\n"
         "    obs, _ = env.reset(seed=0)\n"
         "    u = env.unwrapped\n"

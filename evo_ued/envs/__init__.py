@@ -1,7 +1,7 @@
 """Environments: the numba-batched maze and its MiniGrid twin.
 
-``import evo_ued`` registers the Gymnasium id ``EvoUED-Level-v0``:
-``gymnasium.make("evo_ued:EvoUED-Level-v0", level="SixteenRooms")`` (a Level, a held-out maze name or a
+Importing this package registers the Gymnasium id ``EvoUED-Level-v0``:
+``gymnasium.make("evo_ued.envs:EvoUED-Level-v0", level="SixteenRooms")`` (a Level, a held-out maze name or a
 level file; ``view_size``, ``see_through_walls``, ``max_steps`` as keywords).
 """
 
