@@ -35,9 +35,9 @@ class RunConfig:
     generator: str = "empty"
     """Level generator for new levels: empty, dr (0-59 random blocks), or module:function."""
     operators: str = "add,remove,move_goal"
-    """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops."""
-    editor: str = "random_ops"
-    """Editor: random_ops (num_edits operators drawn from --operators), paper (the paper's appendix B.2: num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps) or original (the original code's random cells set to wall/floor/goal)."""
+    """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops, which giving --operators without --editor selects."""
+    editor: str = "paper"
+    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators) or original (the original code's random cells set to wall/floor/goal)."""
     num_edits: int = 5
     """Edits applied to make one child."""
     edit_levels: bool = True
@@ -142,6 +142,9 @@ def field_names(cls: type = RunConfig) -> list[str]:
 def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunConfig:
     """Return a copy of ``cfg`` with ``values`` set; unknown keys and wrong types are ConfigError."""
     changes: dict[str, Any] = {}
+    if "operators" in values and "editor" not in values:
+        # Naming operators asks for the editor that draws them (`evo-ued run --operators add,remove`).
+        changes["editor"] = "random_ops"
     for key, value in values.items():
         if key not in field_names():
             raise ConfigError(f"{source}: unknown config key '{key}'; allowed: {', '.join(field_names())}")
