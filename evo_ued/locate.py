@@ -49,7 +49,7 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
 
     from .tracking import resolve_tracking_uri
 
-    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri))
+    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
                                run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}", checkpoint_dir=str(folder))

@@ -64,11 +64,13 @@ def make_world(root: Path) -> str:
 
     store = f"sqlite:///{root}/store.db"
     MlflowClient(store).search_experiments()  # creates and migrates it once
-    base = apply_overrides(preset_config("accel"), {"num_envs": 4, "capacity": 8, "grid_size": 7}, "test")
+    # As a run of this version records it: the experiment resolved (runs from before hold None).
+    base = apply_overrides(preset_config("accel"), {"num_envs": 4, "capacity": 8, "grid_size": 7,
+                                                    "experiment": "evo-ued"}, "test")
     _checkpoint(root, RUN_ID, to_dict(base))
     _checkpoint(root, "e" * 32, {**to_dict(base), "fitness": "rel14evil:x"})
-    (root / "runs" / "checkpoints" / ("z" * 32)).mkdir(parents=True)
-    (root / "runs" / "checkpoints" / ("z" * 32) / "ckpt-1.pt").write_bytes(b"")
+    (root / "runs" / "checkpoints" / ("c" * 32)).mkdir(parents=True)
+    (root / "runs" / "checkpoints" / ("c" * 32) / "ckpt-1.pt").write_bytes(b"")
     (root / "empty.pt").write_bytes(b"")
     (root / "garbage.pt").write_bytes(b"\x80\x02garbage" * 50)
     (root / "long.txt").write_text("max_steps: 99999999999\n####\n#A.#\n#.G#\n####\n")
@@ -124,7 +126,7 @@ CASES = [
     (["run", "--resume", RUN_ID, "--tracking-uri", "{new}"], "does not exist; give the store"),
     (["run", "--resume", RUN_ID, "--experiment", "X"], "config differs from the checkpoint's in experiment"),
     (["run", "--resume", "e" * 32, "--tracking-uri", "{store}"], "a checkpoint is not trusted to import code"),
-    (["run", "--resume", "z" * 32], "no readable checkpoint in"),
+    (["run", "--resume", "c" * 32], "no readable checkpoint in"),
     (["run", *SMALL, "--operators", "rel14plug:op_42"], "operator 'rel14plug:op_42' returned int 42; it must edit"),
     (["run", *SMALL, "--operators", "add,rel14plug:op_none"], "operator 'rel14plug:op_none' returned NoneType None"),
     # One edit per child from five operators: the dry run calls each operator, not only those drawn.
