@@ -91,13 +91,13 @@ def test_a_population_that_cannot_fill_stops_the_loop(tmp_path, monkeypatch, ove
 
 def test_a_bad_newest_checkpoint_falls_back_to_the_newest_readable(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    folder = FALLBACK_ROOT / ("r" * 32)
+    folder = FALLBACK_ROOT / ("a" * 32)
     ckpt.save({"n": 1}, folder / "ckpt-1.pt")
     good = ckpt.save({"n": 2, "a": np.arange(1000)}, folder / "ckpt-2.pt")
     (folder / "ckpt-3.pt").write_bytes(good.read_bytes()[:300])  # torn
     (folder / "ckpt-4.pt").write_bytes(os.urandom(2000))  # garbage
     (folder / "ckpt-5.pt").write_bytes(b"")  # zero bytes (torch's EOFError has no message)
-    path, state = load_checkpoint("r" * 32)
+    path, state = load_checkpoint("a" * 32)
     assert path == good and state["n"] == 2
     warnings = capsys.readouterr().err.splitlines()
     assert [w.split("ckpt-")[1][:4] for w in warnings] == ["5.pt", "4.pt", "3.pt"]
@@ -199,7 +199,7 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     # Artifact copies follow --keep-checkpoints like the local files.
     arts = [a.path for a in client.list_artifacts(run_id, "checkpoints")]
     assert arts == ["checkpoints/ckpt-6.pt"]
-    assert [p.name for p in (tmp_path / "runs" / "checkpoints" / run_id).iterdir()] == ["ckpt-6.pt"]
+    assert [p.name for p in (tmp_path / "checkpoints" / run_id).iterdir()] == ["ckpt-6.pt"]
 
     # A well-formed checkpoint of this run that lacks the training state: one line, no run touched.
     from conftest import cli_error
@@ -208,7 +208,7 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
-    state = ckpt.load(tmp_path / "runs" / "checkpoints" / run_id / "ckpt-6.pt")
+    state = ckpt.load(tmp_path / "checkpoints" / run_id / "ckpt-6.pt")
     ckpt.save({"config": to_dict(from_dict(state["config"])), "run_id": run_id, "loop": {"student": {}}},
               tmp_path / "hollow.pt")
     code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri],
