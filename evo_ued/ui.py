@@ -165,7 +165,8 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
     def _terminate(signum, frame):
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, _terminate)
+    # Both installed explicitly: a process started in the background inherits SIGINT ignored.
+    old = {s: signal.signal(s, _terminate) for s in (signal.SIGINT, signal.SIGTERM)}
     proc = None
     try:
         # Server logs go to stderr: stdout carries only the URL line.
@@ -177,4 +178,5 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
     finally:
         if proc is not None:
             stop_ui(proc)
-        signal.signal(signal.SIGTERM, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)

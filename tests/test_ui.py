@@ -132,6 +132,8 @@ def test_serve_ui_stops_everything_on_signal(store, sig):
     p = subprocess.Popen(
         [sys.executable, "-c", SERVE, uri, str(port)],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True,
+        # As a shell starts a background job (`evo-ued ui &`): SIGINT ignored, which the child inherits.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         line = p.stdout.readline()  # printed once the server answers
