@@ -1,7 +1,6 @@
 """`evo-ued sweep` with a real Ray (a head started by the tests, and the default private local Ray),
 real MLflow stores and real training runs."""
 
-import json
 import os
 import re
 import signal

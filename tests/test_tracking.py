@@ -6,13 +6,11 @@ import re
 import subprocess
 import sys
 import threading
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from evo_ued import tracking
 from evo_ued.tracking import (
     DEFAULT_TRACKING_URI,
     Tracker,
