@@ -117,7 +117,8 @@ def instrument(loop: loop_mod.Loop, timers: Timers) -> dict:
 
     if not hasattr(loop_mod, "_bench_orig"):
         loop_mod._bench_orig = {"ppo_update": loop_mod.ppo_update, "collect_rollout": loop_mod.collect_rollout,
-                                "level_metrics": loop_mod.level_metrics}
+                                "level_metrics": loop_mod.level_metrics, "level_record": loop_mod.level_record,
+                                "population_record": loop_mod.population_record}
     orig = loop_mod._bench_orig
     ppo = timers.wrap("ppo", orig["ppo_update"])
 
@@ -134,16 +135,16 @@ def instrument(loop: loop_mod.Loop, timers: Timers) -> dict:
 
     loop_mod.collect_rollout = collect_rollout
     loop_mod.level_metrics = timers.wrap("edit/gen", orig["level_metrics"])
+    loop_mod.level_record = timers.wrap("metrics", orig["level_record"])
+    loop_mod.population_record = timers.wrap("metrics", orig["population_record"])
 
     pop = loop.population
     for name in ("curate", "update_scores", "sample_replay", "replay_decision"):
         setattr(pop, name, timers.wrap("curate", getattr(pop, name)))
     tb = loop.toolbox
-    tb.mutate = timers.wrap("edit/gen", tb.mutate)
+    tb.edit_level = timers.wrap("edit/gen", tb.edit_level)
     tb.generate = timers.wrap("edit/gen", tb.generate)
-    tb.evaluate = timers.wrap("score", tb.evaluate)
-    for name in ("_rollout_metrics", "_population_metrics"):
-        setattr(loop, name, timers.wrap("metrics", getattr(loop, name)))
+    tb.fitness = timers.wrap("score", tb.fitness)
     loop.halloffame.update = timers.wrap("metrics", loop.halloffame.update)
     loop.logbook.record = timers.wrap("metrics", loop.logbook.record)
     return seen
@@ -162,12 +163,10 @@ def fill_fast(loop: loop_mod.Loop, seed: int) -> float:
         need = pop.capacity - len(pop)
         inds = []
         for _ in range(need):
-            ind = loop._new_individual(loop.toolbox.generate())
+            ind = loop.toolbox.individual()
             if edit:
                 for _ in range(int(rng.integers(0, 11))):
-                    ind = loop._new_individual(None, ind)
-                    loop.toolbox.mutate(ind)
-            ind.metrics = loop_mod.level_metrics(ind)
+                    ind = loop.toolbox.mutate(loop.toolbox.clone(ind))
             inds.append(ind)
         pop.curate(inds, rng.uniform(0.0, 0.05, need), rng.uniform(0.0, 1.0, need), now=loop.updates)
     return time.perf_counter() - t0
@@ -389,7 +388,8 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         res.peak = matmul_peak()
     loop_mod.ppo_update = loop_mod._bench_orig["ppo_update"]
     loop_mod.collect_rollout = loop_mod._bench_orig["collect_rollout"]
-    loop_mod.level_metrics = loop_mod._bench_orig["level_metrics"]
+    for name in ("level_metrics", "level_record", "population_record"):
+        setattr(loop_mod, name, loop_mod._bench_orig[name])
     return res
 
 

@@ -84,6 +84,52 @@ def restore_rng(state: dict[str, Any], np_rng: np.random.Generator, torch_gen: t
     torch_gen.set_state(state["torch_gen"])
 
 
+def logbook_state(logbook: Any) -> dict[str, Any]:
+    """A DEAP logbook with its chapters as plain lists of dicts."""
+    return {"records": [dict(r) for r in logbook],
+            "chapters": {name: logbook_state(ch) for name, ch in logbook.chapters.items()}}
+
+
+def restore_logbook(state: dict[str, Any] | list[dict[str, Any]]) -> Any:
+    """The logbook of :func:`logbook_state`; a list is a checkpoint from before chapters (flat records)."""
+    from deap import tools
+
+    book = tools.Logbook()
+    if isinstance(state, list):
+        for rec in state:
+            book.record(**rec)
+        return book
+    for rec in state["records"]:
+        book.append(dict(rec))
+    for name, chapter in state["chapters"].items():
+        book.chapters[name] = restore_logbook(chapter)
+    return book
+
+
+def halloffame_state(halloffame: Any) -> list[dict[str, Any]]:
+    """The hall of fame's levels, fitness, scoring update and lineage, best first."""
+    from .individual import lineage
+
+    return [{"level": ind.to_text(), "fitness": float(ind.fitness.values[0]),
+             "scored_at": int(getattr(ind, "scored_at", -1)), **lineage(ind)} for ind in halloffame]
+
+
+def restore_halloffame(halloffame: Any, state: list[dict[str, Any]]) -> None:
+    """Refill ``halloffame`` (emptied first) from :func:`halloffame_state`."""
+    from .individual import make_individual, set_fitness
+    from .level import Level
+
+    halloffame.clear()
+    entries = []
+    for entry in state:
+        ind = make_individual(Level.from_text(entry["level"]), entry["uid"], entry["parent"],
+                              entry["generation"], entry["born"])
+        set_fitness(ind, entry["fitness"])
+        ind.scored_at = entry["scored_at"]
+        entries.append(ind)
+    halloffame.update(entries)
+
+
 def save(payload: dict[str, Any], path: str | os.PathLike) -> Path:
     """Write ``payload`` atomically to ``path`` (temp file in the same folder, fsync, rename).
 

@@ -43,7 +43,9 @@ class RunConfig:
     edit_levels: bool = True
     """Mutate replayed levels into children after each replay update (ACCEL); off for PLR and DR."""
     parents: str = "easy"
-    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), or batch (every replayed level)."""
+    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), batch (every replayed level), or module:function."""
+    selection: str = "rank_staleness"
+    """Replay selection: rank_staleness (Robust PLR's rank prioritisation mixed with staleness, the default) or module:function (fn(population, k, rng) -> k stored individuals)."""
     fitness: str = "pvl"
     """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
     replay_prob: float = 0.8
@@ -227,6 +229,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     from .generators import get_generator
     from .level import MAX_EPISODE_STEPS, MAX_SIZE
     from .operators import EDITORS, get_operator
+    from .selection import get_parents, get_selection
     from . import heldout
 
     if cfg.preset not in PRESETS:
@@ -268,8 +271,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full, centred")
     if cfg.reward not in ("minigrid", "lava_paper"):
         raise ConfigError(f"unknown reward '{cfg.reward}'; allowed: minigrid, lava_paper")
-    if cfg.parents not in ("easy", "original", "batch"):
-        raise ConfigError(f"unknown parents '{cfg.parents}'; allowed: easy, original, batch")
+    get_parents(cfg.parents)
+    get_selection(cfg.selection)
     if cfg.editor not in EDITORS:
         raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}")
     ops = split_list(cfg.operators)
@@ -297,7 +300,8 @@ def validate(cfg: RunConfig) -> RunConfig:
 
 def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
     """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
-    specs = [("fitness", cfg.fitness), ("generator", cfg.generator)]
+    specs = [("fitness", cfg.fitness), ("generator", cfg.generator), ("selection", cfg.selection),
+             ("parents", cfg.parents)]
     specs += [("operators", op) for op in split_list(cfg.operators)]
     return [(k, v) for k, v in specs if ":" in v]
 

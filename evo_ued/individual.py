@@ -13,7 +13,6 @@ from deap import base, creator
 from .level import Level
 
 
-
 def _reduce(self):
     # DEAP pickles creator classes by value and re-creates them (overwriting ``creator.<name>``) on
     # every load, so unpickled individuals would each get a fresh class and fail isinstance checks.
@@ -54,6 +53,12 @@ def make_individual(level: Level, uid: int, parent: int | None = None, generatio
     ind.generation = int(generation)
     ind.born = int(born)
     return ind
+
+
+def set_fitness(individual: Level, score: float) -> None:
+    """The one writer of an individual's fitness from its score (the loop's evaluation, the population's
+    curation and re-scoring all go through here)."""
+    individual.fitness.values = (float(score),)
 
 
 def clone_child(parent: "LevelIndividual", uid: int, born: int) -> "LevelIndividual":

@@ -1,4 +1,4 @@
-"""User plugins (``module:function`` operators, generators, fitness) checked at every call.
+"""User plugins (``module:function`` operators, generators, fitness, selection, parents) checked at every call.
 
 A user function with a wrong signature, a wrong return value or an invalid level used to fail deep
 inside training with a traceback that did not name it. The loop wraps each user plugin so that any
@@ -86,6 +86,37 @@ def checked_fitness(fn: Callable, name: str) -> Callable:
         return _call("fitness", name, fn, rollout, ctx)
 
     return fitness
+
+
+def _check_picks(kind: str, name: str, out: object, k: int, allowed: list, where: str) -> list:
+    if not isinstance(out, (list, tuple)) or len(out) != k:
+        raise PluginError(f"{kind} {name!r} returned {_describe(out)}; it must return a list of {k} individuals")
+    ids = {id(x) for x in allowed}
+    if any(id(x) not in ids for x in out):
+        raise PluginError(f"{kind} {name!r} returned an individual that is not {where}; return references to them")
+    return list(out)
+
+
+def checked_selection(fn: Callable, name: str) -> Callable:
+    """``fn(population, k, rng)`` returning ``k`` stored individuals, or a one-line error naming it."""
+
+    @functools.wraps(fn)
+    def select(population, k: int, rng: np.random.Generator) -> list:
+        out = _call("selection", name, fn, population, k, rng)
+        return _check_picks("selection", name, out, k, list(population.members), "in the population")
+
+    return select
+
+
+def checked_parents(fn: Callable, name: str) -> Callable:
+    """``fn(played, scores, rollout, k)`` returning ``k`` of the played individuals."""
+
+    @functools.wraps(fn)
+    def parents(played, scores, rollout, k: int) -> list:
+        out = _call("parents", name, fn, played, scores, rollout, k)
+        return _check_picks("parents", name, out, k, played, "among the replayed levels")
+
+    return parents
 
 
 def check_scores(scores: object, n: int, name: str, updates: int) -> np.ndarray:

@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .individual import LINEAGE_FIELDS, make_individual
+from .individual import LINEAGE_FIELDS, make_individual, set_fitness
 from .level import Level
 
 
@@ -64,6 +64,21 @@ class Population:
     @property
     def full(self) -> bool:
         return len(self._slot_of) == self.capacity
+
+    @property
+    def members(self) -> tuple[Level, ...]:
+        """The stored individuals in slot order, each with its current score as fitness: a sequence
+        DEAP's selection tools take as is (``tools.selTournament(pop.members, k, 3)``)."""
+        return tuple(self.individuals[s] for s in self.filled_slots())
+
+    def max_returns_of(self, individuals: Sequence[Level]) -> np.ndarray:
+        """The highest return seen on each individual's level; -inf for one not stored."""
+        out = np.full(len(individuals), -np.inf)
+        for i, ind in enumerate(individuals):
+            slot = self.slot_of(ind)
+            if slot is not None:
+                out[i] = self.max_returns[slot]
+        return out
 
     def filled_slots(self) -> np.ndarray:
         return np.flatnonzero(self.filled)
@@ -110,24 +125,30 @@ class Population:
             return p / total
         return self.filled / self.filled.sum()
 
+    def _weights(self, score_part: np.ndarray) -> np.ndarray:
+        """The one replay formula, ``P = (1 - rho) P_S + rho P_C``, given ``(1 - rho) P_S`` (constant
+        while scores are: sampling computes it once per batch)."""
+        return score_part + self.staleness_coef * self._staleness_weights()
+
+    def _score_part(self, ranks: np.ndarray) -> np.ndarray:
+        return (1.0 - self.staleness_coef) * self._score_weights(ranks)
+
     def weights(self) -> np.ndarray:
         """The replay distribution over all K slots (zero on empty slots)."""
         if not self.filled.any():
             return np.zeros(self.capacity)
-        rho = self.staleness_coef
-        return (1.0 - rho) * self._score_weights(self._ranks()) + rho * self._staleness_weights()
+        return self._weights(self._score_part(self._ranks()))
 
     def sample_replay(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` slots drawn one at a time from :meth:`weights`; after each draw every filled slot's
         staleness grows by 1 and the drawn slot's is reset to 0."""
         if not self.filled.any():
             raise ValueError("cannot sample replay levels from an empty population")
-        rho = self.staleness_coef
         # Scores do not change between draws, so the rank term is computed once.
-        p_s = (1.0 - rho) * self._score_weights(self._ranks())
+        p_s = self._score_part(self._ranks())
         out = np.empty(n, dtype=np.int64)
         for i in range(n):
-            cdf = np.cumsum(p_s + rho * self._staleness_weights())
+            cdf = np.cumsum(self._weights(p_s))
             slot = min(int(np.searchsorted(cdf, rng.random() * cdf[-1], side="right")), self.capacity - 1)
             while not self.filled[slot]:  # float round-off at the top of the cdf
                 slot -= 1
@@ -172,7 +193,6 @@ class Population:
         accepted = np.zeros(n, dtype=bool)
         ranks: np.ndarray | None = None  # valid only once full; kept current by _set_score
         empty = list(np.flatnonzero(~self.filled)[::-1])
-        rho = self.staleness_coef
         for i, ind in enumerate(individuals):
             score = float(scores[i])
             if not np.isfinite(score):
@@ -193,8 +213,7 @@ class Population:
             else:
                 if ranks is None:
                     ranks = self._ranks()
-                p = (1.0 - rho) * self._h[ranks - 1] / self._h.sum() + rho * self._staleness_weights()
-                slot = int(np.argmin(p))
+                slot = int(np.argmin(self._weights(self._score_part(ranks))))
                 if score < self.scores[slot]:
                     continue
                 del self._slot_of[self.individuals[slot].key()]
@@ -226,9 +245,8 @@ class Population:
 
     @staticmethod
     def _set_fitness(ind: Level, score: float) -> None:
-        fit = getattr(ind, "fitness", None)
-        if fit is not None:
-            fit.values = (score,)
+        if getattr(ind, "fitness", None) is not None:  # plain Levels (tests, tools) carry no fitness
+            set_fitness(ind, score)
 
     def update_scores(self, slots: np.ndarray, scores: np.ndarray, max_returns: np.ndarray | None = None) -> None:
         """New scores for stored slots (e.g. after a replay rollout; the last of repeated slots wins).
@@ -250,6 +268,16 @@ class Population:
             np.maximum.at(self.max_returns, slots, max_returns)
         for s in np.unique(slots[ok]):
             self._set_fitness(self.individuals[s], float(self.scores[s]))
+
+    def rescore(self, individuals: Sequence[Level], scores: np.ndarray, max_returns: np.ndarray) -> None:
+        """:meth:`update_scores` for the stored ones among ``individuals`` (a replay rollout's levels)."""
+        slots = np.array([-1 if (s := self.slot_of(ind)) is None else s for ind in individuals], dtype=np.int64)
+        ok = np.isfinite(scores) & (slots >= 0)
+        self.update_scores(slots[ok], scores[ok], max_returns[ok])
+
+    def staleness_mean(self) -> float:
+        """Mean staleness counter of the stored levels (NaN when empty)."""
+        return float(self.staleness[self.filled].mean()) if self.filled.any() else float("nan")
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
@@ -283,8 +311,3 @@ class Population:
             self.individuals[s] = ind
             self._slot_of[ind.key()] = int(s)
 
-
-def sel_replay(population: Population, k: int, rng: np.random.Generator) -> list[Level]:
-    """DEAP-style selection: ``k`` individuals drawn from the replay distribution (references, as DEAP's
-    selections return: clone before editing)."""
-    return [population.individuals[s] for s in population.sample_replay(k, rng)]

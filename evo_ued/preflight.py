@@ -62,7 +62,7 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
 def dry_run(cfg: RunConfig) -> None:
     """Call the configured generator, editor, every operator and the fitness on a 2-level batch, as the
     loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
-    from .loop import Loop, level_metrics
+    from .loop import Loop
     from .operators import get_operator
     from .plugin_checks import checked_operator
 
@@ -72,13 +72,17 @@ def dry_run(cfg: RunConfig) -> None:
     loop = Loop(small)
     loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
     if cfg.edit_levels:
-        parents = [loop._new_individual(loop.toolbox.generate()) for _ in range(small.num_envs)]
-        for p in parents:
-            p.metrics = level_metrics(p)
+        parents = [loop.toolbox.individual() for _ in range(small.num_envs)]
         if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
             for spec in split_list(cfg.operators):
-                checked_operator(get_operator(spec), spec)(loop._new_individual(None, parents[0]), loop.rng)
+                checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
         loop.edit(parents)
+        # Parent choice and replay selection on what the loop would give them.
+        rollout, played = loop.toolbox.play(parents, replay=False)
+        scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
+        loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
+        if len(loop.population):
+            loop.toolbox.select(loop.population, small.num_envs)
 
 
 def _check_writable(path: str | None, what: str) -> None:

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from deap import tools
 
 from . import checkpoint as ckpt
 from .config import RunConfig, changes, from_dict, to_dict
@@ -34,6 +35,7 @@ from .heldout import eval_mazes
 from .loop import LivelockError, Loop
 from .plugin_checks import PluginError
 from .preflight import prepare
+from .records import flat_records
 from .status import Status, banner, status_mode
 from .threads import torch_threads
 from .tracking import Tracker, TrackingError, standard_tags
@@ -278,5 +280,8 @@ def _log_final(tracker: Tracker, loop: Loop) -> None:
         blocks.append(lv.to_text())
     hof = "\n".join(blocks)
     tracker.log_text(hof, "halloffame.txt")
-    tracker.log_text(json.dumps([dict(r) for r in loop.logbook], default=float), "logbook.json")
-    tracker.log_text(str(loop.logbook), "logbook.txt")
+    tracker.log_text(json.dumps(ckpt.logbook_state(loop.logbook), default=float), "logbook.json")
+    flat = tools.Logbook()
+    for row in flat_records(loop.logbook):
+        flat.record(**row)
+    tracker.log_text(str(flat), "logbook.txt")

@@ -26,6 +26,7 @@ import torch
 
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.loop import Loop
+from evo_ued.records import flat_records
 
 GOLDEN = Path(__file__).parent / "golden" / "loop.json"
 PRESETS = ("accel", "plr-robust", "plr", "dr", "lava-accel")
@@ -82,6 +83,9 @@ def snapshot(preset: str) -> dict:
         metrics = {k: _json_float(float(v)) for k, v in sorted(st.metrics.items()) if not k.startswith("perf/")}
         cycles.append({"kind": st.kind, "trained": st.trained, "metrics": metrics})
     state = loop.state_dict()
+    # The logbook's layout changed with the architecture step (flat records -> DEAP chapters); its
+    # content is compared in the layout of the recording.
+    state["logbook"] = flat_records(loop.logbook)
     return {"cycles": cycles,
             "state": {part: _digest(value) for part, value in sorted(state.items())},
             "top_levels": [lv.to_text() for lv in loop.top_levels(3)]}

@@ -76,10 +76,10 @@ def test_easy_parents_are_highest_return_minus_score():
     loop = small("accel")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop._rollout(batch, replay=True)
+    rollout, owners = loop.toolbox.play(batch, replay=True)
     scores = np.linspace(0.1, 0.9, len(owners))
     ret = rollout.level_returns()
-    parents = loop._parents(rollout, owners, scores)
+    parents = loop.toolbox.select_parents(owners, scores, rollout, loop.cfg.num_envs)
     ok = np.isfinite(ret)
     expect = sorted(np.flatnonzero(ok), key=lambda i: -(ret[i] - scores[i]))[:4]
     assert len(parents) == loop.cfg.num_envs
@@ -92,8 +92,8 @@ def test_original_parents_are_lowest_return_minus_l1():
     loop = small("accel", parents="original")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop._rollout(batch, replay=True)
-    parents = loop._parents(rollout, owners, np.zeros(len(owners)))
+    rollout, owners = loop.toolbox.play(batch, replay=True)
+    parents = loop.toolbox.select_parents(owners, np.zeros(len(owners)), rollout, loop.cfg.num_envs)
     # By hand: per complete episode, mean |advantage| over its steps; per level, the mean of those.
     per_level = {}
     for row in rollout.complete_episodes():

@@ -4,7 +4,8 @@ from hypothesis import given, settings, strategies as st
 
 from evo_ued import Level
 from evo_ued.individual import lineage, make_individual
-from evo_ued.population import Population, sel_replay
+from evo_ued.population import Population
+from evo_ued.selection import sel_replay
 
 
 def level(i: int, size: int = 15) -> Level:
