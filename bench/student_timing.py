@@ -16,7 +16,7 @@ import torch
 
 from evo_ued.envs import BatchedMaze
 from evo_ued.level import Level
-from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
+from evo_ued.student import LSTMRecord, PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.collect import lean_actor
 from evo_ued.student.network import parameter_key
 from evo_ued.student.ppo import make_optimizer
@@ -59,8 +59,8 @@ def main() -> None:
     env = BatchedMaze(random_levels(args.envs, rng), max_steps=250)
     gen = torch.Generator().manual_seed(0)
     collect_rollout(env, student, 8, generator=gen)      # warm up numba and torch
-    rollout = collect_rollout(env, student, args.steps, generator=gen, record=True)
-    lstm_record = rollout.lstm_record      # ppo_update drops it from the rollout; put back per repeat
+    lstm_record = LSTMRecord.empty(args.steps, args.envs, student.hidden)
+    rollout = collect_rollout(env, student, args.steps, generator=gen, record=lstm_record)
     print(f"rollout: {args.envs} envs x {args.steps} steps, {len(rollout.ep_len)} episodes "
           f"({int(rollout.ep_complete.sum())} complete); repeats {args.repeats}; figures are medians "
           "(wall / CPU seconds), taken on a shared machine")
@@ -75,8 +75,7 @@ def main() -> None:
             s = Student()
             s.load_state_dict(student.state_dict())
             lstm_record.key = parameter_key(s) if record else ()
-            rollout.lstm_record = lstm_record
-            ppo_update(s, make_optimizer(s, cfg), rollout, cfg)
+            ppo_update(s, make_optimizer(s, cfg), rollout, cfg, record=lstm_record)
         for record in (False, True):
             w, c = timed(lambda: update(record), args.repeats)
             print(f"PPO update ({cfg.epochs} epochs, {cfg.minibatches} minibatch), first epoch's forward "

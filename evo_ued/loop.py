@@ -36,7 +36,7 @@ from .population import Population
 from .records import level_metrics, level_record, metrics, population_record, population_statistics
 from .rollout import Rollout
 from .selection import get_parents, get_selection
-from .student import Student, collect_rollout, ppo_update
+from .student import LSTMRecord, Student, collect_rollout, ppo_update
 from .student.ppo import make_optimizer
 from .threads import torch_threads
 
@@ -105,11 +105,12 @@ class Loop:
         t0, steps0, tb, cfg = time.perf_counter(), self.env_steps, self.toolbox, self.cfg
         replay = cfg.replay_prob > 0 and self.population.replay_decision(self.rng)
         trained = replay or cfg.train_on_new
+        acts = self._activations() if trained else None  # the acting pass's LSTM record, reused by PPO
         record: dict[str, dict] = {}
         if replay:
-            rollout, played = tb.play(tb.select(self.population, cfg.num_envs), replay=True, train=True)
+            rollout, played = tb.play(tb.select(self.population, cfg.num_envs), replay=True, acts=acts)
             scores, max_returns = tb.evaluate(rollout, played, replayed=True)
-            record["student"] = tb.train(rollout)
+            record["student"] = tb.train(rollout, acts)
             self.population.rescore(played, scores, max_returns)
             record["replay"] = level_record(rollout, played, scores)
             nevals = len(played)
@@ -117,11 +118,10 @@ class Loop:
                 children, record["edited"] = self.edit(tb.select_parents(played, scores, rollout, cfg.num_envs))
                 nevals += len(children)
         else:
-            rollout, played = tb.play([tb.individual() for _ in range(cfg.num_envs)], replay=False,
-                                      train=cfg.train_on_new)
+            rollout, played = tb.play([tb.individual() for _ in range(cfg.num_envs)], replay=False, acts=acts)
             scores, max_returns = tb.evaluate(rollout, played, replayed=False)
             if cfg.train_on_new:
-                record["student"] = tb.train(rollout)
+                record["student"] = tb.train(rollout, acts)
             accepted = tb.curate(played, scores, max_returns)
             record["new"] = level_record(rollout, played, scores, accepted)
             nevals = len(played)
@@ -200,10 +200,15 @@ class Loop:
         """A plain Level to load into the env, with the start direction redrawn (as the original)."""
         return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
 
-    def _play(self, individuals: list[Level], replay: bool, train: bool = False) -> tuple[Rollout, list[Level]]:
+    def _activations(self) -> LSTMRecord:
+        return LSTMRecord.empty(self.cfg.num_steps, self.cfg.num_envs, self.student.hidden)
+
+    def _play(self, individuals: list[Level], replay: bool,
+              acts: LSTMRecord | None = None) -> tuple[Rollout, list[Level]]:
         """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
-        episode draws a fresh replay level. ``train``: the rollout is trained on next, so its LSTM
-        activations are kept for PPO's first step. Returns the rollout and, per rollout level, its individual."""
+        episode draws a fresh replay level. ``acts`` (for a rollout trained on next) receives the
+        acting pass's LSTM activations for PPO's first step. Returns the rollout and, per rollout
+        level, its individual."""
         played = [self._play_copy(ind) for ind in individuals]
         owner = {id(p): ind for p, ind in zip(played, individuals)}
         self.env.set_levels(np.arange(len(played)), played)
@@ -219,7 +224,7 @@ class Loop:
         with torch_threads(self.cfg.act_threads):
             rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
                                       generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
-                                      record=train)
+                                      record=acts)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [owner[id(lv)] for lv in rollout.levels]
 
@@ -242,8 +247,8 @@ class Loop:
                 ind.scored_at = self.updates
         return scores, max_returns
 
-    def _train(self, rollout: Rollout) -> dict[str, float]:
-        stats = ppo_update(self.student, self.optimizer, rollout, self.cfg.ppo)
+    def _train(self, rollout: Rollout, acts: LSTMRecord | None = None) -> dict[str, float]:
+        stats = ppo_update(self.student, self.optimizer, rollout, self.cfg.ppo, record=acts)
         self.updates += 1
         for k, v in stats.items():
             if not np.isfinite(v):

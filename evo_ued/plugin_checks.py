@@ -89,8 +89,10 @@ def checked_fitness(fn: Callable, name: str) -> Callable:
 
 
 def _check_picks(kind: str, name: str, out: object, k: int, allowed: list, where: str) -> list:
-    if not isinstance(out, (list, tuple)) or len(out) != k:
+    if not isinstance(out, (list, tuple)):
         raise PluginError(f"{kind} {name!r} returned {_describe(out)}; it must return a list of {k} individuals")
+    if len(out) != k:
+        raise PluginError(f"{kind} {name!r} returned {len(out)} individuals; it must return a list of {k}")
     ids = {id(x) for x in allowed}
     if any(id(x) not in ids for x in out):
         raise PluginError(f"{kind} {name!r} returned an individual that is not {where}; return references to them")

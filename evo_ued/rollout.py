@@ -10,14 +10,10 @@ terminal for GAE (no bootstrap) unless ``bootstrap`` values are given to :func:`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .level import Level
-
-if TYPE_CHECKING:
-    from .student.lstm import LSTMRecord
 
 
 @dataclass
@@ -51,7 +47,6 @@ class Rollout:
     advantages: np.ndarray | None = None   # float32 [T, N], set by compute_gae
     returns: np.ndarray | None = None      # float32 [T, N] = advantages + values
     extras: dict = field(default_factory=dict)
-    lstm_record: "LSTMRecord | None" = None   # the acting pass's LSTM activations (collect_rollout(record=True))
 
     @property
     def num_steps(self) -> int:

@@ -40,7 +40,29 @@ def test_user_operator_adds_two_neighbouring_walls():
     assert out.goal == (7, 7) and out.agent == (1, 1) and out.validate() is out
 
 
-def test_user_operator_and_fitness_run_through_the_cli(tmp_path):
+def test_user_selection_is_a_tournament_on_regret():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        from my_selection import regret_tournament
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    import random
+
+    from evo_ued.individual import make_individual
+    from evo_ued.level import Level
+    from evo_ued.population import Population
+
+    pop = Population(capacity=4)
+    low, high = (make_individual(Level.empty(7, goal=(5, 5), agent=(1, g)), uid=g) for g in (1, 2))
+    pop.curate([low, high], np.array([0.1, 0.9]))
+    random.seed(0)
+    picks = regret_tournament(pop, 2000, np.random.default_rng(0))
+    assert len(picks) == 2000 and all(p is low or p is high for p in picks)
+    # A tournament of 3 uniform draws from 2 levels is won by the low-regret one only when all 3 hit it.
+    assert abs(np.mean([p is low for p in picks]) - 1 / 8) < 0.03
+
+
+def test_user_plugins_run_through_the_cli(tmp_path):
     from mlflow.tracking import MlflowClient
 
     uri = f"sqlite:///{tmp_path}/m.db"
@@ -48,10 +70,12 @@ def test_user_operator_and_fitness_run_through_the_cli(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "evo_ued.cli", "run", "--config", str(EXAMPLES / "accel.toml"),
          "--operators", "add,remove,my_operators:add_wall_pair", "--fitness", "my_fitness:pvl_times_uncertainty",
-         "--tracking-uri", uri, *TINY], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+         "--selection", "my_selection:regret_tournament", "--tracking-uri", uri, *TINY], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_id = proc.stdout.split("run ")[1].split(":")[0]
     run = MlflowClient(uri).get_run(run_id)
     assert run.data.params["fitness"] == "my_fitness:pvl_times_uncertainty"
     assert run.data.params["operators"] == "add,remove,my_operators:add_wall_pair"
+    assert run.data.params["selection"] == "my_selection:regret_tournament"
+    assert run.data.metrics["loop/replay"] in (0.0, 1.0) and "levels/replay/walls" in run.data.metrics
     assert run.info.status == "FINISHED" and "population/fitness_mean" in run.data.metrics

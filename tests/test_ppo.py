@@ -8,7 +8,7 @@ import torch
 
 from evo_ued.level import Level
 from evo_ued.rollout import Rollout, compute_gae
-from evo_ued.student import PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
+from evo_ued.student import LSTMRecord, PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.lstm_kernels import fast_sigmoid, fast_tanh
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
 
@@ -147,7 +147,7 @@ def test_advantage_normalisation_uses_unbiased_std():
 
 
 # --------------------------------------------------------------------------- the update
-def _real_rollout(student, n=8, steps=48, seed=0, record=False):
+def _real_rollout(student, n=8, steps=48, seed=0, record=None):
     from evo_ued.envs import BatchedMaze
     rng = np.random.default_rng(seed)
     levels = []
@@ -206,9 +206,9 @@ def _forward_and_grads(s, r, record):
 def test_recorded_acting_pass_gives_the_masked_pass_outputs_and_gradients():
     torch.manual_seed(4)
     s = Student()
-    r = _real_rollout(s, seed=4, record=True)
+    rec = LSTMRecord.empty(48, 8, s.hidden)
+    r = _real_rollout(s, seed=4, record=rec)
     assert r.starts[1:].sum() > 5                     # episodes end, and the state resets, inside
-    rec = r.lstm_record
     lg0, v0, g0 = _forward_and_grads(s, r, None)
     lg1, v1, g1 = _forward_and_grads(s, r, rec)
     torch.testing.assert_close(lg1, lg0, atol=1e-5, rtol=1e-4)
@@ -231,14 +231,14 @@ def test_ppo_update_uses_the_record_only_at_the_acting_parameters(minibatches):
     def run(record, corrupt=False, stale=False):
         torch.manual_seed(5)
         s = Student()
-        r = _real_rollout(s, seed=5, record=record)
+        rec = LSTMRecord.empty(48, 8, s.hidden) if record else None
+        r = _real_rollout(s, seed=5, record=rec)
         if corrupt:
-            r.lstm_record.gates.fill_(0.3)
+            rec.gates.fill_(0.3)
         if stale:                       # the parameters change after acting: the record must be ignored
             with torch.no_grad():
                 s.critic_out.bias.add_(0.0)
-        stats = ppo_update(s, make_optimizer(s, cfg), r, cfg, generator=torch.Generator().manual_seed(0))
-        assert r.lstm_record is None            # stale after the first step: released
+        stats = ppo_update(s, make_optimizer(s, cfg), r, cfg, generator=torch.Generator().manual_seed(0), record=rec)
         return stats, [p.detach().clone() for p in s.parameters()]
 
     base, p0 = run(False)

@@ -29,7 +29,7 @@ def lean_actor(student: Student) -> LeanActor:
 
 def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end: EpisodeEndHook | None = None,
                     generator: torch.Generator | None = None, bootstrap: bool = False,
-                    gamma: float = 0.995, lam: float = 0.95, record: bool = False) -> Rollout:
+                    gamma: float = 0.995, lam: float = 0.95, record: LSTMRecord | None = None) -> Rollout:
     """Play ``num_steps`` steps in every env of ``env`` (a ``BatchedMaze``), no gradient anywhere.
 
     ``env.reset()`` starts fresh episodes from a zero LSTM state; the state is zeroed for an env whose
@@ -37,9 +37,10 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     level per finished env, loaded with ``env.set_levels`` (a replay level per finished episode).
     The last step is a forced ``done``; episodes running then are cut (``ep_complete`` False,
     ``extras['cut_at_end']``). GAE(gamma, lam) is filled in; the cut is terminal unless
-    ``bootstrap``, which values the state after the last step for the cut envs. ``record`` keeps the
-    acting pass's LSTM activations (``rollout.lstm_record``, ~60 MB for 32 x 256) for a PPO update
-    that follows at the same parameters.
+    ``bootstrap``, which values the state after the last step for the cut envs. ``record``
+    (``LSTMRecord.empty(num_steps, num_envs, student.hidden)``, ~60 MB for 32 x 256) receives the
+    acting pass's LSTM activations, for a PPO update that follows at the same parameters
+    (``ppo_update(..., record=record)``).
     """
     if num_steps < 1:
         raise ValueError(f"num_steps {num_steps} must be >= 1")
@@ -76,8 +77,10 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     ep_ret = np.zeros(N, dtype=np.float64)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    lstm_record = LSTMRecord.empty(T, N, student.hidden) if record else None
+    lstm_record = record
     if lstm_record is not None:
+        if tuple(lstm_record.h.shape) != (T, N, student.hidden):
+            raise ValueError(f"record is {tuple(lstm_record.h.shape)[:2]} steps x envs; this rollout is {T} x {N}")
         lstm_record.key = parameter_key(student)
     h, c = student.initial_state(N)
     starts[0] = True
@@ -139,6 +142,6 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
         rewards=rewards, dones=dones, starts=starts, level_idx=level_idx, levels=levels,
         ep_env=cols[0].astype(np.int64), ep_start=cols[1].astype(np.int64), ep_len=cols[2].astype(np.int64),
         ep_level=cols[3].astype(np.int64), ep_return=cols[4].astype(np.float32), ep_complete=cols[5],
-        extras={"cut_at_end": cut, "terminated": terminated, "truncated": truncated}, lstm_record=lstm_record,
+        extras={"cut_at_end": cut, "terminated": terminated, "truncated": truncated},
     )
     return compute_gae(rollout, gamma, lam, bootstrap=boot)

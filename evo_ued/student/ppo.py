@@ -7,6 +7,7 @@ import torch
 
 from ..ppo_config import PPOConfig  # re-exported: the settings live torch-free
 from ..rollout import Rollout
+from .lstm import LSTMRecord
 from .network import Student, parameter_key
 
 
@@ -47,12 +48,13 @@ def ppo_losses(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor
 
 
 def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: PPOConfig,
-               generator: torch.Generator | None = None) -> dict[str, float]:
+               generator: torch.Generator | None = None, record: LSTMRecord | None = None) -> dict[str, float]:
     """``cfg.epochs`` passes over the rollout, each split into ``cfg.minibatches`` groups of whole env
     sequences; exact BPTT restarting at episode starts. Returns the stats averaged over all steps:
     policy_loss, value_loss, entropy, approx_kl, clip_frac, grad_norm (before clipping). The first
-    step takes its recurrent forward from ``rollout.lstm_record`` when that was recorded at the
-    student's current parameters; the record is dropped from the rollout either way."""
+    step takes its recurrent forward from ``record`` (the rollout's acting pass, see
+    :func:`evo_ued.student.collect_rollout`) when that was recorded at the student's current
+    parameters."""
     cfg.validate()
     if rollout.advantages is None or rollout.returns is None:
         raise ValueError("rollout has no advantages/returns: run evo_ued.rollout.compute_gae first")
@@ -68,8 +70,6 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     advantages = normalize_advantages(torch.from_numpy(rollout.advantages))
     starts = rollout.starts
     # The first optimizer step is at the acting parameters: its recurrent forward is the rollout's.
-    # The record is stale after that step, so the rollout lets go of it (~60 MB).
-    record, rollout.lstm_record = rollout.lstm_record, None
     if record is not None and record.key != parameter_key(student):
         record = None
 
