@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
+from .plugins import split_list
 from .ppo_config import PPOConfig
 
 
@@ -203,10 +204,6 @@ def load_toml(path: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-
-
-def split_list(value: str) -> list[str]:
-    return [v.strip() for v in value.split(",") if v.strip()]
 
 
 # Generators whose levels differ only in goal, agent and start direction: i^2 (i^2 - 1) 4 levels on an

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .heldout import FileMaze, resolve_maze  # re-exported: they live torch-free in heldout
+from .heldout import FileMaze, resolve_maze  # noqa: F401 - re-exported: they live torch-free in heldout
 from .envs import BatchedMaze
 from .level import Level
 from .student.network import LeanActor, Student

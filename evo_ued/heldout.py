@@ -26,6 +26,7 @@ from importlib import resources
 import numpy as np
 
 from .level import MAX_EPISODE_STEPS, Level, LevelError
+from .plugins import split_list
 
 __all__ = ["HeldoutMaze", "FileMaze", "resolve_maze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
            "lava_room", "level_from_minigrid", "goal_candidates"]
@@ -199,8 +200,6 @@ def eval_mazes(spec: str, observation: str = "view") -> list[str]:
     (the maze suite for the egocentric view, the lava sets for a whole-grid observation)."""
     if spec.strip().lower() == "all":
         return names("maze" if observation == "view" else "lava")
-    from .config import split_list
-
     return split_list(spec)
 
 

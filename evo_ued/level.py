@@ -294,9 +294,9 @@ class Level:
         """Fewest MiniGrid actions (turns included) from the start pose to stepping onto the goal; None if unsolvable."""
         target = np.zeros_like(self.walls)
         target[self.goal[1], self.goal[0]] = True
-        return self._fewest_actions_onto(target)
+        return self.fewest_actions_onto(target)
 
-    def _fewest_actions_onto(self, target: np.ndarray) -> int | None:
+    def fewest_actions_onto(self, target: np.ndarray) -> int | None:
         """Fewest actions from the start pose until a forward step enters a ``target`` cell, walking
         only on cells that are neither wall nor lava; None if no target cell can be entered."""
         passable = ~(self.walls | self.lava)
@@ -325,31 +325,6 @@ class Level:
                         nxt_frontier.append(s)
             frontier = nxt_frontier
         return None
-
-    def optimal_return(self, max_steps: int, reward: str = "minigrid") -> float:
-        """The best achievable undiscounted return within ``max_steps`` under the env's ``reward``.
-
-        ``minigrid``: ``1 - 0.9 * t / max_steps`` for the fewest goal actions t, 0 if the goal cannot be
-        reached in time. ``lava_paper`` (+1 on the goal step, -0.01 on every other step, lava and
-        time-out steps included): the best of reaching the goal (``1 - 0.01 (t - 1)``), dying in the
-        nearest lava after t' actions (``-0.01 t'``) and timing out (``-0.01 max_steps``): with a long
-        horizon or no way to the goal an early death is the optimum."""
-        t = self.optimal_steps()
-        reachable = t is not None and t <= max_steps
-        if reward == "minigrid":
-            return 1.0 - 0.9 * t / max_steps if reachable else 0.0
-        if reward != "lava_paper":
-            raise ValueError(f"unknown reward '{reward}'; allowed: minigrid, lava_paper")
-        from .envs.kernels import LAVA_PAPER_STEP  # the env's constant; envs imports this module
-
-        step = -LAVA_PAPER_STEP
-        options = [-step * max_steps]
-        if reachable:
-            options.append(1.0 - step * (t - 1))
-        t_lava = self._fewest_actions_onto(self.lava) if self.lava.any() else None
-        if t_lava is not None and t_lava <= max_steps:
-            options.append(-step * t_lava)
-        return max(options)
 
 
 _LEVEL_FIELDS = frozenset(("walls", "lava", "goal", "agent", "agent_dir", "meta"))

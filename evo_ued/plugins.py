@@ -8,6 +8,11 @@ from typing import Callable, TypeVar
 F = TypeVar("F", bound=Callable)
 
 
+def split_list(value: str) -> list[str]:
+    """A comma-separated list of names (operators, mazes), blanks dropped."""
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
 class Registry:
     """Callables of one ``kind`` (e.g. ``"fitness"``) by name; :meth:`get` also loads ``module:function``."""
 

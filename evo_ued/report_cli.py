@@ -24,9 +24,9 @@ FILES = ("table.md", "table.csv", "fig1_solved_rate.png", "fig2_complexity.png",
 
 
 def _parser():
-    from .cli import _Parser
+    from .run_args import Parser
 
-    p = _Parser(prog="evo-ued report", allow_abbrev=False, description=(
+    p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
         "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95%% stratified bootstrap CIs, "
         "the probability of improvement of the baseline over each method, and four figures. Runs without a "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 
+from .envs.rewards import optimal_return
 from .heldout import goal_candidates, load_level
 from .level import DIR_NAMES, Level, LevelError
 from .render import render_level, save_png
@@ -43,7 +44,7 @@ def describe(level: Level) -> str:
         f"optimal steps: {'unsolvable' if steps is None else f'{steps} actions (turns included)'}",
         f"max_steps: {max_steps}{'' if from_header else ' (default 2*W*H: no max_steps header)'}",
     ]
-    ret = level.optimal_return(max_steps)
+    ret = optimal_return(level, max_steps)
     late = steps is not None and steps > max_steps
     lines.append(f"optimal return: {ret:.4f}{' (optimal steps exceed max_steps)' if late else ''}")
     ax, ay = level.agent

@@ -103,7 +103,7 @@ def parse_seeds(text: str) -> list[int]:
 
 def cell_config(spec: SweepSpec, cell: Cell, tracking_uri: str, experiment: str) -> C.RunConfig:
     """The cell's RunConfig, built exactly as `evo-ued run --preset P --seed S RUN_ARGS` builds it."""
-    from .cli import parse_run_args
+    from .run_args import parse_run_args
 
     cfg, _, _ = parse_run_args(["--preset", cell.preset, "--seed", str(cell.seed), *spec.run_args])
     threads: dict[str, Any] = {}
@@ -383,9 +383,9 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
 
 # ---------------------------------------------------------------------------------------- CLI
 def _parser():
-    from .cli import _Parser
+    from .run_args import Parser
 
-    p = _Parser(prog="evo-ued sweep", allow_abbrev=False, description=(
+    p = Parser(prog="evo-ued sweep", allow_abbrev=False, description=(
         "Run every (preset, seed) as its own training run (the code path of `evo-ued run`), each a Ray task "
         "and an MLflow child run of the sweep's parent run. Every other option is an `evo-ued run` option "
         "applied to every run (see evo-ued run --help)."))

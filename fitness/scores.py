@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evo_ued.envs.rewards import optimal_return
 from evo_ued.plugins import Registry
 from evo_ued.rollout import Rollout
 
@@ -73,11 +74,11 @@ def learnability(rollout: Rollout, ctx: FitnessContext) -> np.ndarray:
 
 @FITNESS.register("oracle_regret")
 def oracle_regret(rollout: Rollout, ctx: FitnessContext) -> np.ndarray:
-    """Exact regret: the level's optimal return ``Level.optimal_return(max_steps, reward)`` minus the
+    """Exact regret: the level's optimal return ``evo_ued.envs.rewards.optimal_return(level, max_steps, reward)`` minus the
     mean return of its complete episodes."""
     mean_ret = rollout.level_returns()
     has = np.isfinite(mean_ret)
-    best = np.array([lv.optimal_return(ctx.max_steps, ctx.reward) if h else 0.0 for lv, h in zip(rollout.levels, has)])
+    best = np.array([optimal_return(lv, ctx.max_steps, ctx.reward) if h else 0.0 for lv, h in zip(rollout.levels, has)])
     return np.where(has, best - np.where(has, mean_ret, 0.0), -np.inf)
 
 

@@ -4,6 +4,8 @@ import pickle
 import numpy as np
 import pytest
 
+from evo_ued.envs.rewards import optimal_return
+
 from evo_ued import Level, LevelError
 
 ROOM = """\
@@ -110,15 +112,15 @@ def test_optimal_steps_counts_turns():
     # Agent facing east at (1,1), goal two cells east: two forwards.
     lv = Level.from_text("######\n#>.G.#\n#....#\n######\n")
     assert lv.optimal_steps() == 2
-    assert lv.optimal_return(10) == pytest.approx(1 - 0.9 * 2 / 10)
+    assert optimal_return(lv, 10) == pytest.approx(1 - 0.9 * 2 / 10)
     # Facing west: two turns first (either way round), then two forwards.
     lv.agent_dir = 2
     assert lv.optimal_steps() == 4
     # ROOM: agent (1,1) facing south, goal (4,3): down 2, turn left (east), forward 3 = 6.
     assert Level.from_text(ROOM).optimal_steps() == 6
-    assert Level.from_text("######\n#A#..#\n##...#\n#...G#\n######\n").optimal_return(100) == 0.0
+    assert optimal_return(Level.from_text("######\n#A#..#\n##...#\n#...G#\n######\n"), 100) == 0.0
     # Out of time: 6 steps needed, only 5 allowed.
-    assert Level.from_text(ROOM).optimal_return(5) == 0.0
+    assert optimal_return(Level.from_text(ROOM), 5) == 0.0
 
 
 def test_optimal_steps_matches_bruteforce_on_random_levels():
@@ -186,7 +188,7 @@ def test_optimal_return_equals_the_best_action_sequence_in_the_env(reward):
             _, r, term, trunc = env.step(seqs[:, t])
             total += np.where(alive, r, 0.0)
             alive &= ~(term | trunc)
-        assert lv.optimal_return(T, reward) == pytest.approx(total.max(), abs=1e-6)
+        assert optimal_return(lv, T, reward) == pytest.approx(total.max(), abs=1e-6)
         late_death_seen |= reward == "lava_paper" and total.max() < 0 and lv.optimal_steps() is not None
     if reward == "lava_paper":
         # Some level had a goal too far for T steps where dying early was the best return.
@@ -195,7 +197,7 @@ def test_optimal_return_equals_the_best_action_sequence_in_the_env(reward):
 
 def test_optimal_return_rejects_an_unknown_reward():
     with pytest.raises(ValueError, match="unknown reward 'sparse'; allowed: minigrid, lava_paper"):
-        Level.from_text(ROOM).optimal_return(10, "sparse")
+        optimal_return(Level.from_text(ROOM), 10, "sparse")
 
 
 def test_from_file_errors_name_the_file(tmp_path):

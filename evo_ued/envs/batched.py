@@ -26,9 +26,9 @@ import numpy as np
 
 from ..level import Level, LevelError, stack_levels
 from . import kernels as K
+from .rewards import REWARDS
 
 OBSERVATIONS = ("view", "full", "centred")
-REWARDS = ("minigrid", "lava_paper")
 
 
 def centred_view_size(width: int, height: int) -> int:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .rewards import LAVA_PAPER_STEP
+
 # Cell codes stored in the padded grid; UNSEEN only appears in views.
 EMPTY, WALL, GOAL, LAVA, UNSEEN = 0, 1, 2, 3, 4
 # MiniGrid (type, colour, state) per cell code: empty, wall grey, goal green, lava red, unseen.
@@ -19,7 +21,6 @@ ENCODING = np.array([[1, 0, 0], [2, 5, 0], [8, 1, 0], [9, 0, 0], [0, 0, 0]], dty
 AGENT_TYPE = 10  # MiniGrid OBJECT_TO_IDX["agent"]; colour red = 0
 
 NUM_ACTIONS = 7
-LAVA_PAPER_STEP = -0.01
 
 
 def view_offsets(view_size: int, padded_width: int) -> np.ndarray:

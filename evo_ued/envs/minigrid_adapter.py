@@ -10,7 +10,7 @@ from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Goal, Lava, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
-from ..gym_registration import ENV_ID, register_env  # re-exported
+from ..gym_registration import ENV_ID, register_env  # noqa: F401 - re-exported
 from ..level import Level
 
 MISSION = "get to the green goal square"

@@ -58,7 +58,7 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     cfg.validate()
     if rollout.advantages is None or rollout.returns is None:
         raise ValueError("rollout has no advantages/returns: run evo_ued.rollout.compute_gae first")
-    T, N = rollout.num_steps, rollout.num_envs
+    N = rollout.num_envs
     if N % cfg.minibatches != 0:
         raise ValueError(f"minibatches {cfg.minibatches} must divide the number of envs {N}")
     images = torch.from_numpy(rollout.images)
