@@ -30,7 +30,7 @@ def play_episodes(student: Student, levels: list[Level], max_steps: int, see_thr
                   generator: torch.Generator | None = None, reward: str = "minigrid") -> np.ndarray:
     """One episode per level, all in parallel; returns each episode's return."""
     actor = LeanActor(student)
-    observation = "view" if student.observation == "partial" else student.observation
+    observation = student.observation
     env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps,
                       observation=observation, reward=reward)
     obs = env.reset()

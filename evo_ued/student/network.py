@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..envs.batched import centred_view_size
+from ..envs.batched import OBSERVATIONS, centred_view_size
 from . import lstm_kernels as K
 from .act_kernels import cell_and_heads, gate_input, sample_actions
 from .lstm import LSTMRecord, lstm_masked, lstm_recorded
@@ -27,7 +27,7 @@ NUM_DIRECTIONS = 4
 DIR_FEATURES = 5
 CONV_FILTERS = 16
 HEAD_HIDDEN = 32
-OBSERVATIONS = ("partial", "full", "centred")
+
 # Above this many matrix entries the dense conv matrix costs more than the conv itself.
 MAX_DENSE_CONV = 400_000
 
@@ -43,18 +43,18 @@ def parameter_key(module: nn.Module) -> tuple:
 class Student(nn.Module):
     """The MiniGrid agent of the ACCEL paper (433,953 parameters for view 5).
 
-    ``observation="partial"``: egocentric ``view_size`` x ``view_size`` view plus direction.
+    ``observation="view"``: egocentric ``view_size`` x ``view_size`` view plus direction.
     ``observation="full"``: the whole ``grid_shape`` = (A, B) grid (image ``[A, B, 3]``) plus direction.
     ``observation="centred"``: the whole grid centred on the agent and turned to its heading, image
     ``[S, S, 3]`` with ``S = centred_view_size(A, B)`` (13 for the lava setting's 9 x 9), plus direction.
     """
 
-    def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "partial",
+    def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "view",
                  grid_shape: tuple[int, int] | None = None) -> None:
         super().__init__()
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
-        if observation == "partial":
+        if observation == "view":
             if view_size < 3:
                 raise ValueError(f"view_size {view_size} too small: the 3x3 valid conv needs view_size >= 3")
             spatial = (int(view_size), int(view_size))
