@@ -37,6 +37,7 @@ from .records import level_metrics, level_record, metrics, population_record, po
 from .rollout import Rollout
 from .selection import get_parents, get_selection
 from .student import LSTMRecord, Student, collect_rollout, ppo_update
+from .student.collect import Refill
 from .student.ppo import make_optimizer
 from .threads import torch_threads
 
@@ -209,24 +210,21 @@ class Loop:
         episode draws a fresh replay level. ``acts`` (for a rollout trained on next) receives the
         acting pass's LSTM activations for PPO's first step. Returns the rollout and, per rollout
         level, its individual."""
-        played = [self._play_copy(ind) for ind in individuals]
-        owner = {id(p): ind for p, ind in zip(played, individuals)}
-        self.env.set_levels(np.arange(len(played)), played)
+        pool = list(individuals)  # each level is tagged with its individual's position in the pool
+        self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
         on_end: Callable | None = None
         if replay:
-            def on_end(env_idx: np.ndarray) -> list[Level]:
-                out = []
-                for ind in self.toolbox.select(self.population, len(env_idx)):
-                    p = self._play_copy(ind)
-                    owner[id(p)] = ind
-                    out.append(p)
-                return out
+            def on_end(env_idx: np.ndarray) -> Refill:
+                picks = self.toolbox.select(self.population, len(env_idx))
+                tags = list(range(len(pool), len(pool) + len(picks)))
+                pool.extend(picks)
+                return Refill([self._play_copy(ind) for ind in picks], tags)
         with torch_threads(self.cfg.act_threads):
             rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
                                       generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
                                       record=acts)
         self.env_steps += rollout.num_steps * rollout.num_envs
-        return rollout, [owner[id(lv)] for lv in rollout.levels]
+        return rollout, [pool[t] for t in rollout.level_tags]
 
     def _evaluate(self, rollout: Rollout, played: list[Level], replayed: bool) -> tuple[np.ndarray, np.ndarray]:
         """Fitness per played level, written onto each scored individual, and the highest return seen

@@ -20,7 +20,8 @@ from .level import Level
 class Rollout:
     """T steps of N envs.
 
-    ``level_idx[t, n]`` indexes ``levels``: the level env ``n`` was playing at step ``t``.
+    ``level_idx[t, n]`` indexes ``levels``: the level env ``n`` was playing at step ``t``; one entry per
+    distinct env tag (``BatchedMaze.tags``), whose tag is ``level_tags[i]``.
     ``starts[t, n]``: step ``t`` is the first of an episode (the recurrent state is zero before it).
     ``dones[t, n]``: the episode ended at step ``t`` (goal, lava, time limit, or the rollout cut).
     Episodes (one row each, in order of their end): ``ep_env``, ``ep_start`` (first step index),
@@ -47,6 +48,7 @@ class Rollout:
     advantages: np.ndarray | None = None   # float32 [T, N], set by compute_gae
     returns: np.ndarray | None = None      # float32 [T, N] = advantages + values
     extras: dict = field(default_factory=dict)
+    level_tags: np.ndarray | None = None   # int64 [len(levels)]: the env tag each level was loaded with
 
     @property
     def num_steps(self) -> int:

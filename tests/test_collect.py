@@ -7,6 +7,7 @@ import torch
 from evo_ued.envs import BatchedMaze
 from evo_ued.level import Level
 from evo_ued.student import Student, collect_rollout
+from evo_ued.student.collect import Refill
 
 
 def _levels(n, size=6, seed=0):
@@ -51,6 +52,9 @@ def _check_episode_table(r):
     # Rows are in order of their episode's end.
     ends = r.ep_start + r.ep_len
     assert (np.diff(ends) >= 0).all()
+
+
+SHARED_TAG = 99_999
 
 
 def test_bookkeeping_without_replay():
@@ -101,9 +105,11 @@ def test_replay_hook_loads_a_fresh_level_per_finished_episode():
         assert len(idx) > 0
         calls.append(np.array(idx))
         out = [pool[1 + len(calls) * 3 + k] for k in range(len(idx))]
-        if len(calls) in (2, 3):
-            out[0] = shared                      # the same object twice: one rollout level
+        if len(calls) in (2, 3):                 # the same level under the same tag twice: one rollout level
+            out[0] = shared
         returned.append(out)
+        if len(calls) in (2, 3):
+            return Refill(out, [SHARED_TAG] + [10_000 + len(calls) * 10 + k for k in range(1, len(out))])
         return out
 
     r = collect_rollout(env, _student(2), 25, on_episode_end=on_end, generator=torch.Generator().manual_seed(2))
@@ -119,14 +125,14 @@ def test_replay_hook_loads_a_fresh_level_per_finished_episode():
             assert r.levels[r.level_idx[t + 1, n]] is lv
     for n in range(3):
         assert r.levels[r.level_idx[-1, n]] is env.levels[n]
-    # Levels are deduplicated by identity, and every played level is listed once.
-    assert len({id(lv) for lv in r.levels}) == len(r.levels)
-    assert sum(lv is shared for lv in r.levels) == 1
+    # Rollout levels are the distinct tags: every untagged load is its own entry, a repeated tag one.
+    assert len(set(r.level_tags.tolist())) == len(r.levels)
+    assert (r.level_tags == SHARED_TAG).sum() == 1
+    assert r.levels[int(np.flatnonzero(r.level_tags == SHARED_TAG)[0])] is shared
     assert len(r.levels) == 3 + sum(len(c) for c in calls) - 1
-    # An equal-content copy is a different level object: a separate entry.
-    twin = Level(start[0].walls, start[0].goal, start[0].agent, start[0].agent_dir)
-    r2 = collect_rollout(BatchedMaze([start[0], twin], max_steps=5), _student(2), 6)
-    assert len(r2.levels) == 2
+    # The same object loaded into two envs without tags: two entries.
+    r2 = collect_rollout(BatchedMaze([start[0], start[0]], max_steps=5), _student(2), 6)
+    assert len(r2.levels) == 2 and r2.levels[0] is r2.levels[1]
 
 
 def test_bootstrap_changes_only_cut_episodes():

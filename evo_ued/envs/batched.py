@@ -102,10 +102,18 @@ class BatchedMaze:
         else:
             self._img_shape = (n, self.width, self.height, 3)
         self.levels: list[Level] = [None] * n  # type: ignore[list-item]
+        # An integer tag per env, set with each load: a rollout indexes what it played by tag.
+        self.tags = np.zeros(n, dtype=np.int64)
+        self._next_tag = 0
         self._load(np.arange(n), levels)
 
     # ----------------------------------------------------------------- loading
-    def _load(self, idx: np.ndarray, levels: list[Level]) -> None:
+    def _load(self, idx: np.ndarray, levels: list[Level], tags: Sequence[int] | np.ndarray | None = None) -> None:
+        if tags is None:  # each load its own tag
+            tags = np.arange(self._next_tag, self._next_tag + len(levels))
+        tags = np.asarray(tags, dtype=np.int64).reshape(-1)
+        if tags.shape != (len(levels),):
+            raise ValueError(f"got {tags.size} tags for {len(levels)} levels; they must match")
         for lv in levels:
             if lv.size != (self.width, self.height):
                 raise LevelError(f"level size {lv.width}x{lv.height} differs from this batch's "
@@ -127,10 +135,15 @@ class BatchedMaze:
         self._steps[idx] = 0
         for i, lv in zip(idx.tolist(), levels):
             self.levels[i] = lv
+        self.tags[idx] = tags
+        self._next_tag = max(self._next_tag, int(tags.max()) + 1)
 
-    def set_levels(self, idx: Sequence[int] | np.ndarray, levels: Sequence[Level]) -> dict:
+    def set_levels(self, idx: Sequence[int] | np.ndarray, levels: Sequence[Level],
+                   tags: Sequence[int] | np.ndarray | None = None) -> dict:
         """Load ``levels`` into envs ``idx`` (contents are copied at load) and restart them; returns the
-        full obs (all envs)."""
+        full obs (all envs). ``tags``: an integer per level, kept per env (``self.tags``) for whoever
+        reads the rollout (the loop tags a level with its individual's position); default: a fresh tag
+        per load."""
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         levels = list(levels)
         if len(idx) != len(levels):
@@ -140,7 +153,7 @@ class BatchedMaze:
         if len(np.unique(idx)) != len(idx):
             raise ValueError("set_levels indices must be distinct")
         if len(idx):
-            self._load(idx, levels)
+            self._load(idx, levels, tags)
         return self._observe()
 
     def reset(self) -> dict:

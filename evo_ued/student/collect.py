@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -12,7 +12,14 @@ from ..rollout import Rollout, compute_gae
 from .lstm import LSTMRecord
 from .network import LeanActor, Student, parameter_key
 
-EpisodeEndHook = Callable[[np.ndarray], "Sequence[Level] | None"]
+class Refill(NamedTuple):
+    """What an episode-end hook may return instead of bare levels: the levels and a tag for each."""
+
+    levels: Sequence[Level]
+    tags: Sequence[int]
+
+
+EpisodeEndHook = Callable[[np.ndarray], "Sequence[Level] | Refill | None"]
 
 
 def lean_actor(student: Student) -> LeanActor:
@@ -47,14 +54,18 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     actor = lean_actor(student)
     T, N = int(num_steps), int(env.num_envs)
 
+    # Rollout levels are the distinct env tags, in order of first play.
     levels: list[Level] = []
-    level_ids: dict[int, int] = {}
+    tags: list[int] = []
+    local: dict[int, int] = {}
 
-    def index_of(level: Level) -> int:
-        k = level_ids.get(id(level))
+    def index_of(env_i: int) -> int:
+        tag = int(env.tags[env_i])
+        k = local.get(tag)
         if k is None:
-            k = level_ids[id(level)] = len(levels)
-            levels.append(level)
+            k = local[tag] = len(levels)
+            levels.append(env.levels[env_i])
+            tags.append(tag)
         return k
 
     obs = env.reset()
@@ -72,7 +83,7 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     starts = np.zeros((T, N), dtype=bool)
     level_idx = np.empty((T, N), dtype=np.int64)
 
-    cur_level = np.array([index_of(lv) for lv in env.levels], dtype=np.int64)
+    cur_level = np.array([index_of(i) for i in range(N)], dtype=np.int64)
     ep_begin = np.zeros(N, dtype=np.int64)
     ep_ret = np.zeros(N, dtype=np.float64)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -117,11 +128,12 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
                 if on_episode_end is not None:
                     new = on_episode_end(fin)
                     if new is not None:
-                        new = list(new)
-                        if len(new) != len(fin):
-                            raise ValueError(f"on_episode_end returned {len(new)} levels for {len(fin)} finished envs")
-                        obs = env.set_levels(fin, new)
-                        cur_level[fin] = [index_of(lv) for lv in new]
+                        new_levels, new_tags = (list(new.levels), new.tags) if isinstance(new, Refill) else (list(new), None)
+                        if len(new_levels) != len(fin):
+                            raise ValueError(f"on_episode_end returned {len(new_levels)} levels for {len(fin)} "
+                                             "finished envs")
+                        obs = env.set_levels(fin, new_levels, new_tags)
+                        cur_level[fin] = [index_of(i) for i in fin.tolist()]
 
         cut = ep_begin < T
         fin = np.flatnonzero(cut)
@@ -140,6 +152,7 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     rollout = Rollout(
         images=images, directions=directions, actions=actions, log_probs=log_probs, values=values,
         rewards=rewards, dones=dones, starts=starts, level_idx=level_idx, levels=levels,
+        level_tags=np.array(tags, dtype=np.int64),
         ep_env=cols[0].astype(np.int64), ep_start=cols[1].astype(np.int64), ep_len=cols[2].astype(np.int64),
         ep_level=cols[3].astype(np.int64), ep_return=cols[4].astype(np.float32), ep_complete=cols[5],
         extras={"cut_at_end": cut, "terminated": terminated, "truncated": truncated},
