@@ -9,7 +9,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args, get_type_hints
 
 from .plugins import split_list
 from .ppo_config import PPOConfig
@@ -67,9 +67,9 @@ class RunConfig:
     """Egocentric view size of the student (5 in the paper's code, 7 in the paper's text)."""
     max_steps: int = 250
     """Episode horizon on training levels."""
-    observation: str = "view"
+    observation: Literal["view", "full", "centred"] = "view"
     """Student observation: view (egocentric view_size x view_size, the mazes), full (the whole grid as MiniGrid's FullyObsWrapper) or centred (the whole grid centred on the agent and turned to its heading, the lava setting)."""
-    reward: str = "minigrid"
+    reward: Literal["minigrid", "lava_paper"] = "minigrid"
     """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
@@ -140,6 +140,13 @@ _OPTIONAL = frozenset(f.name for f in dataclasses.fields(RunConfig) if "None" in
 
 def field_names(cls: type = RunConfig) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
+
+
+def choices(cls: type) -> dict[str, tuple[str, ...]]:
+    """The fields of a config dataclass typed ``Literal[...]`` and their allowed values (the one list
+    that validation, --help and the CLI's choices read)."""
+    return {name: get_args(t) for name, t in get_type_hints(cls).items()
+            if getattr(t, "__origin__", None) is Literal}
 
 
 def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunConfig:
@@ -264,10 +271,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.replay_prob == 0 and not cfg.train_on_new:
         raise ConfigError("'replay_prob' 0 with 'train_on_new' off never trains the student; "
                           "use --train-on-new (DR) or a replay_prob > 0")
-    if cfg.observation not in ("view", "full", "centred"):
-        raise ConfigError(f"unknown observation '{cfg.observation}'; allowed: view, full, centred")
-    if cfg.reward not in ("minigrid", "lava_paper"):
-        raise ConfigError(f"unknown reward '{cfg.reward}'; allowed: minigrid, lava_paper")
+    for key, allowed in choices(RunConfig).items():
+        if getattr(cfg, key) not in allowed:
+            raise ConfigError(f"unknown {key} '{getattr(cfg, key)}'; allowed: {', '.join(allowed)}")
     get_parents(cfg.parents)
     get_selection(cfg.selection)
     if cfg.editor not in EDITORS:

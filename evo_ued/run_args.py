@@ -41,6 +41,7 @@ def field_docs(cls: type) -> dict[str, str]:
 
 def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefix: str = "") -> None:
     docs = field_docs(cls)
+    allowed = C.choices(cls)
     for f in dataclasses.fields(cls):
         if f.name == "ppo":
             group = parser.add_argument_group("PPO settings")
@@ -56,6 +57,8 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefi
             parser.add_argument(flag, dest=dest, type=int, default=None, metavar="N", help=help_text)
         elif isinstance(default, float):
             parser.add_argument(flag, dest=dest, type=float, default=None, metavar="X", help=help_text)
+        elif f.name in allowed:
+            parser.add_argument(flag, dest=dest, choices=allowed[f.name], default=None, help=help_text)
         else:
             parser.add_argument(flag, dest=dest, type=str, default=None, metavar="TEXT", help=help_text)
 
