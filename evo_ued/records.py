@@ -16,7 +16,7 @@ the metric names the tracking store and the UI show (``levels/replay/walls``, ``
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from deap import tools
@@ -27,10 +27,19 @@ from .rollout import Rollout
 LEVEL_CHAPTERS = ("new", "replay", "edited")
 
 
-def level_metrics(level: Level) -> tuple[int, float, bool, int]:
-    """(interior walls, shortest path or NaN, solvable, lava tiles); cached on individuals at birth."""
+class LevelMetrics(NamedTuple):
+    """What a level is, measured once at birth and cached on its individual (``ind.metrics``)."""
+
+    walls: int               # interior walls
+    shortest_path: float     # moves from the agent to the goal, NaN if unsolvable
+    solvable: bool
+    lava: int                # lava tiles
+
+
+def level_metrics(level: Level) -> LevelMetrics:
     sp = level.shortest_path()
-    return level.num_walls(), float("nan") if sp is None else float(sp), sp is not None, level.num_lava()
+    return LevelMetrics(level.num_walls(), float("nan") if sp is None else float(sp), sp is not None,
+                        level.num_lava())
 
 
 def finite_mean(values) -> float:
@@ -49,10 +58,10 @@ def population_statistics() -> tools.MultiStatistics:
     """DEAP statistics of the stored individuals: fitness and each cached level metric."""
     ms = tools.MultiStatistics(
         fitness=tools.Statistics(lambda ind: ind.fitness.values[0] if ind.fitness.valid else np.nan),
-        walls=tools.Statistics(lambda ind: ind.metrics[0]),
-        shortest_path=tools.Statistics(lambda ind: ind.metrics[1]),
-        solvable=tools.Statistics(lambda ind: float(ind.metrics[2])),
-        lava=tools.Statistics(lambda ind: ind.metrics[3]),
+        walls=tools.Statistics(lambda ind: ind.metrics.walls),
+        shortest_path=tools.Statistics(lambda ind: ind.metrics.shortest_path),
+        solvable=tools.Statistics(lambda ind: float(ind.metrics.solvable)),
+        lava=tools.Statistics(lambda ind: ind.metrics.lava),
         generation=tools.Statistics(lambda ind: ind.generation),
     )
     ms.register("mean", finite_mean)
@@ -67,12 +76,12 @@ def level_record(rollout: Rollout, played: Sequence[Level], scores: np.ndarray,
     # complete more often than time-outs, so these read higher than whole-episode play (the
     # eval/ metrics) while the student is poor; compare students on eval/, not on these.
     rets = rollout.ep_return[rollout.complete_episodes()]
-    m = np.array([ind.metrics for ind in played], dtype=np.float64)
+    m = LevelMetrics(*np.array([ind.metrics for ind in played], dtype=np.float64).T)
     out = {
-        "walls": float(m[:, 0].mean()),
-        "shortest_path": finite_mean(m[:, 1]),
-        "solvable": float(m[:, 2].mean()),
-        "lava": float(m[:, 3].mean()),
+        "walls": float(m.walls.mean()),
+        "shortest_path": finite_mean(m.shortest_path),
+        "solvable": float(m.solvable.mean()),
+        "lava": float(m.lava.mean()),
         "score": finite_mean(scores),
         "return": float(rets.mean()) if len(rets) else float("nan"),
         "solved": float((rets > 0).mean()) if len(rets) else float("nan"),
