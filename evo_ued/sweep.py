@@ -168,6 +168,44 @@ def children(client, exp_id: str, sweep_id: str) -> list[Any]:
                               max_results=5000, order_by=["attributes.start_time DESC"])
 
 
+def poll_children(client, exp_id: str, sweep_id: str) -> list[Any] | None:
+    """:func:`children` for the progress display, or None while the store is busy (a run holding
+    sqlite's write lock longer than its timeout, a server restarting): a poll is skipped, the sweep goes on."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return children(client, exp_id, sweep_id)
+    except MlflowException as exc:
+        if "locked" in str(exc) or getattr(exc, "error_code", "") in ("TEMPORARILY_UNAVAILABLE", "RESOURCE_EXHAUSTED"):
+            return None
+        raise
+
+
+def _persist(fn, *args, attempts: int = 10, wait: float = 3.0) -> None:
+    """Call a store write, retrying while the store is busy (see :func:`poll_children`)."""
+    from mlflow.exceptions import MlflowException
+
+    for i in range(attempts):
+        try:
+            fn(*args)
+            return
+        except MlflowException as exc:
+            if i == attempts - 1 or not ("locked" in str(exc) or exc.error_code == "TEMPORARILY_UNAVAILABLE"):
+                raise
+            time.sleep(wait)
+
+
+def _stop_on_signals() -> dict:
+    """SIGINT and SIGTERM stop the sweep as Ctrl-C does, even when it was started in the background
+    (a shell starts background jobs with SIGINT ignored); returns the previous handlers."""
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    return {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
 def machine_description() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -343,6 +381,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         pending[task.remote(job)] = c
     failed: dict[Cell, str] = {}
     status = "FINISHED"
+    previous = _stop_on_signals()
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=poll)
@@ -354,7 +393,9 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
                         failed[c] = f"ended {res['status']}"
                 except Exception as exc:  # RayTaskError (a Python error) or WorkerCrashedError (retries spent)
                     failed[c] = str(exc).strip().splitlines()[-1][:300]
-            progress.update(children(client, exp_id, sweep_id), failed)
+            runs = poll_children(client, exp_id, sweep_id)
+            if runs is not None:
+                progress.update(runs, failed)
     except KeyboardInterrupt:
         status = "KILLED"
         for ref in pending:
@@ -362,16 +403,22 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         print("stopping: waiting up to 60 s for the runs to close (Ctrl-C again to leave them)", file=stream)
         ray.wait(list(pending), num_returns=len(pending), timeout=60)
     except BaseException:
-        client.set_terminated(sweep_id, "FAILED")
+        _persist(client.set_terminated, sweep_id, "FAILED")
         raise
     finally:
-        progress.update(children(client, exp_id, sweep_id), failed, final=True)
+        import signal
+
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        runs = poll_children(client, exp_id, sweep_id)
+        if runs is not None:
+            progress.update(runs, failed, final=True)
         ray.shutdown()
     if failed and status == "FINISHED":
         status = "FAILED"
         for c, why in failed.items():
             print(f"  {c.key}: {why}", file=stream)
-    client.set_terminated(sweep_id, status)
+    _persist(client.set_terminated, sweep_id, status)
     if status != "FINISHED":
         print(f"sweep {sweep_id} {status.lower()}; continue with: evo-ued sweep --resume {sweep_id} "
               f"--tracking-uri {shlex.quote(uri)}", file=stream)

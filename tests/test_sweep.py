@@ -272,3 +272,26 @@ def test_progress_redraws_in_place_on_a_terminal(cluster_sweep):
     assert first.count("\x1b[2K") == 6 and second == first
     assert "0/3" in first and "failed: worker crashed" in first
     assert "4/5 runs finished, 12/15 updates (80%)" in first
+
+
+def test_a_busy_store_skips_a_progress_poll_instead_of_ending_the_sweep(tmp_path):
+    # A run holding sqlite's write lock past the timeout used to raise in the driver's poll and end
+    # the whole sweep (seen when a run was paused while writing). Locked for real here.
+    import sqlite3
+
+    from evo_ued.store import client_for
+
+    uri = f"sqlite:///{tmp_path}/m.db"
+    client = client_for(uri)
+    exp = client.create_experiment("busy")
+    parent = client.create_run(exp).info.run_id
+    client.create_run(exp, tags={"mlflow.parentRunId": parent})
+    assert len(S.poll_children(client, exp, parent)) == 1
+    lock = sqlite3.connect(tmp_path / "m.db", timeout=0.1)
+    lock.execute("BEGIN EXCLUSIVE")
+    try:
+        assert S.poll_children(client, exp, parent) is None
+    finally:
+        lock.rollback()
+        lock.close()
+    assert len(S.poll_children(client, exp, parent)) == 1
