@@ -62,8 +62,9 @@ import torch
 
 import evo_ued.loop as loop_mod
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.student.lstm import LSTMRecord
-from evo_ued.student.network import LeanActor, Student
+from evo_ued.student.fast.lstm import LSTMRecord
+from evo_ued.student.fast.actor import LeanActor
+from evo_ued.student.network import Student
 from evo_ued.student.ppo import ppo_losses
 
 CATEGORIES = ("env", "act", "ppo", "curate", "edit/gen", "score", "metrics", "glue")

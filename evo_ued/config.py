@@ -71,6 +71,8 @@ class RunConfig:
     """Student observation: view (egocentric view_size x view_size, the mazes), full (the whole grid as MiniGrid's FullyObsWrapper) or centred (the whole grid centred on the agent and turned to its heading, the lava setting)."""
     reward: Literal["minigrid", "lava_paper"] = "minigrid"
     """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
+    backend: Literal["fast", "reference"] = "fast"
+    """How the student is computed: fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; the default) or reference (the plain recurrence and nn.LSTM steps, readable, several times slower). Equal to float round-off."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
     threads: int = 2

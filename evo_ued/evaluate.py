@@ -15,7 +15,8 @@ import torch
 from .heldout import FileMaze, resolve_maze  # noqa: F401 - re-exported: they live torch-free in heldout
 from .envs import BatchedMaze
 from .level import Level
-from .student.network import LeanActor, Student
+from .student.collect import actor_for
+from .student.network import Student
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class MazeResult:
 def play_episodes(student: Student, levels: list[Level], max_steps: int, see_through_walls: bool = True,
                   generator: torch.Generator | None = None, reward: str = "minigrid") -> np.ndarray:
     """One episode per level, all in parallel; returns each episode's return."""
-    actor = LeanActor(student)
+    actor = actor_for(student)
     observation = student.observation
     env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps,
                       observation=observation, reward=reward)

@@ -61,8 +61,8 @@ class LivelockError(RuntimeError):
 def make_student(cfg: RunConfig) -> Student:
     """The student for a config: egocentric view (mazes) or the whole grid (lava setting)."""
     if cfg.observation in ("full", "centred"):
-        return Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size))
-    return Student(view_size=cfg.view_size)
+        return Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), backend=cfg.backend)
+    return Student(view_size=cfg.view_size, backend=cfg.backend)
 
 
 class Loop:

@@ -14,7 +14,7 @@ SOURCES = {"evo_ued": ROOT / "evo_ued", "evo_ued.operators": ROOT / "operators",
 LAYERS = [
     # 0: helpers without evo_ued imports
     {"errors", "ppo_config", "plugins", "threads", "gym_registration", "stats", "sweep_progress", "uiview", "data",
-     "student.lstm_kernels", "provenance"},
+     "student.fast.lstm_kernels", "provenance"},
     # 1: the level
     {"level"},
     # 2: the environment and what is defined on levels and rollouts
@@ -24,7 +24,8 @@ LAYERS = [
     {"plugin_checks", "generators", "operators", "operators.mutation", "operators.editors", "fitness",
      "fitness.scores", "population", "records", "selection"},
     # 4: the student
-    {"student", "student.act_kernels", "student.lstm", "student.network", "student.collect", "student.ppo"},
+    {"student", "student.network", "student.reference", "student.collect", "student.ppo", "student.fast",
+     "student.fast.actor", "student.fast.lstm", "student.fast.act_kernels"},
     # 5: configuration
     {"config", "status", "show"},
     # 6: the algorithm and its state

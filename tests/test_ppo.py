@@ -9,7 +9,7 @@ import torch
 from evo_ued.level import Level
 from evo_ued.rollout import Rollout, compute_gae
 from evo_ued.student import LSTMRecord, PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
-from evo_ued.student.lstm_kernels import fast_sigmoid, fast_tanh
+from evo_ued.student.fast.lstm_kernels import fast_sigmoid, fast_tanh
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
 
 
@@ -255,7 +255,7 @@ def test_ppo_update_uses_the_record_only_at_the_acting_parameters(minibatches):
 
 def test_lstm_kernels_do_not_depend_on_the_thread_count():
     # The rows are split over numba's threads; each row's arithmetic must not depend on the split.
-    from evo_ued.student import lstm_kernels as K
+    from evo_ued.student.fast import lstm_kernels as K
 
     rng = np.random.default_rng(3)
     N, H = 7, 16
@@ -283,7 +283,7 @@ def test_the_kernels_leave_torchs_thread_count_alone():
     import sys
 
     code = ("import numpy as np, torch; torch.set_num_threads(1)\n"
-            "from evo_ued.student import lstm_kernels as K\n"
+            "from evo_ued.student.fast import lstm_kernels as K\n"
             "z = np.zeros((2, 4), np.float32); k = np.ones(2, np.float32)\n"
             "K.step_forward(np.zeros((2, 16), np.float32), z, k, z.copy(), z.copy(), z.copy(), z.copy(), k, True)\n"
             "print(torch.get_num_threads())")

@@ -134,7 +134,7 @@ def test_act_samples_from_the_softmax():
 
 
 def test_gumbel_kernel_hand_cases():
-    from evo_ued.student.act_kernels import sample_actions
+    from evo_ued.student.fast.act_kernels import sample_actions
 
     logits = np.array([[0.0, np.log(3.0), 50.0], [1.0, 1.0, 1.0]], dtype=np.float32)
     # Row 0: u = 0 scores -inf (never drawn, whatever its logit); among the rest, -log(-log u) decides.

@@ -9,8 +9,10 @@ import torch
 
 from ..level import Level
 from ..rollout import Rollout, compute_gae
-from .lstm import LSTMRecord
-from .network import LeanActor, Student, parameter_key
+from .fast.actor import LeanActor
+from .fast.lstm import LSTMRecord
+from .network import Student, parameter_key
+from .reference import ReferenceActor
 
 class Refill(NamedTuple):
     """What an episode-end hook may return instead of bare levels: the levels and a tag for each."""
@@ -20,6 +22,11 @@ class Refill(NamedTuple):
 
 
 EpisodeEndHook = Callable[[np.ndarray], "Sequence[Level] | Refill | None"]
+
+
+def actor_for(student: Student) -> LeanActor | ReferenceActor:
+    """The acting path of the student's backend."""
+    return ReferenceActor(student) if student.backend == "reference" else lean_actor(student)
 
 
 def lean_actor(student: Student) -> LeanActor:
@@ -51,7 +58,9 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
     """
     if num_steps < 1:
         raise ValueError(f"num_steps {num_steps} must be >= 1")
-    actor = lean_actor(student)
+    actor = actor_for(student)
+    if student.backend == "reference":
+        record = None  # the reference backend recomputes the recurrent forward in PPO
     T, N = int(num_steps), int(env.num_envs)
 
     # Rollout levels are the distinct env tags, in order of first play.

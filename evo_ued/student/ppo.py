@@ -7,7 +7,7 @@ import torch
 
 from ..ppo_config import PPOConfig  # re-exported: the settings live torch-free
 from ..rollout import Rollout
-from .lstm import LSTMRecord
+from .fast.lstm import LSTMRecord
 from .network import Student, parameter_key
 
 

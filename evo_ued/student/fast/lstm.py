@@ -1,10 +1,7 @@
-"""Exact recurrent passes over rollouts whose episodes restart from a zero LSTM state.
+"""Fast exact recurrent passes over rollouts whose episodes restart from a zero LSTM state.
 
-``lstm_reference`` is the plain definition: a step loop that zeroes the state at each episode start
-(the input projection hoisted into one GEMM, per-step slices taken with ``unbind``: indexing
-``x[t]`` inside the loop makes autograd build a full-size gradient per step).
-
-``lstm_masked`` computes the same thing fast, with a hand-written backward: the input projection
+The plain definition is :func:`evo_ued.student.reference.lstm_reference`. ``lstm_masked`` computes
+the same thing fast, with a hand-written backward: the input projection
 and every weight gradient are single large GEMMs over all ``T * N`` steps; per step there is one
 ``[N, H] x [H, 4H]`` product (forward) or ``[N, 4H] x [4H, H]`` (backward) and one numba pass for the
 element-wise rest (:mod:`.lstm_kernels`), the reset applied as a 0/1 mask on the carried state.
@@ -194,27 +191,3 @@ def lstm_recorded(lstm: nn.LSTM, x: torch.Tensor, starts: np.ndarray | torch.Ten
                          f"x is [{T}, {N}, ...] with hidden {H}: they must match")
     return _RecordedRecurrence.apply(x.reshape(T * N, I), lstm.weight_ih_l0, lstm.bias_ih_l0 + lstm.bias_hh_l0,
                                      lstm.weight_hh_l0, keep, record)
-
-
-def lstm_reference(x: torch.Tensor, starts: torch.Tensor, weight_ih: torch.Tensor, weight_hh: torch.Tensor,
-                   bias_ih: torch.Tensor, bias_hh: torch.Tensor) -> torch.Tensor:
-    """The definition: outputs [T, N, H] of an LSTM stepped over ``x`` [T, N, I], the state reset to
-    zero before every step where ``starts`` [T, N] is true (and before t = 0). Gate order i, f, g, o."""
-    T, N, _ = x.shape
-    H = weight_hh.shape[1]
-    proj = torch.addmm(bias_ih + bias_hh, x.reshape(T * N, -1), weight_ih.t()).view(T, N, 4 * H)
-    keep = (~starts.bool()).to(x.dtype).unsqueeze(-1)
-    h = x.new_zeros(N, H)
-    c = x.new_zeros(N, H)
-    w_hh_t = weight_hh.t()
-    outs = []
-    for t, (p_t, k_t) in enumerate(zip(proj.unbind(0), keep.unbind(0))):
-        if t > 0:
-            h = h * k_t
-            c = c * k_t
-        gates = torch.addmm(p_t, h, w_hh_t)
-        i, f, g, o = gates.chunk(4, 1)
-        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        h = torch.sigmoid(o) * torch.tanh(c)
-        outs.append(h)
-    return torch.stack(outs, 0)
