@@ -18,7 +18,8 @@ LAYERS = [
     # 1: the level
     {"level"},
     # 2: the environment and what is defined on levels and rollouts
-    {"envs", "envs.rewards", "envs.kernels", "envs.batched", "envs.minigrid_adapter", "heldout", "rollout",
+    {"envs", "envs.rewards", "envs.kernels", "envs.batched", "envs.minigrid_adapter", "envs.adversary", "heldout",
+     "rollout",
      "individual", "render"},
     # 3: variation, fitness, the population and selection
     {"plugin_checks", "generators", "operators", "operators.mutation", "operators.editors", "fitness",
