@@ -25,7 +25,8 @@ LAYERS = [
     {"plugin_checks", "generators", "operators", "operators.mutation", "operators.editors", "fitness",
      "fitness.scores", "population", "records", "selection"},
     # 4: the student
-    {"student", "student.network", "student.reference", "student.collect", "student.ppo", "student.fast",
+    {"student", "student.network", "student.reference", "student.collect", "student.ppo", "student.adversary",
+     "student.fast",
      "student.fast.actor", "student.fast.lstm", "student.fast.act_kernels"},
     # 5: configuration
     {"config", "status", "show"},

@@ -1,0 +1,169 @@
+"""The learned generator's policy (PAIRED, Minimax): the original code's adversary network, its
+rollout in :class:`evo_ued.envs.adversary.AdversaryEnv` and its PPO update.
+
+Network (the original's ``MultigridNetwork`` for the adversary): the whole grid ``[W, H, 3]`` / 10
+-> 3x3 valid conv with 128 filters + ReLU (13 x 13 x 128 = 21,632 for 15 x 15), the time step one-hot
+(``max_steps + 1``) -> Linear(10), the noise ``z`` as is (50) -> LSTM(256) when ``recurrent`` (the
+original's PAIRED) or nothing (its Minimax) -> 32-unit tanh actor and critic heads, ``(W-2) * (H-2)``
+actions. Orthogonal initialisation, biases 0, actor output gain 0.01.
+
+An adversary episode has a fixed length (every env builds one level in ``max_steps`` steps) and its
+only reward is the last step's (the regret, or minus the protagonist's return), so the rollout is one
+sequence per env with no resets: GAE without bootstrap, advantages normalised over the batch, then the
+student's clipped PPO loss (:func:`evo_ued.student.ppo.ppo_losses`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..envs.adversary import AdversaryEnv
+from ..ppo_config import PPOConfig
+from .ppo import normalize_advantages, ppo_losses
+
+CONV_FILTERS = 128
+TIME_FEATURES = 10
+HEAD_HIDDEN = 32
+
+State = tuple[torch.Tensor, torch.Tensor]
+
+
+class AdversaryNetwork(nn.Module):
+    """The adversary's actor-critic over (grid image, time step, noise)."""
+
+    def __init__(self, size: int = 15, max_steps: int = 52, z_dim: int = 50, hidden: int = 256,
+                 recurrent: bool = True) -> None:
+        super().__init__()
+        self.size, self.max_steps, self.z_dim, self.hidden, self.recurrent = size, max_steps, z_dim, hidden, recurrent
+        self.num_actions = (size - 2) ** 2
+        self.conv = nn.Conv2d(3, CONV_FILTERS, 3)
+        self.time_embed = nn.Linear(max_steps + 1, TIME_FEATURES)
+        core_in = CONV_FILTERS * (size - 2) ** 2 + TIME_FEATURES + z_dim
+        self.lstm = nn.LSTM(core_in, hidden) if recurrent else None
+        head_in = hidden if recurrent else core_in
+        self.actor_hidden = nn.Linear(head_in, HEAD_HIDDEN)
+        self.actor_out = nn.Linear(HEAD_HIDDEN, self.num_actions)
+        self.critic_hidden = nn.Linear(head_in, HEAD_HIDDEN)
+        self.critic_out = nn.Linear(HEAD_HIDDEN, 1)
+        for m in (self.conv, self.actor_hidden, self.critic_hidden, self.critic_out):
+            nn.init.orthogonal_(m.weight, gain=math.sqrt(2) if m is not self.critic_out else 1.0)
+            nn.init.zeros_(m.bias)
+        nn.init.orthogonal_(self.actor_out.weight, gain=0.01)
+        nn.init.zeros_(self.actor_out.bias)
+        if self.lstm is not None:
+            for name, p in self.lstm.named_parameters():
+                (nn.init.orthogonal_ if name.startswith("weight") else nn.init.zeros_)(p)
+
+    def initial_state(self, batch: int) -> State:
+        z = torch.zeros(batch, self.hidden)
+        return z, z.clone()
+
+    def features(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """[M, core_in] from uint8 images [M, W, H, 3] (indexed [x, y, c]), time steps [M], noise [M, z_dim]."""
+        x = image.permute(0, 3, 1, 2).float() / 10.0
+        conv = F.relu(self.conv(x)).flatten(1)
+        t = self.time_embed(F.one_hot(time_step.long(), self.max_steps + 1).float())
+        return torch.cat([conv, t, z.float()], dim=1)
+
+    def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
+        value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
+        return logits, value
+
+    def step(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor,
+             state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
+        """One step for a batch: (logits [N, A], value [N], new state)."""
+        x = self.features(image, time_step, z)
+        if self.lstm is None:
+            return (*self.heads(x), state)
+        out, (h, c) = self.lstm(x.unsqueeze(0), (state[0].unsqueeze(0), state[1].unsqueeze(0)))
+        return (*self.heads(out[0]), (h[0], c[0]))
+
+    def evaluate(self, images: torch.Tensor, time_steps: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Whole episodes, time-major ([T, N, ...]; every episode starts at t = 0 from a zero state):
+        (logits [T, N, A], values [T, N])."""
+        T, N = time_steps.shape
+        x = self.features(images.reshape(T * N, *images.shape[2:]), time_steps.reshape(-1),
+                          z.reshape(T * N, -1)).view(T, N, -1)
+        if self.lstm is not None:
+            x, _ = self.lstm(x)
+        return self.heads(x)
+
+
+@dataclass
+class AdversaryRollout:
+    """One adversary episode per env, time-major ``[T, N]``; ``levels`` are the built levels."""
+
+    images: np.ndarray       # uint8 [T, N, W, H, 3]
+    time_steps: np.ndarray   # int64 [T, N]
+    z: np.ndarray            # float32 [T, N, z_dim]
+    actions: np.ndarray      # int64 [T, N]
+    log_probs: np.ndarray    # float32 [T, N]
+    values: np.ndarray       # float32 [T, N]
+    levels: list
+
+
+def collect_adversary_rollout(env: AdversaryEnv, net: AdversaryNetwork,
+                              generator: torch.Generator | None = None) -> AdversaryRollout:
+    """Build one level per env with actions sampled from the adversary's policy (no gradient)."""
+    obs = env.reset()
+    T, N = env.max_steps, env.num_envs
+    out = {k: [] for k in ("images", "time_steps", "z", "actions", "log_probs", "values")}
+    state = net.initial_state(N)
+    with torch.no_grad():
+        for _ in range(T):
+            image, t, z = (torch.from_numpy(obs[k]) for k in ("image", "time_step", "random_z"))
+            logits, value, state = net.step(image, t, z, state)
+            action = torch.multinomial(logits.softmax(-1), 1, generator=generator).squeeze(-1)
+            logp = logits.log_softmax(-1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
+            for k, v in (("images", obs["image"]), ("time_steps", obs["time_step"]), ("z", obs["random_z"]),
+                         ("actions", action.numpy()), ("log_probs", logp.numpy()), ("values", value.numpy())):
+                out[k].append(v)
+            obs, _, _ = env.step(action.numpy())
+    return AdversaryRollout(**{k: np.stack(v) for k, v in out.items()}, levels=env.levels())
+
+
+def adversary_gae(values: np.ndarray, final_reward: np.ndarray, gamma: float,
+                  lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """(advantages, returns) [T, N] for episodes whose only reward, ``final_reward`` [N], comes on the
+    last step, which is terminal (no bootstrap)."""
+    T, N = values.shape
+    rewards = np.zeros((T, N), dtype=np.float64)
+    rewards[-1] = final_reward
+    adv = np.zeros((T, N), dtype=np.float64)
+    last = np.zeros(N)
+    for t in range(T - 1, -1, -1):
+        next_value = values[t + 1] if t + 1 < T else 0.0
+        delta = rewards[t] + gamma * next_value - values[t]
+        last = delta + gamma * lam * last
+        adv[t] = last
+    return adv.astype(np.float32), (adv + values).astype(np.float32)
+
+
+def adversary_ppo_update(net: AdversaryNetwork, optimizer: torch.optim.Optimizer, rollout: AdversaryRollout,
+                         final_reward: np.ndarray, cfg: PPOConfig) -> dict[str, float]:
+    """``cfg.epochs`` full-batch PPO steps on the adversary's episodes rewarded by ``final_reward`` [N]
+    (the original's adversary settings: 1 minibatch); returns the mean loss terms and grad norm."""
+    adv, ret = adversary_gae(rollout.values, np.asarray(final_reward, dtype=np.float64), cfg.gamma, cfg.gae_lambda)
+    images, times, z = (torch.from_numpy(a) for a in (rollout.images, rollout.time_steps, rollout.z))
+    actions, old_logp, old_values = (torch.from_numpy(a) for a in (rollout.actions, rollout.log_probs, rollout.values))
+    returns, advantages = torch.from_numpy(ret), normalize_advantages(torch.from_numpy(adv))
+    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
+    totals = dict.fromkeys((*keys, "grad_norm"), 0.0)
+    net.train()
+    for _ in range(cfg.epochs):
+        logits, values = net.evaluate(images, times, z)
+        terms = ppo_losses(logits, values, actions, old_logp, old_values, returns, advantages, cfg)
+        optimizer.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        totals["grad_norm"] += float(torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm))
+        optimizer.step()
+        for k in keys:
+            totals[k] += float(terms[k].detach())
+    return {k: v / cfg.epochs for k, v in totals.items()}
