@@ -31,7 +31,7 @@ LAYERS = [
     # 5: configuration
     {"config", "status", "show"},
     # 6: the algorithm and its state
-    {"loop", "checkpoint", "evaluate"},
+    {"loop", "checkpoint", "evaluate", "paired"},
     # 7: runs, tracking, sweeps, reports
     {"store", "tracking", "locate", "preflight", "run", "run_args", "evaluation_cli", "report", "report_figures",
      "sweep", "ui"},

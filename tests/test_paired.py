@@ -1,0 +1,52 @@
+"""PAIRED's regret and Minimax's reward on hand-made rollouts (episode tables written by hand)."""
+
+import numpy as np
+import pytest
+
+from evo_ued.level import Level
+from evo_ued.paired import episode_max_mean, minimax_return, paired_regret
+from evo_ued.rollout import Rollout
+
+LEVELS = [Level.empty(5, agent=(1, i + 1)) for i in range(3)]
+
+
+def rollout(episodes, tags=(0, 1, 2)) -> Rollout:
+    """A 3-env rollout (env i plays level i) with the given episodes: (level, return, complete)."""
+    T, N = 8, 3
+    z = np.zeros((T, N))
+    return Rollout(
+        images=np.zeros((T, N, 5, 5, 3), dtype=np.uint8), directions=z.astype(np.int64), actions=z.astype(np.int64),
+        log_probs=z.astype(np.float32), values=z.astype(np.float32), rewards=z.astype(np.float32),
+        dones=z.astype(bool), starts=z.astype(bool), level_idx=np.tile(np.arange(N), (T, 1)), levels=LEVELS,
+        ep_env=np.array([e[0] for e in episodes]), ep_start=np.zeros(len(episodes), dtype=np.int64),
+        ep_len=np.ones(len(episodes), dtype=np.int64), ep_level=np.array([e[0] for e in episodes]),
+        ep_return=np.array([e[1] for e in episodes], dtype=np.float32),
+        ep_complete=np.array([e[2] for e in episodes]), level_tags=np.array(tags))
+
+
+# Level 0: the protagonist finishes twice (0.9, 0.5) and the antagonist once (0.8).
+# Level 1: the protagonist finishes once (0.7) and is cut once (0.0, not counted); the antagonist
+#          finishes 0.2 and 0.6.
+# Level 2: the protagonist never finishes (cut); the antagonist finishes once (0.55).
+PROT = rollout([(0, 0.9, True), (0, 0.5, True), (1, 0.7, True), (1, 0.0, False), (2, 0.0, False)])
+ANTA = rollout([(0, 0.8, True), (1, 0.2, True), (1, 0.6, True), (2, 0.55, True)])
+
+
+def test_max_and_mean_of_complete_episodes_per_level():
+    best, mean = episode_max_mean(PROT)
+    np.testing.assert_allclose(best, [0.9, 0.7, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(mean, [0.7, 0.7, 0.0], rtol=1e-6)
+
+
+def test_paired_regret_is_max_antagonist_minus_mean_protagonist_clipped_at_zero():
+    # level 0: 0.8 - 0.7 = 0.1; level 1: 0.6 - 0.7 < 0 -> 0; level 2: 0.55 - 0 (no protagonist episode).
+    np.testing.assert_allclose(paired_regret(PROT, ANTA), [0.1, 0.0, 0.55], atol=1e-6)
+
+
+def test_minimax_reward_is_minus_the_best_protagonist_return():
+    np.testing.assert_allclose(minimax_return(PROT), [-0.9, -0.7, 0.0], rtol=1e-6)
+
+
+def test_rollouts_of_different_levels_are_refused():
+    with pytest.raises(ValueError, match="same levels"):
+        paired_regret(PROT, rollout([(0, 0.8, True)], tags=(0, 2, 1)))
