@@ -14,6 +14,8 @@ Budgets count protagonist updates, as for every other preset.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .rollout import Rollout
@@ -49,3 +51,117 @@ def minimax_return(protagonist: Rollout) -> np.ndarray:
     """Minimax's adversary reward per level: minus the protagonist's best return (the original's max)."""
     p_max, _ = episode_max_mean(protagonist)
     return -p_max
+
+
+class PairedLoop:
+    """PAIRED (``objective="paired"``: protagonist, antagonist, recurrent adversary) or Minimax
+    (``"minimax"``: protagonist and a feed-forward adversary), the original's settings: the students'
+    PPO is ``cfg.ppo`` (the original sets the student entropy to 0 for PAIRED and 0.01 for Minimax),
+    the adversary's is the same with entropy 0; ``n_blocks`` walls at most (50 on 15 x 15)."""
+
+    def __init__(self, cfg, objective: str = "paired", n_blocks: int = 50, z_dim: int = 50) -> None:
+        import random
+
+        import torch
+
+        from .envs import BatchedMaze
+        from .envs.adversary import AdversaryEnv
+        from .level import Level
+        from .loop import make_student
+        from .student.adversary import AdversaryNetwork
+        from .student.ppo import make_optimizer
+
+        if objective not in ("paired", "minimax"):
+            raise ValueError(f"objective {objective!r} is not one of paired, minimax")
+        self.cfg, self.objective = cfg, objective
+        torch.set_num_threads(cfg.threads)
+        self.rng = np.random.default_rng(cfg.seed)
+        random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        self.torch_gen = torch.Generator().manual_seed(cfg.seed)
+        self.student = make_student(cfg)
+        self.optimizer = make_optimizer(self.student, cfg.ppo)
+        self.antagonist = make_student(cfg) if objective == "paired" else None
+        self.antagonist_optimizer = make_optimizer(self.antagonist, cfg.ppo) if self.antagonist else None
+        self.adversary_ppo = dataclasses.replace(cfg.ppo, entropy_coef=0.0)
+        self.adversary = AdversaryNetwork(cfg.grid_size, n_blocks + 2, z_dim, recurrent=objective == "paired")
+        self.adversary_optimizer = torch.optim.Adam(self.adversary.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
+        self.adversary_env = AdversaryEnv(cfg.num_envs, cfg.grid_size, n_blocks, z_dim, rng=self.rng)
+        self.env = BatchedMaze([Level.empty(cfg.grid_size)] * cfg.num_envs, view_size=cfg.view_size,
+                               max_steps=cfg.max_steps, seed=cfg.seed, observation=cfg.observation, reward=cfg.reward)
+        self.updates = self.cycles = self.env_steps = 0
+
+    def cycle(self):
+        """One update of every network on one batch of generated levels; returns the loop's CycleStats."""
+        from .loop import CycleStats
+        from .records import level_metrics
+        from .student.adversary import adversary_ppo_update, collect_adversary_rollout
+
+        built = collect_adversary_rollout(self.adversary_env, self.adversary, self.torch_gen)
+        protagonist, p_stats = self._play_and_train(self.student, self.optimizer, built.levels)
+        out = {f"student/{k}": v for k, v in p_stats.items()}
+        if self.antagonist is not None:
+            antagonist, a_stats = self._play_and_train(self.antagonist, self.antagonist_optimizer, built.levels)
+            out.update({f"antagonist/{k}": v for k, v in a_stats.items()})
+            reward = paired_regret(protagonist, antagonist)
+            out["antagonist/return"] = float(episode_max_mean(antagonist)[1].mean())
+        else:
+            reward = minimax_return(protagonist)
+        adv = adversary_ppo_update(self.adversary, self.adversary_optimizer, built, reward, self.adversary_ppo)
+        out.update({f"adversary/{k}": v for k, v in adv.items()})
+        out["adversary/reward"] = float(reward.mean())
+        out["student/generated_return"] = float(episode_max_mean(protagonist)[1].mean())
+        m = np.array([level_metrics(lv) for lv in built.levels], dtype=np.float64)
+        out.update({"levels/generated/walls": float(m[:, 0].mean()),
+                    "levels/generated/shortest_path": float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any()
+                    else float("nan"),
+                    "levels/generated/solvable": float(m[:, 2].mean())})
+        self.updates += 1
+        self.cycles += 1
+        out["loop/cycles"] = float(self.cycles)
+        return CycleStats("generated", True, out)
+
+    def _play_and_train(self, student, optimizer, levels):
+        from .student import LSTMRecord, collect_rollout, ppo_update
+        from .threads import torch_threads
+
+        cfg = self.cfg
+        acts = LSTMRecord.empty(cfg.num_steps, cfg.num_envs, student.hidden)
+        # Env i plays level i all rollout long (an ended episode restarts it), tagged i.
+        self.env.set_levels(np.arange(cfg.num_envs), levels, tags=np.arange(cfg.num_envs))
+        with torch_threads(cfg.act_threads):
+            rollout = collect_rollout(self.env, student, cfg.num_steps, generator=self.torch_gen, gamma=cfg.ppo.gamma,
+                                      lam=cfg.ppo.gae_lambda, record=acts)
+        self.env_steps += rollout.num_steps * rollout.num_envs
+        stats = ppo_update(student, optimizer, rollout, cfg.ppo, record=acts)
+        for k, v in stats.items():
+            if not np.isfinite(v):
+                raise FloatingPointError(f"non-finite PPO {k} ({v}) at update {self.updates}")
+        return rollout, stats
+
+    def state_dict(self) -> dict:
+        from .checkpoint import capture_rng
+
+        nets = {"student": self.student, "optimizer": self.optimizer, "adversary": self.adversary,
+                "adversary_optimizer": self.adversary_optimizer}
+        if self.antagonist is not None:
+            nets.update(antagonist=self.antagonist, antagonist_optimizer=self.antagonist_optimizer)
+        return {**{k: v.state_dict() for k, v in nets.items()}, "objective": self.objective,
+                "rng": capture_rng(self.rng, self.torch_gen),
+                "counters": {"updates": self.updates, "cycles": self.cycles, "env_steps": self.env_steps}}
+
+    def load_state_dict(self, state: dict) -> None:
+        from .checkpoint import restore_rng
+
+        if state["objective"] != self.objective:
+            raise ValueError(f"checkpoint of a {state['objective']} loop, this is {self.objective}")
+        self.student.load_state_dict(state["student"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.adversary.load_state_dict(state["adversary"])
+        self.adversary_optimizer.load_state_dict(state["adversary_optimizer"])
+        if self.antagonist is not None:
+            self.antagonist.load_state_dict(state["antagonist"])
+            self.antagonist_optimizer.load_state_dict(state["antagonist_optimizer"])
+        restore_rng(state["rng"], self.rng, self.torch_gen)
+        c = state["counters"]
+        self.updates, self.cycles, self.env_steps = int(c["updates"]), int(c["cycles"]), int(c["env_steps"])

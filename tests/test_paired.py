@@ -1,5 +1,7 @@
 """PAIRED's regret and Minimax's reward on hand-made rollouts (episode tables written by hand)."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -50,3 +52,48 @@ def test_minimax_reward_is_minus_the_best_protagonist_return():
 def test_rollouts_of_different_levels_are_refused():
     with pytest.raises(ValueError, match="same levels"):
         paired_regret(PROT, rollout([(0, 0.8, True)], tags=(0, 2, 1)))
+
+
+SMALL = dict(num_envs=4, num_steps=32, grid_size=7, max_steps=20, threads=1, act_threads=1, eval_interval=0,
+             image_interval=0)
+
+
+def _loop(objective, **kw):
+    from evo_ued.config import apply_overrides, preset_config
+    from evo_ued.paired import PairedLoop
+
+    return PairedLoop(apply_overrides(preset_config("dr"), {**SMALL, **kw}, "test"), objective, n_blocks=6, z_dim=8)
+
+
+@pytest.mark.parametrize("objective", ["paired", "minimax"])
+def test_a_short_run_trains_every_network_and_logs_them(objective):
+    import torch
+
+    loop = _loop(objective)
+    nets = [loop.student, loop.adversary] + ([loop.antagonist] if objective == "paired" else [])
+    before = [[p.detach().clone() for p in n.parameters()] for n in nets]
+    stats = [loop.cycle() for _ in range(3)]
+    assert loop.updates == 3 and all(s.trained for s in stats)
+    for n, b in zip(nets, before):
+        assert any(not torch.equal(p, q) for p, q in zip(n.parameters(), b)), type(n).__name__
+    m = stats[-1].metrics
+    assert all(np.isfinite(m[k]) for k in ("student/policy_loss", "adversary/policy_loss", "adversary/reward"))
+    assert ("antagonist/value_loss" in m) == (objective == "paired")
+    assert 0 <= m["levels/generated/walls"] <= 6
+    if objective == "minimax":
+        assert m["adversary/reward"] <= 0
+    else:
+        assert m["adversary/reward"] >= 0
+
+
+@pytest.mark.parametrize("objective", ["paired", "minimax"])
+def test_continuing_from_state_equals_an_uninterrupted_run(objective):
+    ref = _loop(objective)
+    for _ in range(2):
+        ref.cycle()
+    state = copy.deepcopy(ref.state_dict())   # a checkpoint's copy: the live tensors go on training
+    want = [ref.cycle().metrics for _ in range(2)]
+    resumed = _loop(objective, seed=99)        # a different seed: everything must come from the state
+    resumed.load_state_dict(state)
+    got = [resumed.cycle().metrics for _ in range(2)]
+    assert got == want
