@@ -49,6 +49,10 @@ class RunConfig:
     """Replay selection: rank_staleness (Robust PLR's rank prioritisation mixed with staleness, the default) or module:function (fn(population, k, rng) -> k stored individuals)."""
     fitness: str = "pvl"
     """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
+    adversary: Literal["none", "paired", "minimax"] = "none"
+    """A learned generator instead of the population loop: paired (an adversary trained on the regret between an antagonist and the student) or minimax (an adversary trained on minus the student's return); none for ACCEL / PLR / DR."""
+    adversary_blocks: int = 50
+    """Walls a learned generator places at most (after the goal and the agent; 50 on 15x15 as the original)."""
     replay_prob: float = 0.8
     """Replay probability p: once the population is min_fill full, replay with probability min(fill, p); 0 never replays (DR)."""
     train_on_new: bool = False
@@ -127,6 +131,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     "plr": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=True),
     # DR: trains on every generated batch, never replays.
     "dr": dict(generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+    # Learned generators (Dennis et al. 2020, the paper's Table 3 baselines): no population; the original
+    # sets the student's entropy bonus to 0 for PAIRED and 0.01 for Minimax.
+    "paired": dict(adversary="paired", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+    "minimax": dict(adversary="minimax", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True,
+                    ppo={"entropy_coef": 0.01}),
     # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), global view.
     "lava-accel": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
                        operators="add_lava,remove_lava", parents="batch", capacity=10000, **_LAVA),
@@ -241,7 +250,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
     positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
-                "act_threads", "num_edits", "image_count", "keep_checkpoints")
+                "act_threads", "num_edits", "image_count", "keep_checkpoints", "adversary_blocks")
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")

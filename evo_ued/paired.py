@@ -59,7 +59,7 @@ class PairedLoop:
     PPO is ``cfg.ppo`` (the original sets the student entropy to 0 for PAIRED and 0.01 for Minimax),
     the adversary's is the same with entropy 0; ``n_blocks`` walls at most (50 on 15 x 15)."""
 
-    def __init__(self, cfg, objective: str = "paired", n_blocks: int = 50, z_dim: int = 50) -> None:
+    def __init__(self, cfg, objective: str | None = None, n_blocks: int | None = None, z_dim: int = 50) -> None:
         import random
 
         import torch
@@ -71,6 +71,8 @@ class PairedLoop:
         from .student.adversary import AdversaryNetwork
         from .student.ppo import make_optimizer
 
+        objective = cfg.adversary if objective is None else objective
+        n_blocks = cfg.adversary_blocks if n_blocks is None else n_blocks
         if objective not in ("paired", "minimax"):
             raise ValueError(f"objective {objective!r} is not one of paired, minimax")
         self.cfg, self.objective = cfg, objective
@@ -90,6 +92,20 @@ class PairedLoop:
         self.env = BatchedMaze([Level.empty(cfg.grid_size)] * cfg.num_envs, view_size=cfg.view_size,
                                max_steps=cfg.max_steps, seed=cfg.seed, observation=cfg.observation, reward=cfg.reward)
         self.updates = self.cycles = self.env_steps = 0
+        self.last_levels: list = []              # the latest generated batch and its adversary reward
+        self.last_reward = np.zeros(0)
+
+    def top_levels(self, k: int) -> list:
+        """The latest batch's ``k`` levels of highest adversary reward, as individuals with it as fitness."""
+        from .individual import make_individual, set_fitness
+
+        order = np.argsort(-self.last_reward, kind="stable")[:k]
+        out = []
+        for i in order:
+            ind = make_individual(self.last_levels[i], uid=int(i), born=self.updates)
+            set_fitness(ind, float(self.last_reward[i]))
+            out.append(ind)
+        return out
 
     def cycle(self):
         """One update of every network on one batch of generated levels; returns the loop's CycleStats."""
@@ -107,6 +123,7 @@ class PairedLoop:
             out["antagonist/return"] = float(episode_max_mean(antagonist)[1].mean())
         else:
             reward = minimax_return(protagonist)
+        self.last_levels, self.last_reward = built.levels, reward
         adv = adversary_ppo_update(self.adversary, self.adversary_optimizer, built, reward, self.adversary_ppo)
         out.update({f"adversary/{k}": v for k, v in adv.items()})
         out["adversary/reward"] = float(reward.mean())

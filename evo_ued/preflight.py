@@ -63,6 +63,9 @@ def dry_run(cfg: RunConfig) -> None:
     """Call the configured generator, editor, every operator and the fitness on a 2-level batch, as the
     loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
     from .loop import Loop
+
+    if cfg.adversary != "none":
+        return  # a learned generator calls no plugin
     from .operators import get_operator
     from .plugin_checks import checked_operator
 

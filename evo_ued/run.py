@@ -33,6 +33,7 @@ from .config import RunConfig, changes, from_dict, to_dict
 from .evaluate import evaluate, results_metrics
 from .heldout import eval_mazes
 from .loop import LivelockError, Loop
+from .paired import PairedLoop
 from .plugin_checks import PluginError
 from .preflight import prepare
 from .records import flat_records
@@ -54,6 +55,8 @@ class RunResult:
 
 
 def algorithm_name(cfg: RunConfig) -> str:
+    if cfg.adversary != "none":
+        return {"paired": "PAIRED", "minimax": "Minimax"}[cfg.adversary]
     if cfg.edit_levels:
         return "ACCEL"
     if cfg.replay_prob == 0:
@@ -75,7 +78,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     cfg, state = plan.cfg, plan.state
     run_id = state["run_id"] if state is not None else None
     ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
-    loop = Loop(cfg)
+    loop = make_loop(cfg)
     if state is not None:
         try:
             loop.load_state_dict(state["loop"])
@@ -179,7 +182,13 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     if status == "KILLED":
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
               f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
-    return RunResult(loop.student, loop.population, loop.logbook, run_id, loop.updates, status, last_ckpt)
+    return RunResult(loop.student, getattr(loop, "population", None), getattr(loop, "logbook", None), run_id,
+                     loop.updates, status, last_ckpt)
+
+
+def make_loop(cfg: RunConfig) -> Loop | PairedLoop:
+    """The population loop (ACCEL, PLR, DR) or a learned generator's loop (PAIRED, Minimax)."""
+    return Loop(cfg) if cfg.adversary == "none" else PairedLoop(cfg)
 
 
 class _StepMetrics:
@@ -252,8 +261,12 @@ def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
 
 
-def _log_final(tracker: Tracker, loop: Loop) -> None:
-    """The population as level files plus a lineage table, and the DEAP logbook."""
+def _log_final(tracker: Tracker, loop: Loop | PairedLoop) -> None:
+    """The population as level files plus a lineage table, and the DEAP logbook (a learned generator:
+    its latest levels, best first)."""
+    if isinstance(loop, PairedLoop):
+        tracker.log_text("\n".join(lv.to_text() for lv in loop.top_levels(len(loop.last_levels))), "generated_levels.txt")
+        return
     pop = loop.population
     buf = io.StringIO()
     writer = csv.writer(buf)

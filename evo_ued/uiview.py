@@ -47,6 +47,8 @@ _PALETTE = {
     "PLR-robust": ("#e8710a", "#f5a04d", "#a84f00"),
     "PLR": ("#8e44ad", "#b57ad1", "#5e2a75"),
     "DR": ("#2ca02c", "#6cc96c", "#1a6b1a"),
+    "PAIRED": ("#d62728", "#ea6b6b", "#8f1a1a"),
+    "Minimax": ("#7f7f7f", "#a6a6a6", "#4d4d4d"),
 }
 
 

@@ -147,7 +147,7 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
 
 @pytest.mark.parametrize("args, fragment", [
     (["run", "--operators", "add,teleport"], "unknown operator 'teleport'; known: add"),
-    (["run", "--preset", "paired"], "unknown preset 'paired'; allowed: accel, plr-robust, plr, dr"),
+    (["run", "--preset", "poet"], "unknown preset 'poet'; allowed: accel, plr-robust, plr, dr, paired, minimax"),
     (["run", "--fitness", "regret"], "unknown fitness 'regret'; known:"),
     (["run", "--generator", "nope"], "unknown generator 'nope'"),
     (["run", "--updates", "0"], "'updates' must be >= 1"),

@@ -97,3 +97,50 @@ def test_continuing_from_state_equals_an_uninterrupted_run(objective):
     resumed.load_state_dict(state)
     got = [resumed.cycle().metrics for _ in range(2)]
     assert got == want
+
+
+@pytest.mark.parametrize("preset", ["paired", "minimax"])
+def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued import checkpoint as ckpt
+
+    tiny = ["--preset", preset, "--updates", "3", "--num-envs", "4", "--num-steps", "16", "--grid-size", "7",
+            "--max-steps", "12", "--adversary-blocks", "5", "--threads", "1", "--act-threads", "1", "--eval-interval",
+            "0", "--image-interval", "0", "--checkpoint-interval", "1", "--seed", "4"]
+    env = {**__import__("os").environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+
+    def cmd(folder, *args):
+        return [sys.executable, "-m", "evo_ued.cli", "run", "--tracking-uri", f"sqlite:///{folder}/s.db", *args]
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    full = subprocess.run(cmd(a, *tiny), cwd=a, env=env, capture_output=True, text=True, timeout=300)
+    assert full.returncode == 0, full.stderr[-2000:]
+    proc = subprocess.Popen(cmd(b, *tiny), cwd=b, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not list((b / "checkpoints").glob("*/ckpt-1.pt")):
+        assert proc.poll() is None and time.time() - t0 < 240, "no checkpoint before the run ended"
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    (run_dir,) = list((b / "checkpoints").iterdir())
+    resumed = subprocess.run(cmd(b, "--resume", run_dir.name), cwd=b, env=env, capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    (ra,) = list((a / "checkpoints").iterdir())
+    la, lb = (ckpt.load(ckpt.latest(d))["loop"] for d in (ra, run_dir))
+    nets = ["student", "adversary"] + (["antagonist"] if preset == "paired" else [])
+    assert la["counters"] == lb["counters"] and la["counters"]["updates"] == 3
+    for net in nets:
+        for k in la[net]:
+            assert torch.equal(la[net][k], lb[net][k]), f"{net}.{k}"
+    run = MlflowClient(f"sqlite:///{b}/s.db").get_run(run_dir.name)
+    assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == {"paired": "PAIRED", "minimax": "Minimax"}[preset]
+    assert "adversary/reward" in run.data.metrics and "levels/generated/walls" in run.data.metrics
