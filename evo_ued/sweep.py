@@ -470,7 +470,7 @@ def main(argv: Sequence[str]) -> int:
             check_address(ns.address)
         if ns.resume:
             if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
-                raise SweepError("--resume takes only --address, --tracking-uri, --cpus-per-run, --max-retries "
+                raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --max-retries "
                                  "and --poll: the grid and run options are the sweep's own")
             client = client_for(uri)
             parent, spec = load_sweep(client, ns.resume)
