@@ -15,10 +15,24 @@ Budgets count protagonist updates, as for every other preset.
 from __future__ import annotations
 
 import dataclasses
+import random
 
 import numpy as np
+import torch
 
+from .checkpoint import capture_rng, restore_rng
+from .envs import BatchedMaze
+from .envs.adversary import AdversaryEnv
+from .individual import make_individual, set_fitness
+from .level import Level
+from .loop import CycleStats, make_student
+from .config import RunConfig
+from .records import finite_mean, level_metrics
 from .rollout import Rollout
+from .student import LSTMRecord, collect_rollout, ppo_update
+from .student.adversary import AdversaryNetwork, adversary_ppo_update, collect_adversary_rollout
+from .student.ppo import make_optimizer
+from .threads import torch_threads
 
 
 def episode_max_mean(rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
@@ -59,18 +73,7 @@ class PairedLoop:
     PPO is ``cfg.ppo`` (the original sets the student entropy to 0 for PAIRED and 0.01 for Minimax),
     the adversary's is the same with entropy 0; ``n_blocks`` walls at most (50 on 15 x 15)."""
 
-    def __init__(self, cfg, objective: str | None = None, n_blocks: int | None = None, z_dim: int = 50) -> None:
-        import random
-
-        import torch
-
-        from .envs import BatchedMaze
-        from .envs.adversary import AdversaryEnv
-        from .level import Level
-        from .loop import make_student
-        from .student.adversary import AdversaryNetwork
-        from .student.ppo import make_optimizer
-
+    def __init__(self, cfg: RunConfig, objective: str | None = None, n_blocks: int | None = None, z_dim: int = 50) -> None:
         objective = cfg.adversary if objective is None else objective
         n_blocks = cfg.adversary_blocks if n_blocks is None else n_blocks
         if objective not in ("paired", "minimax"):
@@ -97,8 +100,6 @@ class PairedLoop:
 
     def top_levels(self, k: int) -> list:
         """The latest batch's ``k`` levels of highest adversary reward, as individuals with it as fitness."""
-        from .individual import make_individual, set_fitness
-
         order = np.argsort(-self.last_reward, kind="stable")[:k]
         out = []
         for i in order:
@@ -107,12 +108,8 @@ class PairedLoop:
             out.append(ind)
         return out
 
-    def cycle(self):
+    def cycle(self) -> CycleStats:
         """One update of every network on one batch of generated levels; returns the loop's CycleStats."""
-        from .loop import CycleStats
-        from .records import level_metrics
-        from .student.adversary import adversary_ppo_update, collect_adversary_rollout
-
         built = collect_adversary_rollout(self.adversary_env, self.adversary, self.torch_gen)
         protagonist, p_stats = self._play_and_train(self.student, self.optimizer, built.levels)
         out = {f"student/{k}": v for k, v in p_stats.items()}
@@ -130,8 +127,7 @@ class PairedLoop:
         out["student/generated_return"] = float(episode_max_mean(protagonist)[1].mean())
         m = np.array([level_metrics(lv) for lv in built.levels], dtype=np.float64)
         out.update({"levels/generated/walls": float(m[:, 0].mean()),
-                    "levels/generated/shortest_path": float(np.nanmean(m[:, 1])) if np.isfinite(m[:, 1]).any()
-                    else float("nan"),
+                    "levels/generated/shortest_path": finite_mean(m[:, 1]),
                     "levels/generated/solvable": float(m[:, 2].mean())})
         self.updates += 1
         self.cycles += 1
@@ -139,9 +135,6 @@ class PairedLoop:
         return CycleStats("generated", True, out)
 
     def _play_and_train(self, student, optimizer, levels):
-        from .student import LSTMRecord, collect_rollout, ppo_update
-        from .threads import torch_threads
-
         cfg = self.cfg
         acts = LSTMRecord.empty(cfg.num_steps, cfg.num_envs, student.hidden)
         # Env i plays level i all rollout long (an ended episode restarts it), tagged i.
@@ -157,8 +150,6 @@ class PairedLoop:
         return rollout, stats
 
     def state_dict(self) -> dict:
-        from .checkpoint import capture_rng
-
         nets = {"student": self.student, "optimizer": self.optimizer, "adversary": self.adversary,
                 "adversary_optimizer": self.adversary_optimizer}
         if self.antagonist is not None:
@@ -168,8 +159,6 @@ class PairedLoop:
                 "counters": {"updates": self.updates, "cycles": self.cycles, "env_steps": self.env_steps}}
 
     def load_state_dict(self, state: dict) -> None:
-        from .checkpoint import restore_rng
-
         if state["objective"] != self.objective:
             raise ValueError(f"checkpoint of a {state['objective']} loop, this is {self.objective}")
         self.student.load_state_dict(state["student"])

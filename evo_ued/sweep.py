@@ -21,6 +21,7 @@ import os
 import platform
 import re
 import shlex
+import signal
 import socket
 import sys
 import time
@@ -31,7 +32,7 @@ from typing import Any, Sequence
 from . import config as C
 from .locate import absolute_uri, default_checkpoint_root
 from .store import client_for
-from .tracking import resolve_tracking_uri
+from .tracking import _is_locked, _with_retry, resolve_tracking_uri
 
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
@@ -169,37 +170,19 @@ def children(client, exp_id: str, sweep_id: str) -> list[Any]:
 
 
 def poll_children(client, exp_id: str, sweep_id: str) -> list[Any] | None:
-    """:func:`children` for the progress display, or None while the store is busy (a run holding
-    sqlite's write lock longer than its timeout, a server restarting): a poll is skipped, the sweep goes on."""
-    from mlflow.exceptions import MlflowException
-
+    """:func:`children` for the progress display, or None while the store is locked (a run holding
+    sqlite's write lock past its timeout): the poll is skipped, the sweep goes on."""
     try:
         return children(client, exp_id, sweep_id)
-    except MlflowException as exc:
-        if "locked" in str(exc) or getattr(exc, "error_code", "") in ("TEMPORARILY_UNAVAILABLE", "RESOURCE_EXHAUSTED"):
+    except Exception as exc:
+        if _is_locked(exc):
             return None
         raise
-
-
-def _persist(fn, *args, attempts: int = 10, wait: float = 3.0) -> None:
-    """Call a store write, retrying while the store is busy (see :func:`poll_children`)."""
-    from mlflow.exceptions import MlflowException
-
-    for i in range(attempts):
-        try:
-            fn(*args)
-            return
-        except MlflowException as exc:
-            if i == attempts - 1 or not ("locked" in str(exc) or exc.error_code == "TEMPORARILY_UNAVAILABLE"):
-                raise
-            time.sleep(wait)
 
 
 def _stop_on_signals() -> dict:
     """SIGINT and SIGTERM stop the sweep as Ctrl-C does, even when it was started in the background
     (a shell starts background jobs with SIGINT ignored); returns the previous handlers."""
-    import signal
-
     def stop(signum, frame):
         raise KeyboardInterrupt
 
@@ -403,11 +386,9 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         print("stopping: waiting up to 60 s for the runs to close (Ctrl-C again to leave them)", file=stream)
         ray.wait(list(pending), num_returns=len(pending), timeout=60)
     except BaseException:
-        _persist(client.set_terminated, sweep_id, "FAILED")
+        _with_retry(client.set_terminated, sweep_id, "FAILED")
         raise
     finally:
-        import signal
-
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         runs = poll_children(client, exp_id, sweep_id)
@@ -418,7 +399,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
         status = "FAILED"
         for c, why in failed.items():
             print(f"  {c.key}: {why}", file=stream)
-    _persist(client.set_terminated, sweep_id, status)
+    _with_retry(client.set_terminated, sweep_id, status)
     if status != "FINISHED":
         print(f"sweep {sweep_id} {status.lower()}; continue with: evo-ued sweep --resume {sweep_id} "
               f"--tracking-uri {shlex.quote(uri)}", file=stream)
