@@ -58,11 +58,11 @@ SMALL = dict(num_envs=4, num_steps=32, grid_size=7, max_steps=20, threads=1, act
              image_interval=0)
 
 
-def _loop(objective, **kw):
+def _loop(objective, n_blocks=6, **kw):
     from evo_ued.config import apply_overrides, preset_config
     from evo_ued.paired import PairedLoop
 
-    return PairedLoop(apply_overrides(preset_config("dr"), {**SMALL, **kw}, "test"), objective, n_blocks=6, z_dim=8)
+    return PairedLoop(apply_overrides(preset_config("dr"), {**SMALL, **kw}, "test"), objective, n_blocks=n_blocks, z_dim=8)
 
 
 @pytest.mark.parametrize("objective", ["paired", "minimax"])
@@ -144,3 +144,23 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     run = MlflowClient(f"sqlite:///{b}/s.db").get_run(run_dir.name)
     assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == {"paired": "PAIRED", "minimax": "Minimax"}[preset]
     assert "adversary/reward" in run.data.metrics and "levels/generated/walls" in run.data.metrics
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("objective, cycles", [("minimax", 60), ("paired", 80)])
+def test_the_adversary_learns_its_objective_against_fixed_students(objective, cycles):
+    """The adversary alone learns: the students' learning rate is 0, so every change in the reward
+    is the adversary's. Minimax must find levels the (random) protagonist fails on, PAIRED levels on
+    which the antagonist's best episode beats the protagonist's average: both rewards rise.
+    3x3 rooms, 4 blocks, a faster adversary (lr 3e-3) keep it to a minute or two; 0.58 s/cycle
+    (minimax) and 1.2 s/cycle (paired) at 1 thread, measured 2026-12-17."""
+    loop = _loop(objective, n_blocks=4, grid_size=5, num_envs=32, num_steps=64, max_steps=64)
+    for opt in (loop.optimizer, loop.antagonist_optimizer):
+        for group in opt.param_groups if opt is not None else ():
+            group["lr"] = 0.0
+    for group in loop.adversary_optimizer.param_groups:
+        group["lr"] = 3e-3
+    reward = np.array([loop.cycle().metrics["adversary/reward"] for _ in range(cycles)])
+    first, last = reward[:10].mean(), reward[-10:].mean()
+    # Measured (seeds 0, 1): minimax -0.24 -> -0.04 / -0.26 -> -0.11; paired 0.14 -> 0.20 at 80 cycles.
+    assert last > first + {"minimax": 0.08, "paired": 0.03}[objective], (first, last)
