@@ -124,11 +124,13 @@ class PairedLoop:
         adv = adversary_ppo_update(self.adversary, self.adversary_optimizer, built, reward, self.adversary_ppo)
         out.update({f"adversary/{k}": v for k, v in adv.items()})
         out["adversary/reward"] = float(reward.mean())
-        out["student/generated_return"] = float(episode_max_mean(protagonist)[1].mean())
+        # The names DR's new levels go under, so the report's complexity figure reads both alike.
+        out["student/new_return"] = float(episode_max_mean(protagonist)[1].mean())
         m = np.array([level_metrics(lv) for lv in built.levels], dtype=np.float64)
-        out.update({"levels/generated/walls": float(m[:, 0].mean()),
-                    "levels/generated/shortest_path": finite_mean(m[:, 1]),
-                    "levels/generated/solvable": float(m[:, 2].mean())})
+        out.update({"levels/new/walls": float(m[:, 0].mean()),
+                    "levels/new/shortest_path": finite_mean(m[:, 1]),
+                    "levels/new/solvable": float(m[:, 2].mean()),
+                    "levels/new/score": float(reward.mean())})
         self.updates += 1
         self.cycles += 1
         out["loop/cycles"] = float(self.cycles)

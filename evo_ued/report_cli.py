@@ -117,7 +117,8 @@ def complexity(client, records: Sequence[R.RunRecord]) -> dict[str, list[dict[in
 
 
 def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, float]]:
-    """The k highest-scored levels of the run's final population (its lineage table + level files)."""
+    """The k highest-scored levels of the run's final population (its lineage table + level files);
+    for a learned generator, of its last generated batch, scored by the adversary's reward."""
     import tempfile
 
     from .level import Level
@@ -126,7 +127,7 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
         try:
             text = Path(client.download_artifacts(run_id, "population/lineage.csv", d)).read_text(encoding="utf-8")
         except Exception:
-            return []  # an unfinished run has no final population yet
+            return generated_levels(client, run_id, k, d)
         rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
         rows.sort(key=lambda r: -float(r["score"]))
         out = []
@@ -134,6 +135,19 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
             level = Level.from_file(client.download_artifacts(run_id, f"population/levels/{r['uid']}.txt", d))
             out.append((level, float(r["score"])))
     return out
+
+
+def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any, float]]:
+    """The first k levels of a PAIRED / Minimax run's ``generated_levels.txt`` (written best first);
+    none for a run without one (unfinished, or a population run that never finished)."""
+    from .level import Level
+
+    try:
+        text = Path(client.download_artifacts(run_id, "generated_levels.txt", folder)).read_text(encoding="utf-8")
+    except Exception:
+        return []
+    levels = [Level.from_text(block) for block in text.split("\n\n") if block.strip()]
+    return [(lv, float(lv.meta.get("score", "nan"))) for lv in levels[:k]]
 
 
 def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, argv: Sequence[str]) -> str:
@@ -162,7 +176,8 @@ def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, ar
               "Figure 3: final solved rate per held-out maze, mean ± standard error over seeds (the paper's Figure 6).", "",
               "## Complexity of the training levels", "", "![complexity](fig2_complexity.png)", "",
               "Figure 2: population mean walls, mean shortest path and fraction solvable vs updates (for a method "
-              "without a population, DR, its generated training levels), mean ± standard error over seeds "
+              "without a population, DR, PAIRED and Minimax, its generated training levels), mean ± standard error over seeds "
               "(the paper's Figure 5a).", "", "![fittest levels](fig4_levels.png)", "",
-              "Figure 4: the fittest levels of each method's final population (first seed), by score.", ""]
+              "Figure 4: the fittest levels of each method's final population (first seed), by score; for a learned "
+              "generator (PAIRED, Minimax), its last generated batch by the adversary's reward.", ""]
     return "\n".join(lines)

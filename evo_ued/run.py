@@ -265,7 +265,12 @@ def _log_final(tracker: Tracker, loop: Loop | PairedLoop) -> None:
     """The population as level files plus a lineage table, and the DEAP logbook (a learned generator:
     its latest levels, best first)."""
     if isinstance(loop, PairedLoop):
-        tracker.log_text("\n".join(lv.to_text() for lv in loop.top_levels(len(loop.last_levels))), "generated_levels.txt")
+        blocks = []
+        for ind in loop.top_levels(len(loop.last_levels)):
+            lv = ind.copy()
+            lv.meta = {"uid": str(ind.uid), "score": f"{ind.fitness.values[0]:.6g}"}
+            blocks.append(lv.to_text())
+        tracker.log_text("\n".join(blocks), "generated_levels.txt")
         return
     pop = loop.population
     buf = io.StringIO()

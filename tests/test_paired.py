@@ -79,7 +79,7 @@ def test_a_short_run_trains_every_network_and_logs_them(objective):
     m = stats[-1].metrics
     assert all(np.isfinite(m[k]) for k in ("student/policy_loss", "adversary/policy_loss", "adversary/reward"))
     assert ("antagonist/value_loss" in m) == (objective == "paired")
-    assert 0 <= m["levels/generated/walls"] <= 6
+    assert 0 <= m["levels/new/walls"] <= 6
     if objective == "minimax":
         assert m["adversary/reward"] <= 0
     else:
@@ -143,7 +143,20 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
             assert torch.equal(la[net][k], lb[net][k]), f"{net}.{k}"
     run = MlflowClient(f"sqlite:///{b}/s.db").get_run(run_dir.name)
     assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == {"paired": "PAIRED", "minimax": "Minimax"}[preset]
-    assert "adversary/reward" in run.data.metrics and "levels/generated/walls" in run.data.metrics
+    assert "adversary/reward" in run.data.metrics and "levels/new/walls" in run.data.metrics
+    # What `evo-ued report` reads of a run without a population: its generated levels' complexity
+    # curves (figure 2) and its last batch best first (figure 4).
+    from evo_ued import report as R
+    from evo_ued.report_cli import complexity, fittest_levels
+
+    rec = R.record(MlflowClient(f"sqlite:///{b}/s.db"), run)
+    assert rec.updates == 3
+    curves = complexity(MlflowClient(f"sqlite:///{b}/s.db"), [rec])
+    assert all(sorted(c[0]) == [1, 2, 3] for c in curves.values()), curves
+    best = fittest_levels(MlflowClient(f"sqlite:///{b}/s.db"), run_dir.name, 3, tmp_path)
+    scores = [s for _, s in best]
+    assert len(best) == 3 and scores == sorted(scores, reverse=True)
+    assert all(lv.walls.shape == (7, 7) for lv, _ in best)
 
 
 @pytest.mark.slow
