@@ -74,3 +74,30 @@ def test_ppo_moves_the_adversary_toward_the_rewarded_goal_cell(recurrent):
         r = collect_adversary_rollout(env, net, gen)
     after, _ = p_cell0()
     assert before == pytest.approx(1 / 16, rel=0.1) and after > 2 * before
+
+
+@pytest.mark.parametrize("recurrent", [True, False])
+def test_the_grid_difference_path_equals_the_dense_network(recurrent):
+    # Acting (carried first layer), evaluate (running sum of grid differences) and the reference
+    # (the dense layer at every step, nn.LSTM) agree in values, log-probabilities and gradients.
+    torch.manual_seed(6)
+    net = AdversaryNetwork(9, 22, 6, hidden=32, recurrent=recurrent)
+    with torch.no_grad():                      # leave the all-zero biases: every term must matter
+        for p in net.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    env = AdversaryEnv(16, size=9, n_blocks=20, z_dim=6, rng=np.random.default_rng(7))
+    r = collect_adversary_rollout(env, net, torch.Generator().manual_seed(8))
+    assert (r.images[1:] == r.images[:-1]).all(axis=(2, 3, 4)).any()     # a wasted step (wall on a wall) included
+    inputs = [torch.from_numpy(x) for x in (r.images, r.time_steps, r.z)]
+    grads, outs = [], []
+    for fn in (net.evaluate, net.evaluate_dense):
+        net.zero_grad()
+        logits, values = fn(*inputs)
+        (logits.log_softmax(-1)[..., :5].sum() + values.square().sum()).backward()
+        outs.append((logits.detach(), values.detach()))
+        grads.append({k: p.grad.clone() for k, p in net.named_parameters()})
+    torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-5)
+    for k in grads[1]:
+        torch.testing.assert_close(grads[0][k], grads[1][k], rtol=1e-4, atol=1e-5, msg=k)
+    logp = outs[1][0].log_softmax(-1).gather(-1, torch.from_numpy(r.actions)[..., None])[..., 0]
+    torch.testing.assert_close(logp, torch.from_numpy(r.log_probs), rtol=1e-5, atol=1e-5)

@@ -25,6 +25,7 @@ from torch import nn
 
 from ..envs.adversary import AdversaryEnv
 from ..ppo_config import PPOConfig
+from . import grid_delta
 from .ppo import normalize_advantages, ppo_losses
 
 CONV_FILTERS = 128
@@ -64,36 +65,95 @@ class AdversaryNetwork(nn.Module):
         z = torch.zeros(batch, self.hidden)
         return z, z.clone()
 
+    # -- the computation: the dense layer on the conv features via grid differences (grid_delta) ----
+    def first_layer(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The dense layer on the core input, split: (weight on the conv features ``[out, C, P]``,
+        weight on the time embedding and noise ``[out, 10 + z_dim]``, bias ``[out]``). PAIRED: the
+        LSTM's input projection; Minimax: the actor's and critic's hidden layers stacked."""
+        if self.lstm is not None:
+            w, b = self.lstm.weight_ih_l0, self.lstm.bias_ih_l0
+        else:
+            w = torch.cat([self.actor_hidden.weight, self.critic_hidden.weight])
+            b = torch.cat([self.actor_hidden.bias, self.critic_hidden.bias])
+        split = self.conv.out_channels * (self.size - 2) ** 2
+        return w[:, :split].view(w.shape[0], self.conv.out_channels, -1), w[:, split:], b
+
+    def _scalars(self, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.time_embed(F.one_hot(time_step.long(), self.max_steps + 1).float()), z.float()], -1)
+
+    def _outputs(self, pre: torch.Tensor, state: State | None) -> tuple[torch.Tensor, torch.Tensor, State | None]:
+        """From the first layer's pre-activations ``[T, N, out]``: (logits, values, last LSTM state)."""
+        if self.lstm is None:
+            actor, critic = torch.tanh(pre).split(HEAD_HIDDEN, -1)
+            return self.actor_out(actor), self.critic_out(critic).squeeze(-1), state
+        h, c = state if state is not None else self.initial_state(pre.shape[1])
+        w_hh, b_hh = self.lstm.weight_hh_l0, self.lstm.bias_hh_l0
+        outs = []
+        for gates_x in pre:                       # PyTorch's LSTM cell, gate order i, f, g, o
+            i, f, g, o = (gates_x + h @ w_hh.T + b_hh).chunk(4, -1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            outs.append(h)
+        out = torch.stack(outs)
+        logits, value = self.heads(out)
+        return logits, value, (h, c)
+
+    def evaluate(self, images: torch.Tensor, time_steps: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Whole episodes, time-major ([T, N, ...]; every episode starts at t = 0 from a zero state):
+        (logits [T, N, A], values [T, N])."""
+        w_conv, w_rest, b = self.first_layer()
+        pre = grid_delta.sequence(self.conv, w_conv, images) + self._scalars(time_steps, z) @ w_rest.T + b
+        logits, values, _ = self._outputs(pre, None)
+        return logits, values
+
+    # -- the reference: the original's layers applied as written --------------------------------
     def features(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """[M, core_in] from uint8 images [M, W, H, 3] (indexed [x, y, c]), time steps [M], noise [M, z_dim]."""
-        x = image.permute(0, 3, 1, 2).float() / 10.0
+        x = image.permute(0, 3, 1, 2).float() / grid_delta.SCALE
         conv = F.relu(self.conv(x)).flatten(1)
-        t = self.time_embed(F.one_hot(time_step.long(), self.max_steps + 1).float())
-        return torch.cat([conv, t, z.float()], dim=1)
+        return torch.cat([conv, self._scalars(time_step, z)], dim=1)
 
     def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
         value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
         return logits, value
 
-    def step(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor,
-             state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
-        """One step for a batch: (logits [N, A], value [N], new state)."""
-        x = self.features(image, time_step, z)
-        if self.lstm is None:
-            return (*self.heads(x), state)
-        out, (h, c) = self.lstm(x.unsqueeze(0), (state[0].unsqueeze(0), state[1].unsqueeze(0)))
-        return (*self.heads(out[0]), (h[0], c[0]))
-
-    def evaluate(self, images: torch.Tensor, time_steps: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Whole episodes, time-major ([T, N, ...]; every episode starts at t = 0 from a zero state):
-        (logits [T, N, A], values [T, N])."""
+    def evaluate_dense(self, images: torch.Tensor, time_steps: torch.Tensor,
+                       z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`evaluate` the plain way (the whole dense layer at every step, ``nn.LSTM``): the
+        reference the fast path is tested against."""
         T, N = time_steps.shape
         x = self.features(images.reshape(T * N, *images.shape[2:]), time_steps.reshape(-1),
                           z.reshape(T * N, -1)).view(T, N, -1)
         if self.lstm is not None:
             x, _ = self.lstm(x)
         return self.heads(x)
+
+
+class AdversaryActor:
+    """Acting for one batch of episodes without gradients: the first layer is carried from step to
+    step and updated by the cells the last placement changed (:mod:`.grid_delta`)."""
+
+    def __init__(self, net: AdversaryNetwork, batch: int) -> None:
+        self.net = net
+        self.w_conv, self.w_rest, self.bias = (t.detach() for t in net.first_layer())
+        self.per_pos = grid_delta.per_position(self.w_conv)
+        self.state: State | None = net.initial_state(batch) if net.lstm is not None else None
+        self.image = self.windows = self.conv_part = None
+
+    @torch.no_grad()
+    def step(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits [N, A], values [N]) for the next placement, given the grid built so far."""
+        windows = grid_delta.windows(image)
+        if self.image is None:
+            self.conv_part = grid_delta.dense(self.net.conv, self.w_conv, image)
+        else:
+            changed = (image != self.image).any(-1)
+            self.conv_part = self.conv_part + grid_delta.delta(self.net.conv, self.per_pos, self.windows, windows, changed)
+        self.image, self.windows = image, windows
+        pre = self.conv_part + self.net._scalars(time_step, z) @ self.w_rest.T + self.bias
+        logits, value, self.state = self.net._outputs(pre[None], self.state)
+        return logits[0], value[0]
 
 
 @dataclass
@@ -115,11 +175,11 @@ def collect_adversary_rollout(env: AdversaryEnv, net: AdversaryNetwork,
     obs = env.reset()
     T, N = env.max_steps, env.num_envs
     out = {k: [] for k in ("images", "time_steps", "z", "actions", "log_probs", "values")}
-    state = net.initial_state(N)
+    actor = AdversaryActor(net, N)
     with torch.no_grad():
         for _ in range(T):
             image, t, z = (torch.from_numpy(obs[k]) for k in ("image", "time_step", "random_z"))
-            logits, value, state = net.step(image, t, z, state)
+            logits, value = actor.step(image, t, z)
             action = torch.multinomial(logits.softmax(-1), 1, generator=generator).squeeze(-1)
             logp = logits.log_softmax(-1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
             for k, v in (("images", obs["image"]), ("time_steps", obs["time_step"]), ("z", obs["random_z"]),
