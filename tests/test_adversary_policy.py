@@ -97,7 +97,7 @@ def test_the_grid_difference_path_equals_the_dense_network(recurrent):
         outs.append((logits.detach(), values.detach()))
         grads.append({k: p.grad.clone() for k, p in net.named_parameters()})
     torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-5)
-    for k in grads[1]:
-        torch.testing.assert_close(grads[0][k], grads[1][k], rtol=1e-4, atol=1e-5, msg=k)
+    for k, want in grads[1].items():   # float32 sums regrouped: errors of ~1e-6 of each tensor's scale
+        assert (grads[0][k] - want).abs().max() <= 2e-5 * want.abs().max(), k
     logp = outs[1][0].log_softmax(-1).gather(-1, torch.from_numpy(r.actions)[..., None])[..., 0]
     torch.testing.assert_close(logp, torch.from_numpy(r.log_probs), rtol=1e-5, atol=1e-5)

@@ -11,6 +11,11 @@ An adversary episode has a fixed length (every env builds one level in ``max_ste
 only reward is the last step's (the regret, or minus the protagonist's return), so the rollout is one
 sequence per env with no resets: GAE without bootstrap, advantages normalised over the batch, then the
 student's clipped PPO loss (:func:`evo_ued.student.ppo.ppo_losses`).
+
+The dense layer on the conv features (PAIRED's 22.2 M-weight LSTM input projection) is computed from
+what each placement changed (:mod:`.grid_delta`): the same function, a tenth of the multiply-adds.
+:meth:`AdversaryNetwork.evaluate_dense` applies the layers as written and is what the tests compare
+against.
 """
 
 from __future__ import annotations
@@ -66,17 +71,14 @@ class AdversaryNetwork(nn.Module):
         return z, z.clone()
 
     # -- the computation: the dense layer on the conv features via grid differences (grid_delta) ----
-    def first_layer(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The dense layer on the core input, split: (weight on the conv features ``[out, C, P]``,
-        weight on the time embedding and noise ``[out, 10 + z_dim]``, bias ``[out]``). PAIRED: the
-        LSTM's input projection; Minimax: the actor's and critic's hidden layers stacked."""
+    def first_layer(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The dense layer on the core input ``[conv features, time embedding, noise]``: (weight
+        ``[out, core_in]``, bias ``[out]``). PAIRED: the LSTM's input projection; Minimax: the actor's
+        and critic's hidden layers stacked."""
         if self.lstm is not None:
-            w, b = self.lstm.weight_ih_l0, self.lstm.bias_ih_l0
-        else:
-            w = torch.cat([self.actor_hidden.weight, self.critic_hidden.weight])
-            b = torch.cat([self.actor_hidden.bias, self.critic_hidden.bias])
-        split = self.conv.out_channels * (self.size - 2) ** 2
-        return w[:, :split].view(w.shape[0], self.conv.out_channels, -1), w[:, split:], b
+            return self.lstm.weight_ih_l0, self.lstm.bias_ih_l0
+        return (torch.cat([self.actor_hidden.weight, self.critic_hidden.weight]),
+                torch.cat([self.actor_hidden.bias, self.critic_hidden.bias]))
 
     def _scalars(self, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.time_embed(F.one_hot(time_step.long(), self.max_steps + 1).float()), z.float()], -1)
@@ -101,8 +103,9 @@ class AdversaryNetwork(nn.Module):
     def evaluate(self, images: torch.Tensor, time_steps: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Whole episodes, time-major ([T, N, ...]; every episode starts at t = 0 from a zero state):
         (logits [T, N, A], values [T, N])."""
-        w_conv, w_rest, b = self.first_layer()
-        pre = grid_delta.sequence(self.conv, w_conv, images) + self._scalars(time_steps, z) @ w_rest.T + b
+        weight, bias = self.first_layer()
+        pre = grid_delta.FirstLayer.apply(images, self._scalars(time_steps, z), self.conv.weight, self.conv.bias,
+                                          weight, bias)
         logits, values, _ = self._outputs(pre, None)
         return logits, values
 
@@ -136,8 +139,11 @@ class AdversaryActor:
 
     def __init__(self, net: AdversaryNetwork, batch: int) -> None:
         self.net = net
-        self.w_conv, self.w_rest, self.bias = (t.detach() for t in net.first_layer())
-        self.per_pos = grid_delta.per_position(self.w_conv)
+        weight, self.bias = (t.detach() for t in net.first_layer())
+        windows = (net.size - 2) ** 2
+        self.w_conv = grid_delta.conv_part(weight, net.conv.out_channels, windows)
+        self.w_rest = weight[:, net.conv.out_channels * windows:]
+        self.wt = grid_delta.by_window(weight, net.conv.out_channels, windows)
         self.state: State | None = net.initial_state(batch) if net.lstm is not None else None
         self.image = self.windows = self.conv_part = None
 
@@ -149,7 +155,7 @@ class AdversaryActor:
             self.conv_part = grid_delta.dense(self.net.conv, self.w_conv, image)
         else:
             changed = (image != self.image).any(-1)
-            self.conv_part = self.conv_part + grid_delta.delta(self.net.conv, self.per_pos, self.windows, windows, changed)
+            self.conv_part = self.conv_part + grid_delta.delta(self.net.conv, self.wt, self.windows, windows, changed)
         self.image, self.windows = image, windows
         pre = self.conv_part + self.net._scalars(time_step, z) @ self.w_rest.T + self.bias
         logits, value, self.state = self.net._outputs(pre[None], self.state)

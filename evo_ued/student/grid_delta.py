@@ -10,9 +10,16 @@ mostly the conv itself), yet an adversary step changes one cell, so at most
 ones after. The result equals the dense product up to float rounding (the sum is regrouped); the
 tests check forward values and gradients against the dense reference.
 
-``weight`` below is the part of the dense layer's weight that reads the conv features, viewed
-``[out, C, P]`` (``P = (W-2) * (H-2)`` windows in the conv's flatten order), ``per_position`` its
-``[P, C, out]`` copy for the per-window products.
+Training goes through :class:`FirstLayer`, an autograd function whose backward writes the dense
+layer's weight gradient in one buffer: through plain autograd the slicing and re-layout of the
+22 M-value weight cost more than the products (measured 0.83 s against 0.3 s per forward + backward
+of a 32 x 52 PAIRED batch). Acting uses :func:`dense` for the first grid and :func:`delta` after.
+
+Shapes: ``P = (W-2) * (H-2)`` conv windows in the conv's flatten order, ``C`` filters; a dense
+layer's weight is ``[out, C * P + R]``, its first ``C * P`` columns reading the conv features and the
+last ``R`` the time embedding and noise; :func:`by_window` is the conv part transposed to
+``[C, P, out]``, where window ``p``'s matrix ``[:, p, :]`` has unit stride along ``out`` (a plain 2-D
+transpose makes it; a per-window ``[P, C, out]`` copy costs three times as much on this machine).
 """
 
 from __future__ import annotations
@@ -29,50 +36,121 @@ def windows(images: torch.Tensor) -> torch.Tensor:
     return F.unfold(images.permute(0, 3, 1, 2).float() / SCALE, 3)
 
 
-def dense(conv: nn.Conv2d, weight: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
-    """``weight @ relu(conv(grid))`` for grids ``[M, W, H, 3]``: ``[M, out]``, the plain computation."""
+def conv_part(weight: torch.Tensor, filters: int, windows: int) -> torch.Tensor:
+    """The columns of a dense layer's weight that read the conv features, viewed ``[out, C, P]``."""
+    return weight[:, :filters * windows].view(weight.shape[0], filters, windows)
+
+
+def by_window(weight: torch.Tensor, filters: int, windows: int) -> torch.Tensor:
+    """The conv part of a dense layer's weight as ``[C, P, out]`` (contiguous)."""
+    return weight[:, :filters * windows].T.contiguous().view(filters, windows, weight.shape[0])
+
+
+def dense(conv: nn.Conv2d, w_conv: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
+    """``w_conv @ relu(conv(grid))`` for grids ``[M, W, H, 3]``: ``[M, out]``, the plain computation."""
     feats = F.relu(conv(images.permute(0, 3, 1, 2).float() / SCALE)).flatten(1)
-    return feats @ weight.flatten(1).T
+    return feats @ w_conv.flatten(1).T
 
 
-def per_position(weight: torch.Tensor) -> torch.Tensor:
-    """``[out, C, P]`` -> ``[P, C, out]`` contiguous: one ``[C, out]`` matrix per window."""
-    return weight.permute(2, 1, 0).contiguous()
+class _Entries:
+    """The conv windows whose inputs changed, grouped by window: ``rows``/``pos`` per entry (entry
+    order sorted by window), and per window present its index and its slice of the entries."""
+
+    def __init__(self, changed: torch.Tensor) -> None:
+        touched = F.max_pool2d(changed[:, None].float(), 3, stride=1)[:, 0] > 0      # [M, W-2, H-2]
+        rows, i, j = touched.nonzero(as_tuple=True)
+        pos = i * touched.shape[2] + j
+        order = torch.argsort(pos, stable=True)
+        self.rows, self.pos = rows[order], pos[order]
+        ps, counts = torch.unique_consecutive(self.pos, return_counts=True)
+        ends = counts.cumsum(0).tolist()
+        self.groups = list(zip(ps.tolist(), [0] + ends[:-1], ends))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def patches(self, w: torch.Tensor) -> torch.Tensor:
+        return w[self.rows, :, self.pos]                                             # [E, 27]
 
 
-def delta(conv: nn.Conv2d, per_pos: torch.Tensor, before: torch.Tensor, after: torch.Tensor,
+def delta(conv: nn.Conv2d, wt: torch.Tensor, before: torch.Tensor, after: torch.Tensor,
           changed: torch.Tensor) -> torch.Tensor:
-    """``W relu(conv(after)) - W relu(conv(before))`` per row ``[M, out]``, from the windows
-    (:func:`windows`) of the grids before and after and the cells that differ, ``changed`` ``[M, W, H]``."""
-    m = changed.shape[0]
-    touched = F.max_pool2d(changed[:, None].float(), 3, stride=1)[:, 0] > 0      # [M, W-2, H-2]
-    rows, i, j = touched.nonzero(as_tuple=True)
-    out = per_pos.new_zeros(m, per_pos.shape[2])
-    if rows.numel() == 0:
-        return out
-    pos = i * touched.shape[2] + j
-    kernel, bias = conv.weight.flatten(1), conv.bias
-
-    def features(w: torch.Tensor) -> torch.Tensor:
-        return F.relu(w[rows, :, pos] @ kernel.T + bias)                          # [E, C]
-
-    diff = features(after) - features(before)
-    order = torch.argsort(pos, stable=True)
-    ps, counts = torch.unique_consecutive(pos[order], return_counts=True)
-    mats = per_pos.unbind(0)   # one backward node for all windows (indexing would make one per window)
-    pieces = [diff[idx] @ mats[p] for p, idx in zip(ps.tolist(), torch.split(order, counts.tolist()))]
-    return out.index_add(0, rows[order], torch.cat(pieces))
+    """``W relu(conv(after)) - W relu(conv(before))`` per row ``[M, out]`` (no gradient), from the
+    windows (:func:`windows`) of the grids before and after and the cells that differ, ``changed``
+    ``[M, W, H]``."""
+    e = _Entries(changed)
+    out = wt.new_zeros(changed.shape[0], wt.shape[2])
+    if len(e):
+        kernel = conv.weight.flatten(1)
+        diff = F.relu(e.patches(after) @ kernel.T + conv.bias) - F.relu(e.patches(before) @ kernel.T + conv.bias)
+        out.index_add_(0, e.rows, _window_products(diff, wt, e))
+    return out
 
 
-def sequence(conv: nn.Conv2d, weight: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
-    """``weight @ relu(conv(grid_t))`` for whole episodes ``[T, N, W, H, 3]`` -> ``[T, N, out]``: the
-    first grid densely, then the running sum of the per-step differences."""
-    T, N = images.shape[:2]
-    first = dense(conv, weight, images[0])
-    if T == 1:
-        return first[None]
-    flat = images.reshape(T * N, *images.shape[2:])
-    w = windows(flat)
-    changed = (images[1:] != images[:-1]).any(-1).reshape((T - 1) * N, *images.shape[2:4])
-    steps = delta(conv, per_position(weight), w[:-N], w[N:], changed).view(T - 1, N, -1)
-    return torch.cumsum(torch.cat([first[None], steps]), 0)
+def _window_products(diff: torch.Tensor, wt: torch.Tensor, e: _Entries) -> torch.Tensor:
+    """Entry-wise ``diff_e @ W_p(e)``: ``[E, out]``."""
+    out = diff.new_empty(len(e), wt.shape[2])
+    for p, a, b in e.groups:
+        torch.mm(diff[a:b], wt[:, p, :], out=out[a:b])
+    return out
+
+
+class FirstLayer(torch.autograd.Function):
+    """``weight @ [relu(conv(grid_t)), scalars_t] + bias`` for whole episodes: ``images`` uint8
+    ``[T, N, W, H, 3]``, ``scalars`` ``[T, N, R]`` -> ``[T, N, out]``; the first grid densely,
+    then the running sum of the per-window differences."""
+
+    @staticmethod
+    def forward(ctx, images, scalars, kernel, conv_bias, weight, bias):  # noqa: D102 - see the class
+        T, N = images.shape[:2]
+        C = kernel.shape[0]
+        k2 = kernel.flatten(1)                                                        # [C, 27]
+        w = windows(images.reshape(T * N, *images.shape[2:]))                         # [T*N, 27, P]
+        P = w.shape[2]
+        split = C * P
+        a0 = torch.einsum("ck,nkp->ncp", k2, w[:N]) + conv_bias[:, None]              # conv of the first grids
+        f0 = F.relu(a0).flatten(1)                                                     # [N, C*P]
+        pre = scalars @ weight[:, split:].T + bias
+        steps = weight.new_zeros((T - 1) * N, weight.shape[0])
+        e = _Entries((images[1:] != images[:-1]).any(-1).reshape((T - 1) * N, *images.shape[2:4]))
+        wt = by_window(weight, C, P)
+        if len(e):
+            pa, pb = e.patches(w[N:]), e.patches(w[:-N])
+            a_after, a_before = pa @ k2.T + conv_bias, pb @ k2.T + conv_bias
+            diff = F.relu(a_after) - F.relu(a_before)                                 # [E, C]
+            steps.index_add_(0, e.rows, _window_products(diff, wt, e))
+        else:
+            pa = pb = a_after = a_before = diff = weight.new_zeros(0, C)
+        conv_terms = torch.cat([(f0 @ wt.view(split, -1))[None], steps.view(T - 1, N, weight.shape[0])]).cumsum(0)
+        ctx.e, ctx.shape, ctx.kernel_shape = e, (T, N, C, split), kernel.shape
+        ctx.save_for_backward(scalars, weight, w[:N], a0, f0, pa, pb, a_after, a_before, diff, wt)
+        return pre + conv_terms
+
+    @staticmethod
+    def backward(ctx, grad):  # noqa: D102
+        scalars, weight, w0, a0, f0, pa, pb, a_after, a_before, diff, wt = ctx.saved_tensors
+        e, (T, N, C, split) = ctx.e, ctx.shape
+        R = weight.shape[1] - split
+        g_flat = grad.reshape(T * N, -1)
+        d_weight = weight.new_empty(weight.shape)
+        d_weight[:, split:] = g_flat.T @ scalars.reshape(T * N, R)
+        d_scalars = grad @ weight[:, split:]
+        d_bias = g_flat.sum(0)
+        # A step's difference feeds every later step: its gradient is the reverse running sum.
+        g = grad.flip(0).cumsum(0).flip(0)
+        g0, gs = g[0], g[1:].reshape((T - 1) * N, grad.shape[2])
+        d_wt = (f0.T @ g0).view_as(wt)                                                 # [C, P, out]
+        d_a0 = (g0 @ wt.view(split, -1).T).view(N, C, -1) * (a0 > 0)                   # [N, C, P]
+        d_kernel = torch.einsum("ncp,nkp->ck", d_a0, w0)
+        d_conv_bias = d_a0.sum((0, 2))
+        if len(e):
+            rows_g = gs[e.rows]                                                        # [E, out]
+            d_diff = torch.empty_like(diff)
+            for p, a, b in e.groups:
+                torch.mm(rows_g[a:b], wt[:, p, :].T, out=d_diff[a:b])
+                d_wt[:, p, :].addmm_(diff[a:b].T, rows_g[a:b])
+            d_after, d_before = d_diff * (a_after > 0), d_diff * (a_before > 0)
+            d_kernel += d_after.T @ pa - d_before.T @ pb
+            d_conv_bias += d_after.sum(0) - d_before.sum(0)
+        d_weight[:, :split] = d_wt.view(split, -1).T
+        return None, d_scalars, d_kernel.view(ctx.kernel_shape), d_conv_bias, d_weight, d_bias
