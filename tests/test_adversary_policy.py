@@ -18,7 +18,7 @@ def test_network_has_the_original_sizes():
     # 15 x 15, 50 blocks: 52 steps, 169 actions; conv 13*13*128 = 21,632 + time 10 + z 50 = 21,692.
     rec = AdversaryNetwork(15, 52, 50, recurrent=True)
     ff = AdversaryNetwork(15, 52, 50, recurrent=False)
-    assert rec.num_actions == 169 and rec.lstm.input_size == 21_692
+    assert rec.num_actions == 169 and rec.core_in == 21_692 and rec.first_conv.shape == (128, 169, 1024)
     assert _params(rec) == 3_584 + 540 + 4 * 256 * (21_692 + 256) + 2 * 4 * 256 + 2 * (256 * 32 + 32) + 32 * 169 + 169 + 33
     assert round(_params(rec) / 1e6, 2) == 22.50 and round(_params(ff) / 1e6, 2) == 1.40
 
@@ -88,16 +88,19 @@ def test_the_grid_difference_path_equals_the_dense_network(recurrent):
     env = AdversaryEnv(16, size=9, n_blocks=20, z_dim=6, rng=np.random.default_rng(7))
     r = collect_adversary_rollout(env, net, torch.Generator().manual_seed(8))
     assert (r.images[1:] == r.images[:-1]).all(axis=(2, 3, 4)).any()     # a wasted step (wall on a wall) included
-    inputs = [torch.from_numpy(x) for x in (r.images, r.time_steps, r.z)]
-    grads, outs = [], []
-    for fn in (net.evaluate, net.evaluate_dense):
-        net.zero_grad()
-        logits, values = fn(*inputs)
-        (logits.log_softmax(-1)[..., :5].sum() + values.square().sum()).backward()
-        outs.append((logits.detach(), values.detach()))
-        grads.append({k: p.grad.clone() for k, p in net.named_parameters()})
-    torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-5)
-    for k, want in grads[1].items():   # float32 sums regrouped: errors of ~1e-6 of each tensor's scale
-        assert (grads[0][k] - want).abs().max() <= 2e-5 * want.abs().max(), k
-    logp = outs[1][0].log_softmax(-1).gather(-1, torch.from_numpy(r.actions)[..., None])[..., 0]
-    torch.testing.assert_close(logp, torch.from_numpy(r.log_probs), rtol=1e-5, atol=1e-5)
+    episodes = [torch.from_numpy(x) for x in (r.images, r.time_steps, r.z)]
+    # Whole episodes (identical first grids), and their tails from step 3 (distinct first grids).
+    for start in (0, 3):
+        grads, outs = [], []
+        for fn in (net.evaluate, net.evaluate_dense):
+            net.zero_grad()
+            logits, values = fn(*(x[start:] for x in episodes))
+            (logits.log_softmax(-1)[..., :5].sum() + values.square().sum()).backward()
+            outs.append((logits.detach(), values.detach()))
+            grads.append({k: p.grad.clone() for k, p in net.named_parameters()})
+        torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-5)
+        for k, want in grads[1].items():   # float32 sums regrouped: errors of ~1e-6 of each tensor's scale
+            assert (grads[0][k] - want).abs().max() <= 2e-5 * want.abs().max(), (start, k)
+        if start == 0:
+            logp = outs[1][0].log_softmax(-1).gather(-1, torch.from_numpy(r.actions)[..., None])[..., 0]
+            torch.testing.assert_close(logp, torch.from_numpy(r.log_probs), rtol=1e-5, atol=1e-5)

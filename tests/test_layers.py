@@ -26,6 +26,7 @@ LAYERS = [
      "fitness.scores", "population", "records", "selection"},
     # 4: the student
     {"student", "student.network", "student.reference", "student.collect", "student.ppo", "student.adversary",
+     "student.grid_delta",
      "student.fast",
      "student.fast.actor", "student.fast.lstm", "student.fast.act_kernels"},
     # 5: configuration

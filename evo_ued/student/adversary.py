@@ -31,6 +31,7 @@ from torch import nn
 from ..envs.adversary import AdversaryEnv
 from ..ppo_config import PPOConfig
 from . import grid_delta
+from .reference import lstm_reference
 from .ppo import normalize_advantages, ppo_losses
 
 CONV_FILTERS = 128
@@ -41,96 +42,109 @@ State = tuple[torch.Tensor, torch.Tensor]
 
 
 class AdversaryNetwork(nn.Module):
-    """The adversary's actor-critic over (grid image, time step, noise)."""
+    """The adversary's actor-critic over (grid image, time step, noise).
+
+    The dense layer on the core input ``[conv features, time embedding, noise]`` (PAIRED: the LSTM's
+    input projection, 1,024 outputs; Minimax: the actor's and critic's 32-unit hidden layers, 64) is
+    held in three parameters: ``first_conv`` ``[C, P, out]``, its columns on the conv features laid
+    out by conv window for :mod:`.grid_delta`; ``first_rest`` ``[out, 10 + z_dim]``; ``first_bias``.
+    PAIRED's recurrence is PyTorch's LSTM cell on ``w_hh`` / ``b_hh``. Initialised as the original:
+    the dense layer orthogonal as one matrix (PAIRED; the LSTM's biases 0) or as two gain-sqrt(2)
+    heads (Minimax)."""
 
     def __init__(self, size: int = 15, max_steps: int = 52, z_dim: int = 50, hidden: int = 256,
                  recurrent: bool = True) -> None:
         super().__init__()
         self.size, self.max_steps, self.z_dim, self.hidden, self.recurrent = size, max_steps, z_dim, hidden, recurrent
         self.num_actions = (size - 2) ** 2
+        self.windows = (size - 2) ** 2
         self.conv = nn.Conv2d(3, CONV_FILTERS, 3)
         self.time_embed = nn.Linear(max_steps + 1, TIME_FEATURES)
-        core_in = CONV_FILTERS * (size - 2) ** 2 + TIME_FEATURES + z_dim
-        self.lstm = nn.LSTM(core_in, hidden) if recurrent else None
-        head_in = hidden if recurrent else core_in
-        self.actor_hidden = nn.Linear(head_in, HEAD_HIDDEN)
+        self.split = CONV_FILTERS * self.windows
+        self.core_in = self.split + TIME_FEATURES + z_dim
+        out = 4 * hidden if recurrent else 2 * HEAD_HIDDEN
+        dense = torch.empty(out, self.core_in)
+        if recurrent:
+            nn.init.orthogonal_(dense)
+            self.w_hh = nn.Parameter(nn.init.orthogonal_(torch.empty(4 * hidden, hidden)))
+            self.b_hh = nn.Parameter(torch.zeros(4 * hidden))
+            self.actor_hidden = nn.Linear(hidden, HEAD_HIDDEN)
+            self.critic_hidden = nn.Linear(hidden, HEAD_HIDDEN)
+            heads = (self.actor_hidden, self.critic_hidden)
+        else:
+            for half in dense.split(HEAD_HIDDEN):
+                nn.init.orthogonal_(half, gain=math.sqrt(2))
+            heads = ()
+        self.first_conv = nn.Parameter(dense[:, :self.split].T.reshape(CONV_FILTERS, self.windows, out).contiguous())
+        self.first_rest = nn.Parameter(dense[:, self.split:].contiguous())
+        self.first_bias = nn.Parameter(torch.zeros(out))
         self.actor_out = nn.Linear(HEAD_HIDDEN, self.num_actions)
-        self.critic_hidden = nn.Linear(head_in, HEAD_HIDDEN)
         self.critic_out = nn.Linear(HEAD_HIDDEN, 1)
-        for m in (self.conv, self.actor_hidden, self.critic_hidden, self.critic_out):
+        for m in (self.conv, *heads, self.critic_out):
             nn.init.orthogonal_(m.weight, gain=math.sqrt(2) if m is not self.critic_out else 1.0)
             nn.init.zeros_(m.bias)
         nn.init.orthogonal_(self.actor_out.weight, gain=0.01)
         nn.init.zeros_(self.actor_out.bias)
-        if self.lstm is not None:
-            for name, p in self.lstm.named_parameters():
-                (nn.init.orthogonal_ if name.startswith("weight") else nn.init.zeros_)(p)
 
     def initial_state(self, batch: int) -> State:
         z = torch.zeros(batch, self.hidden)
         return z, z.clone()
-
-    # -- the computation: the dense layer on the conv features via grid differences (grid_delta) ----
-    def first_layer(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The dense layer on the core input ``[conv features, time embedding, noise]``: (weight
-        ``[out, core_in]``, bias ``[out]``). PAIRED: the LSTM's input projection; Minimax: the actor's
-        and critic's hidden layers stacked."""
-        if self.lstm is not None:
-            return self.lstm.weight_ih_l0, self.lstm.bias_ih_l0
-        return (torch.cat([self.actor_hidden.weight, self.critic_hidden.weight]),
-                torch.cat([self.actor_hidden.bias, self.critic_hidden.bias]))
 
     def _scalars(self, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.time_embed(F.one_hot(time_step.long(), self.max_steps + 1).float()), z.float()], -1)
 
     def _outputs(self, pre: torch.Tensor, state: State | None) -> tuple[torch.Tensor, torch.Tensor, State | None]:
         """From the first layer's pre-activations ``[T, N, out]``: (logits, values, last LSTM state)."""
-        if self.lstm is None:
+        if not self.recurrent:
             actor, critic = torch.tanh(pre).split(HEAD_HIDDEN, -1)
             return self.actor_out(actor), self.critic_out(critic).squeeze(-1), state
         h, c = state if state is not None else self.initial_state(pre.shape[1])
-        w_hh, b_hh = self.lstm.weight_hh_l0, self.lstm.bias_hh_l0
         outs = []
         for gates_x in pre:                       # PyTorch's LSTM cell, gate order i, f, g, o
-            i, f, g, o = (gates_x + h @ w_hh.T + b_hh).chunk(4, -1)
+            i, f, g, o = (gates_x + h @ self.w_hh.T + self.b_hh).chunk(4, -1)
             c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
             h = torch.sigmoid(o) * torch.tanh(c)
             outs.append(h)
-        out = torch.stack(outs)
-        logits, value = self.heads(out)
+        logits, value = self._heads(torch.stack(outs))
         return logits, value, (h, c)
+
+    def _heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
+        value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
+        return logits, value
 
     def evaluate(self, images: torch.Tensor, time_steps: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Whole episodes, time-major ([T, N, ...]; every episode starts at t = 0 from a zero state):
         (logits [T, N, A], values [T, N])."""
-        weight, bias = self.first_layer()
         pre = grid_delta.FirstLayer.apply(images, self._scalars(time_steps, z), self.conv.weight, self.conv.bias,
-                                          weight, bias)
+                                          self.first_conv, self.first_rest, self.first_bias)
         logits, values, _ = self._outputs(pre, None)
         return logits, values
 
     # -- the reference: the original's layers applied as written --------------------------------
+    def dense_weight(self) -> torch.Tensor:
+        """The first layer's weight as the original holds it, ``[out, core_in]``."""
+        return torch.cat([self.first_conv.reshape(self.split, -1).T, self.first_rest], 1)
+
     def features(self, image: torch.Tensor, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """[M, core_in] from uint8 images [M, W, H, 3] (indexed [x, y, c]), time steps [M], noise [M, z_dim]."""
         x = image.permute(0, 3, 1, 2).float() / grid_delta.SCALE
         conv = F.relu(self.conv(x)).flatten(1)
         return torch.cat([conv, self._scalars(time_step, z)], dim=1)
 
-    def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
-        value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
-        return logits, value
-
     def evaluate_dense(self, images: torch.Tensor, time_steps: torch.Tensor,
                        z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`evaluate` the plain way (the whole dense layer at every step, ``nn.LSTM``): the
-        reference the fast path is tested against."""
+        """:meth:`evaluate` the plain way (the whole dense layer at every step; PAIRED's recurrence by
+        the student's reference LSTM): what the fast path is tested against."""
         T, N = time_steps.shape
         x = self.features(images.reshape(T * N, *images.shape[2:]), time_steps.reshape(-1),
                           z.reshape(T * N, -1)).view(T, N, -1)
-        if self.lstm is not None:
-            x, _ = self.lstm(x)
-        return self.heads(x)
+        if not self.recurrent:
+            actor, critic = torch.tanh(x @ self.dense_weight().T + self.first_bias).split(HEAD_HIDDEN, -1)
+            return self.actor_out(actor), self.critic_out(critic).squeeze(-1)
+        h = lstm_reference(x, torch.zeros(T, N, dtype=torch.bool), self.dense_weight(), self.w_hh,
+                           self.first_bias, self.b_hh)
+        return self._heads(h)
 
 
 class AdversaryActor:
@@ -139,12 +153,8 @@ class AdversaryActor:
 
     def __init__(self, net: AdversaryNetwork, batch: int) -> None:
         self.net = net
-        weight, self.bias = (t.detach() for t in net.first_layer())
-        windows = (net.size - 2) ** 2
-        self.w_conv = grid_delta.conv_part(weight, net.conv.out_channels, windows)
-        self.w_rest = weight[:, net.conv.out_channels * windows:]
-        self.wt = grid_delta.by_window(weight, net.conv.out_channels, windows)
-        self.state: State | None = net.initial_state(batch) if net.lstm is not None else None
+        self.wt, self.w_rest, self.bias = net.first_conv.detach(), net.first_rest.detach(), net.first_bias.detach()
+        self.state: State | None = net.initial_state(batch) if net.recurrent else None
         self.image = self.windows = self.conv_part = None
 
     @torch.no_grad()
@@ -152,7 +162,7 @@ class AdversaryActor:
         """(logits [N, A], values [N]) for the next placement, given the grid built so far."""
         windows = grid_delta.windows(image)
         if self.image is None:
-            self.conv_part = grid_delta.dense(self.net.conv, self.w_conv, image)
+            self.conv_part = grid_delta.dense(self.net.conv, self.wt, image)
         else:
             changed = (image != self.image).any(-1)
             self.conv_part = self.conv_part + grid_delta.delta(self.net.conv, self.wt, self.windows, windows, changed)

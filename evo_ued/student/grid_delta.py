@@ -10,16 +10,14 @@ mostly the conv itself), yet an adversary step changes one cell, so at most
 ones after. The result equals the dense product up to float rounding (the sum is regrouped); the
 tests check forward values and gradients against the dense reference.
 
-Training goes through :class:`FirstLayer`, an autograd function whose backward writes the dense
-layer's weight gradient in one buffer: through plain autograd the slicing and re-layout of the
-22 M-value weight cost more than the products (measured 0.83 s against 0.3 s per forward + backward
-of a 32 x 52 PAIRED batch). Acting uses :func:`dense` for the first grid and :func:`delta` after.
+Training goes through :class:`FirstLayer`, an autograd function (plain autograd would build one
+node per window and re-lay the 22 M-value weight out at every pass). The conv part of the weight is
+stored by window, ``[C, P, out]``: window ``p``'s matrix ``[:, p, :]`` then has unit stride along
+``out``, so the per-window products read it in place, and the dense first grid reads it as one
+``[C * P, out]`` matrix. Acting uses :func:`dense` for the first grid and :func:`delta` after.
 
-Shapes: ``P = (W-2) * (H-2)`` conv windows in the conv's flatten order, ``C`` filters; a dense
-layer's weight is ``[out, C * P + R]``, its first ``C * P`` columns reading the conv features and the
-last ``R`` the time embedding and noise; :func:`by_window` is the conv part transposed to
-``[C, P, out]``, where window ``p``'s matrix ``[:, p, :]`` has unit stride along ``out`` (a plain 2-D
-transpose makes it; a per-window ``[P, C, out]`` copy costs three times as much on this machine).
+Shapes: ``P = (W-2) * (H-2)`` conv windows in the conv's flatten order, ``C`` filters, ``R`` the
+time embedding and noise.
 """
 
 from __future__ import annotations
@@ -36,20 +34,10 @@ def windows(images: torch.Tensor) -> torch.Tensor:
     return F.unfold(images.permute(0, 3, 1, 2).float() / SCALE, 3)
 
 
-def conv_part(weight: torch.Tensor, filters: int, windows: int) -> torch.Tensor:
-    """The columns of a dense layer's weight that read the conv features, viewed ``[out, C, P]``."""
-    return weight[:, :filters * windows].view(weight.shape[0], filters, windows)
-
-
-def by_window(weight: torch.Tensor, filters: int, windows: int) -> torch.Tensor:
-    """The conv part of a dense layer's weight as ``[C, P, out]`` (contiguous)."""
-    return weight[:, :filters * windows].T.contiguous().view(filters, windows, weight.shape[0])
-
-
-def dense(conv: nn.Conv2d, w_conv: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
-    """``w_conv @ relu(conv(grid))`` for grids ``[M, W, H, 3]``: ``[M, out]``, the plain computation."""
+def dense(conv: nn.Conv2d, wt: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
+    """The conv part of the layer for grids ``[M, W, H, 3]``, computed whole: ``[M, out]``."""
     feats = F.relu(conv(images.permute(0, 3, 1, 2).float() / SCALE)).flatten(1)
-    return feats @ w_conv.flatten(1).T
+    return feats @ wt.reshape(feats.shape[1], -1)
 
 
 class _Entries:
@@ -96,51 +84,51 @@ def _window_products(diff: torch.Tensor, wt: torch.Tensor, e: _Entries) -> torch
 
 
 class FirstLayer(torch.autograd.Function):
-    """``weight @ [relu(conv(grid_t)), scalars_t] + bias`` for whole episodes: ``images`` uint8
+    """``[relu(conv(grid_t)), scalars_t] -> wt, w_rest, bias`` for whole episodes: ``images`` uint8
     ``[T, N, W, H, 3]``, ``scalars`` ``[T, N, R]`` -> ``[T, N, out]``; the first grid densely,
     then the running sum of the per-window differences."""
 
     @staticmethod
-    def forward(ctx, images, scalars, kernel, conv_bias, weight, bias):  # noqa: D102 - see the class
+    def forward(ctx, images, scalars, kernel, conv_bias, wt, w_rest, bias):  # noqa: D102 - see the class
         T, N = images.shape[:2]
-        C = kernel.shape[0]
+        C, P, out = wt.shape
         k2 = kernel.flatten(1)                                                        # [C, 27]
         w = windows(images.reshape(T * N, *images.shape[2:]))                         # [T*N, 27, P]
-        P = w.shape[2]
-        split = C * P
-        a0 = torch.einsum("ck,nkp->ncp", k2, w[:N]) + conv_bias[:, None]              # conv of the first grids
-        f0 = F.relu(a0).flatten(1)                                                     # [N, C*P]
-        pre = scalars @ weight[:, split:].T + bias
-        steps = weight.new_zeros((T - 1) * N, weight.shape[0])
+        # The first grids, each distinct one once (an adversary starts every level from the same room).
+        first, inv = torch.unique(images[0].reshape(N, -1), dim=0, return_inverse=True)
+        w0 = windows(first.view(-1, *images.shape[2:]))
+        a0 = torch.einsum("ck,nkp->ncp", k2, w0) + conv_bias[:, None]                # [U, C, P]
+        f0 = F.relu(a0).flatten(1)                                                     # [U, C*P]
+        steps = wt.new_zeros((T - 1) * N, out)
         e = _Entries((images[1:] != images[:-1]).any(-1).reshape((T - 1) * N, *images.shape[2:4]))
-        wt = by_window(weight, C, P)
         if len(e):
             pa, pb = e.patches(w[N:]), e.patches(w[:-N])
             a_after, a_before = pa @ k2.T + conv_bias, pb @ k2.T + conv_bias
             diff = F.relu(a_after) - F.relu(a_before)                                 # [E, C]
             steps.index_add_(0, e.rows, _window_products(diff, wt, e))
         else:
-            pa = pb = a_after = a_before = diff = weight.new_zeros(0, C)
-        conv_terms = torch.cat([(f0 @ wt.view(split, -1))[None], steps.view(T - 1, N, weight.shape[0])]).cumsum(0)
-        ctx.e, ctx.shape, ctx.kernel_shape = e, (T, N, C, split), kernel.shape
-        ctx.save_for_backward(scalars, weight, w[:N], a0, f0, pa, pb, a_after, a_before, diff, wt)
-        return pre + conv_terms
+            pa = pb = a_after = a_before = diff = wt.new_zeros(0, C)
+        conv_terms = torch.cat([(f0 @ wt.view(C * P, out))[inv][None], steps.view(T - 1, N, out)]).cumsum(0)
+        ctx.e, ctx.kernel_shape = e, kernel.shape
+        ctx.save_for_backward(scalars, wt, w_rest, inv, w0, a0, f0, pa, pb, a_after, a_before, diff)
+        return scalars @ w_rest.T + bias + conv_terms
 
     @staticmethod
     def backward(ctx, grad):  # noqa: D102
-        scalars, weight, w0, a0, f0, pa, pb, a_after, a_before, diff, wt = ctx.saved_tensors
-        e, (T, N, C, split) = ctx.e, ctx.shape
-        R = weight.shape[1] - split
-        g_flat = grad.reshape(T * N, -1)
-        d_weight = weight.new_empty(weight.shape)
-        d_weight[:, split:] = g_flat.T @ scalars.reshape(T * N, R)
-        d_scalars = grad @ weight[:, split:]
+        scalars, wt, w_rest, inv, w0, a0, f0, pa, pb, a_after, a_before, diff = ctx.saved_tensors
+        e = ctx.e
+        T, N, out = grad.shape
+        C, P, _ = wt.shape
+        g_flat = grad.reshape(T * N, out)
+        d_w_rest = g_flat.T @ scalars.reshape(T * N, -1)
+        d_scalars = grad @ w_rest
         d_bias = g_flat.sum(0)
         # A step's difference feeds every later step: its gradient is the reverse running sum.
         g = grad.flip(0).cumsum(0).flip(0)
-        g0, gs = g[0], g[1:].reshape((T - 1) * N, grad.shape[2])
-        d_wt = (f0.T @ g0).view_as(wt)                                                 # [C, P, out]
-        d_a0 = (g0 @ wt.view(split, -1).T).view(N, C, -1) * (a0 > 0)                   # [N, C, P]
+        g0 = grad.new_zeros(len(f0), out).index_add_(0, inv, g[0])
+        gs = g[1:].reshape((T - 1) * N, out)
+        d_wt = (f0.T @ g0).view(C, P, out)
+        d_a0 = (g0 @ wt.view(C * P, out).T).view(len(f0), C, P) * (a0 > 0)
         d_kernel = torch.einsum("ncp,nkp->ck", d_a0, w0)
         d_conv_bias = d_a0.sum((0, 2))
         if len(e):
@@ -152,5 +140,4 @@ class FirstLayer(torch.autograd.Function):
             d_after, d_before = d_diff * (a_after > 0), d_diff * (a_before > 0)
             d_kernel += d_after.T @ pa - d_before.T @ pb
             d_conv_bias += d_after.sum(0) - d_before.sum(0)
-        d_weight[:, :split] = d_wt.view(split, -1).T
-        return None, d_scalars, d_kernel.view(ctx.kernel_shape), d_conv_bias, d_weight, d_bias
+        return None, d_scalars, d_kernel.view(ctx.kernel_shape), d_conv_bias, d_wt, d_w_rest, d_bias
