@@ -13,7 +13,8 @@ sequence per env with no resets: GAE without bootstrap, advantages normalised ov
 student's clipped PPO loss (:func:`evo_ued.student.ppo.ppo_losses`).
 
 The dense layer on the conv features (PAIRED's 22.2 M-weight LSTM input projection) is computed from
-what each placement changed (:mod:`.grid_delta`): the same function, a tenth of the multiply-adds.
+what each placement changed (:mod:`.grid_delta`): the same function, about 1/14 of the multiply-adds
+for a 52-step episode.
 :meth:`AdversaryNetwork.evaluate_dense` applies the layers as written and is what the tests compare
 against.
 """

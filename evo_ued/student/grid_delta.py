@@ -84,12 +84,13 @@ def _window_products(diff: torch.Tensor, wt: torch.Tensor, e: _Entries) -> torch
 
 
 class FirstLayer(torch.autograd.Function):
-    """``[relu(conv(grid_t)), scalars_t] -> wt, w_rest, bias`` for whole episodes: ``images`` uint8
-    ``[T, N, W, H, 3]``, ``scalars`` ``[T, N, R]`` -> ``[T, N, out]``; the first grid densely,
-    then the running sum of the per-window differences."""
+    """The layer ``wt . relu(conv(grid_t)) + w_rest . scalars_t + bias`` for whole episodes: grids
+    ``images`` uint8 ``[T, N, W, H, 3]``, ``scalars`` ``[T, N, R]`` -> ``[T, N, out]``; the first
+    grid densely, then the running sum of the per-window differences. ``apply(images, scalars,
+    conv.weight, conv.bias, wt, w_rest, bias)``."""
 
     @staticmethod
-    def forward(ctx, images, scalars, kernel, conv_bias, wt, w_rest, bias):  # noqa: D102 - see the class
+    def forward(ctx, images, scalars, kernel, conv_bias, wt, w_rest, bias):
         T, N = images.shape[:2]
         C, P, out = wt.shape
         k2 = kernel.flatten(1)                                                        # [C, 27]
@@ -114,7 +115,7 @@ class FirstLayer(torch.autograd.Function):
         return scalars @ w_rest.T + bias + conv_terms
 
     @staticmethod
-    def backward(ctx, grad):  # noqa: D102
+    def backward(ctx, grad):
         scalars, wt, w_rest, inv, w0, a0, f0, pa, pb, a_after, a_before, diff = ctx.saved_tensors
         e = ctx.e
         T, N, out = grad.shape
