@@ -64,7 +64,7 @@ def paired_regret(protagonist: Rollout, antagonist: Rollout) -> np.ndarray:
 def minimax_return(protagonist: Rollout) -> np.ndarray:
     """Minimax's adversary reward per level: minus the protagonist's best return (the original's max)."""
     p_max, _ = episode_max_mean(protagonist)
-    return -p_max
+    return 0.0 - p_max   # not -p_max: no negative zeros in the logs for levels never solved
 
 
 class PairedLoop:

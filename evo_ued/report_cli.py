@@ -106,14 +106,12 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
 
 
 def complexity(client, records: Sequence[R.RunRecord]) -> dict[str, list[dict[int, float]]]:
-    """Per COMPLEXITY metric, each run's curve: the population's, else its generated levels' (DR)."""
-    out = {}
-    for key, fallback, _ in F.COMPLEXITY:
-        curves = [R.metric_curve(client, r.run_id, key) for r in records]
-        if not all(curves):
-            curves = [R.metric_curve(client, r.run_id, fallback) for r in records]
-        out[key] = curves
-    return out
+    """Per COMPLEXITY metric, each run's curve of the levels it trains on: its population's, or its
+    generated levels' for a run that never replays (DR, PAIRED, Minimax: DR's population is curated
+    but never played)."""
+    never = [float(client.get_run(r.run_id).data.params.get("replay_prob", "1")) == 0 for r in records]
+    return {pop: [R.metric_curve(client, r.run_id, new if n else pop) for r, n in zip(records, never)]
+            for pop, new, _ in F.COMPLEXITY}
 
 
 def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, float]]:
@@ -176,7 +174,7 @@ def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, ar
               "Figure 3: final solved rate per held-out maze, mean ± standard error over seeds (the paper's Figure 6).", "",
               "## Complexity of the training levels", "", "![complexity](fig2_complexity.png)", "",
               "Figure 2: population mean walls, mean shortest path and fraction solvable vs updates (for a method "
-              "without a population, DR, PAIRED and Minimax, its generated training levels), mean ± standard error over seeds "
+              "that never replays, DR, PAIRED and Minimax, its generated training levels), mean ± standard error over seeds "
               "(the paper's Figure 5a).", "", "![fittest levels](fig4_levels.png)", "",
               "Figure 4: the fittest levels of each method's final population (first seed), by score; for a learned "
               "generator (PAIRED, Minimax), its last generated batch by the adversary's reward.", ""]

@@ -93,8 +93,8 @@ def _mean_se(vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def complexity_curves(curves: Mapping[str, Mapping[str, Sequence[Mapping[int, float]]]], path: Path) -> Path:
-    """``curves[method][metric]`` = one step -> value mapping per run (the first of COMPLEXITY's two
-    keys that the method's runs logged)."""
+    """``curves[method][metric]`` = one step -> value mapping per run (of the levels each run trains
+    on: see ``report_cli.complexity``)."""
     fig, axes = _figure(1500, 420, ncols=len(COMPLEXITY))
     col = colours(list(curves))
     for ax, (key, _, label) in zip(axes[0], COMPLEXITY):
@@ -108,7 +108,8 @@ def complexity_curves(curves: Mapping[str, Mapping[str, Sequence[Mapping[int, fl
         ax.set(xlabel="student updates", title=label)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="upper left")
-    fig.suptitle("Training levels' complexity: population mean (DR: its generated levels), mean ± s.e. over seeds")
+    fig.suptitle("Training levels' complexity: population mean (never replaying: generated levels), "
+                 "mean ± s.e. over seeds")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -152,6 +153,6 @@ def level_grid(levels: Mapping[str, Sequence[tuple[object, float]]], path: Path)
             elif j == 0:
                 ax.text(0.05, 0.5, "no final population", transform=ax.transAxes, fontsize=9)
         row[0].set_ylabel(method, color=col[method], fontsize=12, fontweight="bold")
-    fig.suptitle("Fittest levels of each method's final population")
+    fig.suptitle("Fittest levels of each method's final population (PAIRED, Minimax: last generated batch)")
     fig.tight_layout()
     return _save(fig, path)

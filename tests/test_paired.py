@@ -46,7 +46,9 @@ def test_paired_regret_is_max_antagonist_minus_mean_protagonist_clipped_at_zero(
 
 
 def test_minimax_reward_is_minus_the_best_protagonist_return():
-    np.testing.assert_allclose(minimax_return(PROT), [-0.9, -0.7, 0.0], rtol=1e-6)
+    got = minimax_return(PROT)
+    np.testing.assert_allclose(got, [-0.9, -0.7, 0.0], rtol=1e-6)
+    assert not np.signbit(got[2])   # 0, not -0, for a level the protagonist never solved
 
 
 def test_rollouts_of_different_levels_are_refused():

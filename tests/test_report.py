@@ -136,3 +136,20 @@ def test_report_bad_target_is_one_line(cluster_sweep, tmp_path):
     proc = evo_cli(["report", "no-such-thing", "-o", str(tmp_path / "x"), "--tracking-uri", uri], cwd=tmp)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("evo-ued report: error: 'no-such-thing' is neither")
+
+
+def test_complexity_follows_the_levels_each_method_trains_on(report):
+    # ACCEL replays its population; DR trains on its generated batches only (its curated population
+    # is never played), so its curve is levels/new/*, not population/*.
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued import report as R
+    from evo_ued.report_cli import complexity
+
+    _, uri, sweep_id = report
+    client = MlflowClient(uri)
+    kids = client.search_runs([client.get_run(sweep_id).info.experiment_id], f"tags.mlflow.parentRunId = '{sweep_id}'")
+    for run in kids:
+        (walls, *_), = [complexity(client, [R.record(client, run)])["population/walls_mean"]]
+        key = "levels/new/walls" if run.data.tags["preset"] == "dr" else "population/walls_mean"
+        assert walls and walls == R.metric_curve(client, run.info.run_id, key), (run.data.tags["preset"], key)
