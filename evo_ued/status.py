@@ -105,8 +105,8 @@ class Status:
         return {
             "return": _num(m, "student/replay_return", "student/new_return"),
             "held-out solved": solved if self.eval_step is None else f"{solved} (@{self.eval_step})",
-            "walls": _num(m, "population/walls_mean", fmt=".1f"),
-            "path": _num(m, "population/shortest_path_mean", fmt=".1f"),
+            "walls": _num(m, "population/walls_mean", "levels/new/walls", fmt=".1f"),
+            "path": _num(m, "population/shortest_path_mean", "levels/new/shortest_path", fmt=".1f"),
         }
 
     def line(self) -> str:

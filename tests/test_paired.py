@@ -103,6 +103,7 @@ def test_continuing_from_state_equals_an_uninterrupted_run(objective):
 
 @pytest.mark.parametrize("preset", ["paired", "minimax"])
 def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
+    import re
     import signal
     import subprocess
     import sys
@@ -125,6 +126,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     a.mkdir(), b.mkdir()
     full = subprocess.run(cmd(a, *tiny), cwd=a, env=env, capture_output=True, text=True, timeout=300)
     assert full.returncode == 0, full.stderr[-2000:]
+    assert re.search(r"walls \d+\.\d  path \d+\.\d", full.stderr), full.stderr[-2000:]   # the generated levels'
     proc = subprocess.Popen(cmd(b, *tiny), cwd=b, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.time()
     while not list((b / "checkpoints").glob("*/ckpt-1.pt")):
