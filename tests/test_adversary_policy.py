@@ -79,7 +79,8 @@ def test_ppo_moves_the_adversary_toward_the_rewarded_goal_cell(recurrent):
 @pytest.mark.parametrize("recurrent", [True, False])
 def test_the_grid_difference_path_equals_the_dense_network(recurrent):
     # Acting (carried first layer), evaluate (running sum of grid differences) and the reference
-    # (the dense layer at every step, nn.LSTM) agree in values, log-probabilities and gradients.
+    # (the dense layer at every step, the student's reference LSTM) agree in values, log-probabilities
+    # and gradients.
     torch.manual_seed(6)
     net = AdversaryNetwork(9, 22, 6, hidden=32, recurrent=recurrent)
     with torch.no_grad():                      # leave the all-zero biases: every term must matter

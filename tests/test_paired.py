@@ -145,7 +145,8 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     for net in nets:
         for k in la[net]:
             assert torch.equal(la[net][k], lb[net][k]), f"{net}.{k}"
-    run = MlflowClient(f"sqlite:///{b}/s.db").get_run(run_dir.name)
+    client = MlflowClient(f"sqlite:///{b}/s.db")
+    run = client.get_run(run_dir.name)
     assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == {"paired": "PAIRED", "minimax": "Minimax"}[preset]
     assert "adversary/reward" in run.data.metrics and "levels/new/walls" in run.data.metrics
     # What `evo-ued report` reads of a run without a population: its generated levels' complexity
@@ -153,11 +154,11 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     from evo_ued import report as R
     from evo_ued.report_cli import complexity, fittest_levels
 
-    rec = R.record(MlflowClient(f"sqlite:///{b}/s.db"), run)
+    rec = R.record(client, run)
     assert rec.updates == 3
-    curves = complexity(MlflowClient(f"sqlite:///{b}/s.db"), [rec])
+    curves = complexity(client, [rec])
     assert all(sorted(c[0]) == [1, 2, 3] for c in curves.values()), curves
-    best = fittest_levels(MlflowClient(f"sqlite:///{b}/s.db"), run_dir.name, 3, tmp_path)
+    best = fittest_levels(client, run_dir.name, 3, tmp_path)
     scores = [s for _, s in best]
     assert len(best) == 3 and scores == sorted(scores, reverse=True)
     assert all(lv.walls.shape == (7, 7) for lv, _ in best)

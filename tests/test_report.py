@@ -150,6 +150,6 @@ def test_complexity_follows_the_levels_each_method_trains_on(report):
     client = MlflowClient(uri)
     kids = client.search_runs([client.get_run(sweep_id).info.experiment_id], f"tags.mlflow.parentRunId = '{sweep_id}'")
     for run in kids:
-        (walls, *_), = [complexity(client, [R.record(client, run)])["population/walls_mean"]]
+        walls = complexity(client, [R.record(client, run)])["population/walls_mean"][0]
         key = "levels/new/walls" if run.data.tags["preset"] == "dr" else "population/walls_mean"
         assert walls and walls == R.metric_curve(client, run.info.run_id, key), (run.data.tags["preset"], key)

@@ -57,8 +57,7 @@ class AdversaryNetwork(nn.Module):
                  recurrent: bool = True) -> None:
         super().__init__()
         self.size, self.max_steps, self.z_dim, self.hidden, self.recurrent = size, max_steps, z_dim, hidden, recurrent
-        self.num_actions = (size - 2) ** 2
-        self.windows = (size - 2) ** 2
+        self.num_actions = self.windows = (size - 2) ** 2   # one action per interior cell = conv window
         self.conv = nn.Conv2d(3, CONV_FILTERS, 3)
         self.time_embed = nn.Linear(max_steps + 1, TIME_FEATURES)
         self.split = CONV_FILTERS * self.windows
@@ -141,8 +140,7 @@ class AdversaryNetwork(nn.Module):
         x = self.features(images.reshape(T * N, *images.shape[2:]), time_steps.reshape(-1),
                           z.reshape(T * N, -1)).view(T, N, -1)
         if not self.recurrent:
-            actor, critic = torch.tanh(x @ self.dense_weight().T + self.first_bias).split(HEAD_HIDDEN, -1)
-            return self.actor_out(actor), self.critic_out(critic).squeeze(-1)
+            return self._outputs(x @ self.dense_weight().T + self.first_bias, None)[:2]
         h = lstm_reference(x, torch.zeros(T, N, dtype=torch.bool), self.dense_weight(), self.w_hh,
                            self.first_bias, self.b_hh)
         return self._heads(h)
@@ -163,7 +161,7 @@ class AdversaryActor:
         """(logits [N, A], values [N]) for the next placement, given the grid built so far."""
         windows = grid_delta.windows(image)
         if self.image is None:
-            self.conv_part = grid_delta.dense(self.net.conv, self.wt, image)
+            self.conv_part = grid_delta.dense(self.net.conv, self.wt, windows)
         else:
             changed = (image != self.image).any(-1)
             self.conv_part = self.conv_part + grid_delta.delta(self.net.conv, self.wt, self.windows, windows, changed)

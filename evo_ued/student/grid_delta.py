@@ -34,10 +34,15 @@ def windows(images: torch.Tensor) -> torch.Tensor:
     return F.unfold(images.permute(0, 3, 1, 2).float() / SCALE, 3)
 
 
-def dense(conv: nn.Conv2d, wt: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
-    """The conv part of the layer for grids ``[M, W, H, 3]``, computed whole: ``[M, out]``."""
-    feats = F.relu(conv(images.permute(0, 3, 1, 2).float() / SCALE)).flatten(1)
-    return feats @ wt.reshape(feats.shape[1], -1)
+def conv_pre(kernel: torch.Tensor, bias: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """The conv's pre-activations ``[M, C, P]`` from windows ``[M, 27, P]`` (``kernel`` flattened ``[C, 27]``)."""
+    return torch.einsum("ck,mkp->mcp", kernel, w) + bias[:, None]
+
+
+def dense(conv: nn.Conv2d, wt: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """The conv part of the layer computed whole, from the grids' windows ``[M, 27, P]``: ``[M, out]``."""
+    feats = F.relu(conv_pre(conv.weight.flatten(1), conv.bias, w)).flatten(1)
+    return feats @ wt.view(feats.shape[1], -1)
 
 
 class _Entries:
@@ -69,10 +74,18 @@ def delta(conv: nn.Conv2d, wt: torch.Tensor, before: torch.Tensor, after: torch.
     e = _Entries(changed)
     out = wt.new_zeros(changed.shape[0], wt.shape[2])
     if len(e):
-        kernel = conv.weight.flatten(1)
-        diff = F.relu(e.patches(after) @ kernel.T + conv.bias) - F.relu(e.patches(before) @ kernel.T + conv.bias)
+        diff = _entry_terms(e, conv.weight.flatten(1), conv.bias, before, after)[-1]
         out.index_add_(0, e.rows, _window_products(diff, wt, e))
     return out
+
+
+def _entry_terms(e: _Entries, kernel: torch.Tensor, bias: torch.Tensor, before: torch.Tensor,
+                 after: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Per changed window: its inputs after and before, the conv's pre-activations after and before,
+    and the feature difference ``[E, C]``."""
+    pa, pb = e.patches(after), e.patches(before)
+    a_after, a_before = pa @ kernel.T + bias, pb @ kernel.T + bias
+    return pa, pb, a_after, a_before, F.relu(a_after) - F.relu(a_before)
 
 
 def _window_products(diff: torch.Tensor, wt: torch.Tensor, e: _Entries) -> torch.Tensor:
@@ -98,14 +111,12 @@ class FirstLayer(torch.autograd.Function):
         # The first grids, each distinct one once (an adversary starts every level from the same room).
         first, inv = torch.unique(images[0].reshape(N, -1), dim=0, return_inverse=True)
         w0 = windows(first.view(-1, *images.shape[2:]))
-        a0 = torch.einsum("ck,nkp->ncp", k2, w0) + conv_bias[:, None]                # [U, C, P]
+        a0 = conv_pre(k2, conv_bias, w0)                                              # [U, C, P]
         f0 = F.relu(a0).flatten(1)                                                     # [U, C*P]
         steps = wt.new_zeros((T - 1) * N, out)
         e = _Entries((images[1:] != images[:-1]).any(-1).reshape((T - 1) * N, *images.shape[2:4]))
         if len(e):
-            pa, pb = e.patches(w[N:]), e.patches(w[:-N])
-            a_after, a_before = pa @ k2.T + conv_bias, pb @ k2.T + conv_bias
-            diff = F.relu(a_after) - F.relu(a_before)                                 # [E, C]
+            pa, pb, a_after, a_before, diff = _entry_terms(e, k2, conv_bias, w[:-N], w[N:])
             steps.index_add_(0, e.rows, _window_products(diff, wt, e))
         else:
             pa = pb = a_after = a_before = diff = wt.new_zeros(0, C)
