@@ -24,7 +24,7 @@ class RunConfig:
     """An ACCEL / Robust PLR / PLR / DR training run. Defaults are ACCEL with the paper's settings."""
 
     preset: str = "accel"
-    """Algorithm preset: accel, plr-robust, plr, dr, or the lava setting's lava-accel, lava-plr, lava-dr, lava-dr-uniform (the paper's Table 6 settings; flags override them)."""
+    """Algorithm preset: accel, plr-robust, plr, dr, the learned generators paired and minimax, the lava setting's lava-accel, lava-plr, lava-dr, lava-dr-uniform (the paper's Table 6 settings), or jaxued-accel, jaxued-plr, jaxued-dr (JaxUED's maze examples' settings, docs/parity.md); flags override them."""
     updates: int = 20000
     """Budget in student gradient updates (one update = one PPO update of 5 epochs; the paper's 20k)."""
     seed: int = 0
@@ -34,17 +34,17 @@ class RunConfig:
     num_steps: int = 256
     """Rollout length per environment (steps)."""
     generator: str = "empty"
-    """Level generator for new levels: empty, dr (0-59 random blocks), or module:function."""
+    """Level generator for new levels: empty, dr (0-59 random blocks), jaxued (JaxUED's: 25 wall placements with replacement, then agent and goal on free cells), or module:function."""
     operators: str = "add,remove,move_goal"
     """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops, which giving --operators without --editor selects."""
     editor: str = "paper"
-    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators) or original (the original code's random cells set to wall/floor/goal)."""
+    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators), original (the original code's random cells set to wall/floor/goal) or flip (JaxUED's and minimax's: each edit a no-op, a wall flip or a goal move, 1/3 each)."""
     num_edits: int = 5
     """Edits applied to make one child."""
     edit_levels: bool = True
     """Mutate replayed levels into children after each replay update (ACCEL); off for PLR and DR."""
     parents: str = "easy"
-    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), batch (every replayed level), or module:function."""
+    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), published (every public version of the original code before 2023-09: all children edit env 0's first replay level), batch (every replayed level), or module:function."""
     selection: str = "rank_staleness"
     """Replay selection: rank_staleness (Robust PLR's rank prioritisation mixed with staleness, the default) or module:function (fn(population, k, rng) -> k stored individuals)."""
     fitness: str = "pvl"
@@ -55,6 +55,10 @@ class RunConfig:
     """Walls a learned generator places at most (after the goal and the agent; 50 on 15x15 as the original)."""
     replay_prob: float = 0.8
     """Replay probability p: once the population is min_fill full, replay with probability min(fill, p); 0 never replays (DR)."""
+    replay_schedule: Literal["proportionate", "constant"] = "proportionate"
+    """Replay probability once the population is min_fill full: proportionate (min(fill, replay_prob), Robust PLR's and the original code's; the default) or constant (replay_prob, JaxUED's)."""
+    replay_refill: Literal["draw", "same"] = "draw"
+    """What an env does when an episode ends in a replay rollout: draw (a fresh replay level, as the original code; the default) or same (replay the same level until the rollout ends, as JaxUED)."""
     train_on_new: bool = False
     """Apply a PPO update on rollouts of newly generated levels (PLR, DR); off for Robust PLR and ACCEL."""
     capacity: int = 4000
@@ -122,6 +126,8 @@ RESUMABLE_KEYS = frozenset({
 _LAVA: dict[str, Any] = dict(grid_size=9, observation="centred", reward="lava_paper", max_steps=100,
                              eval_mazes="LavaEmpty,Lava10Tiles,Lava20Tiles,LavaCrossingS9N1")
 
+_JAXUED: dict[str, Any] = dict(ppo={"gae_lambda": 0.98, "entropy_coef": 1e-3})
+
 PRESETS: dict[str, dict[str, Any]] = {
     # ACCEL, Table 6: empty-room generator, replay p 0.8, 5 edits, easy parents, PVL.
     "accel": dict(generator="empty", edit_levels=True, replay_prob=0.8, train_on_new=False),
@@ -143,6 +149,15 @@ PRESETS: dict[str, dict[str, Any]] = {
                      capacity=10000, **_LAVA),
     "lava-dr": dict(generator="lava_binomial", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
     "lava-dr-uniform": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
+    # JaxUED's maze examples (maze_plr.py, maze_dr.py at their defaults; docs/parity.md): its generator and
+    # mutator, MaxMC, every replayed level a parent, each level replayed for the whole rollout, a
+    # constant replay probability once the buffer is half full, GAE lambda 0.98, an entropy bonus of 1e-3.
+    "jaxued-accel": dict(generator="jaxued", editor="flip", fitness="maxmc", parents="batch", replay_refill="same",
+                         replay_schedule="constant", edit_levels=True, replay_prob=0.8, train_on_new=False, **_JAXUED),
+    "jaxued-plr": dict(generator="jaxued", fitness="maxmc", replay_refill="same", replay_schedule="constant",
+                       edit_levels=False,
+                       replay_prob=0.8, train_on_new=False, **_JAXUED),
+    "jaxued-dr": dict(generator="jaxued", edit_levels=False, replay_prob=0.0, train_on_new=True, **_JAXUED),
 }
 
 

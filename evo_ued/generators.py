@@ -1,7 +1,8 @@
 """Level generators, ``gen(rng, size=..., **kw) -> Level``: the root of every lineage.
 
-``empty`` and ``dr`` reproduce the original's uniformly random adversary on 15x15 mazes; the
-``lava_*`` generators make 9x9 lava levels. Registry :data:`GENERATORS`; ``module:function`` plugs in
+``empty`` and ``dr`` reproduce the original's uniformly random adversary on 15x15 mazes; ``jaxued`` is
+JaxUED's maze generator (the parity bench's level distribution); the ``lava_*`` generators make 9x9
+lava levels. Registry :data:`GENERATORS`; ``module:function`` plugs in
 user generators.
 """
 
@@ -73,6 +74,31 @@ def dr(rng: np.random.Generator, size: int = 15, max_blocks: int = 60, **kw) -> 
         agent = _random_cell(free, rng)
     level.goal, level.agent = goal, agent
     level.agent_dir = int(rng.integers(4))
+    return level
+
+
+@GENERATORS.register("jaxued")
+def jaxued(rng: np.random.Generator, size: int = 15, placements: int = 25, **kw) -> Level:
+    """JaxUED's maze generator: ``placements`` interior cells drawn uniformly with replacement become
+    walls (25 on 15x15, i.e. its 13x13 maze: about 23.3 distinct walls), then the agent goes on a
+    uniformly random free cell, then the goal on a uniformly random free cell other than the agent's;
+    uniform start direction. Unsolvable levels are possible, as in JaxUED."""
+    _check_size(size)
+    if placements < 0:
+        raise ValueError(f"placements must be >= 0, got {placements}")
+    inner = size - 2
+    level = Level.empty(size)
+    locs = rng.integers(inner * inner, size=placements)
+    level.walls[locs // inner + 1, locs % inner + 1] = True
+    free = ~level.walls
+    if not free.any():
+        raise LevelError(f"{placements} wall placements left no free cell on a {size}x{size} grid")
+    agent = _random_cell(free, rng)
+    free[agent[1], agent[0]] = False
+    if not free.any():
+        raise LevelError(f"{placements} wall placements left one free cell on a {size}x{size} grid")
+    level.agent, level.agent_dir = agent, int(rng.integers(4))
+    level.goal = _random_cell(free, rng)
     return level
 
 

@@ -86,7 +86,7 @@ class Loop:
         self.optimizer = make_optimizer(self.student, cfg.ppo)
         self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
-                                     replay_prob=cfg.replay_prob)
+                                     replay_prob=cfg.replay_prob, schedule=cfg.replay_schedule)
         self._stall = {"cycles": 0, "size": 0, "scored": False}
         self.toolbox = self._toolbox()
         self.updates = 0
@@ -207,13 +207,14 @@ class Loop:
     def _play(self, individuals: list[Level], replay: bool,
               acts: LSTMRecord | None = None) -> tuple[Rollout, list[Level]]:
         """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
-        episode draws a fresh replay level. ``acts`` (for a rollout trained on next) receives the
+        episode draws a fresh replay level (``replay_refill`` draw); otherwise an env replays its level
+        until the rollout ends. ``acts`` (for a rollout trained on next) receives the
         acting pass's LSTM activations for PPO's first step. Returns the rollout and, per rollout
         level, its individual."""
         pool = list(individuals)  # each level is tagged with its individual's position in the pool
         self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
         on_end: Callable | None = None
-        if replay:
+        if replay and self.cfg.replay_refill == "draw":
             def on_end(env_idx: np.ndarray) -> Refill:
                 picks = self.toolbox.select(self.population, len(env_idx))
                 tags = list(range(len(pool), len(pool) + len(picks)))

@@ -25,11 +25,14 @@ from .individual import LINEAGE_FIELDS, make_individual, set_fitness
 from .level import Level
 
 
+REPLAY_SCHEDULES = ("proportionate", "constant")
+
+
 class Population:
     """A fixed-capacity level buffer with rank + staleness replay and regret-based admission."""
 
     def __init__(self, capacity: int = 4000, beta: float = 0.3, staleness_coef: float = 0.3,
-                 min_fill: float = 0.5, replay_prob: float = 0.8) -> None:
+                 min_fill: float = 0.5, replay_prob: float = 0.8, schedule: str = "proportionate") -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         if not beta > 0:
@@ -42,6 +45,9 @@ class Population:
         self.staleness_coef = float(staleness_coef)
         self.min_fill = float(min_fill)
         self.replay_prob = float(replay_prob)
+        if schedule not in REPLAY_SCHEDULES:
+            raise ValueError(f"unknown replay schedule {schedule!r}; allowed: {', '.join(REPLAY_SCHEDULES)}")
+        self.schedule = schedule
         k = self.capacity
         self.scores = np.zeros(k, dtype=np.float64)
         self.staleness = np.zeros(k, dtype=np.int64)
@@ -158,12 +164,13 @@ class Population:
         return out
 
     def replay_decision(self, rng: np.random.Generator) -> bool:
-        """Robust PLR's "proportionate" schedule: False until ``fill >= min_fill``, then
-        ``U < min(fill, replay_prob)``."""
+        """False until ``fill >= min_fill``, then ``U < min(fill, replay_prob)`` (Robust PLR's
+        "proportionate" schedule) or ``U < replay_prob`` (``constant``, JaxUED's)."""
         fill = self.fill
         if fill < self.min_fill or fill == 0.0:
             return False
-        return bool(rng.random() < min(fill, self.replay_prob))
+        p = self.replay_prob if self.schedule == "constant" else min(fill, self.replay_prob)
+        return bool(rng.random() < p)
 
     # ------------------------------------------------------------------ curation
     def curate(self, individuals: Sequence[Level], scores: np.ndarray, max_returns: np.ndarray | None = None,
@@ -297,7 +304,7 @@ class Population:
         if int(state["capacity"]) != self.capacity:
             raise ValueError(f"checkpoint capacity {int(state['capacity'])} differs from this population's {self.capacity}")
         self.__init__(self.capacity, float(state["beta"]), float(state["staleness_coef"]),
-                      float(state["min_fill"]), float(state["replay_prob"]))
+                      float(state["min_fill"]), float(state["replay_prob"]), self.schedule)
         self.scores[:] = state["scores"]
         self.staleness[:] = state["staleness"]
         self.max_returns[:] = state["max_returns"]

@@ -4,7 +4,8 @@ A cycle's record has one chapter per thing measured, each a flat or nested dict 
 
 - ``new`` / ``replay`` / ``edited``: the levels of that rollout (:func:`level_record`): interior
   walls, shortest path, solvable, lava, fitness score, return and solved rate of the episodes that
-  completed, and (new, edited) the fraction the population accepted;
+  completed, the fraction of levels solved at least once and the first episode's solved rate, and
+  (new, edited) the fraction the population accepted;
 - ``student``: the PPO update's losses and statistics (on cycles that train);
 - ``population``: :func:`population_statistics` compiled over the stored individuals, plus size and
   mean staleness.
@@ -25,6 +26,9 @@ from .level import Level
 from .rollout import Rollout
 
 LEVEL_CHAPTERS = ("new", "replay", "edited")
+# How the student did on a chapter's levels (logged under student/<chapter>_<key>): per episode
+# (return, solved) and per level (levels_solved, first_solved).
+STUDENT_KEYS = ("return", "solved", "levels_solved", "first_solved")
 
 
 class LevelMetrics(NamedTuple):
@@ -76,6 +80,13 @@ def level_record(rollout: Rollout, played: Sequence[Level], scores: np.ndarray,
     # complete more often than time-outs, so these read higher than whole-episode play (the
     # eval/ metrics) while the student is poor; compare students on eval/, not on these.
     rets = rollout.ep_return[rollout.complete_episodes()]
+    # Per-level yardsticks, unbiased by episode length: a level counts once whether the rollout
+    # restarted it fifty times or played it once. The first episode of every env is the one that
+    # started at step 0 (one per env); a cut one counts as unsolved.
+    won = rollout.ep_complete & (rollout.ep_return > 0)
+    level_won = np.zeros(len(rollout.levels), dtype=bool)
+    level_won[rollout.ep_level[won]] = True
+    first = rollout.ep_start == 0
     m = LevelMetrics(*np.array([ind.metrics for ind in played], dtype=np.float64).T)
     out = {
         "walls": float(m.walls.mean()),
@@ -85,6 +96,8 @@ def level_record(rollout: Rollout, played: Sequence[Level], scores: np.ndarray,
         "score": finite_mean(scores),
         "return": float(rets.mean()) if len(rets) else float("nan"),
         "solved": float((rets > 0).mean()) if len(rets) else float("nan"),
+        "levels_solved": float(level_won.mean()),
+        "first_solved": float(won[first].mean()),
     }
     if accepted is not None:
         out["accepted"] = float(accepted.mean())
@@ -129,7 +142,7 @@ def metrics(record: dict) -> dict[str, float]:
     out: dict[str, float] = {}
     for kind in LEVEL_CHAPTERS:
         for k, v in record.get(kind, {}).items():
-            name = f"student/{kind}_{k}" if k in ("return", "solved") else f"levels/{kind}/{k}"
+            name = f"student/{kind}_{k}" if k in STUDENT_KEYS else f"levels/{kind}/{k}"
             out[name] = float(v)
     for k, v in record.get("student", {}).items():
         out[f"student/{k}"] = float(v)

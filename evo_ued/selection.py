@@ -64,6 +64,13 @@ def parents_original(played: Sequence[Level], scores: np.ndarray, rollout: Rollo
     return _lowest(played, rollout.level_returns(), l1, 1.0, k)
 
 
+@PARENTS.register("published")
+def parents_published(played: Sequence[Level], scores: np.ndarray, rollout: Rollout, k: int) -> list[Level]:
+    """Every public version of the original code before 2023-09: all ``k`` children edit env 0's first
+    replay level, i.e. one draw from the replay distribution (its argsort ran over a length-1 axis)."""
+    return _tile(played[:1], k)
+
+
 @PARENTS.register("batch")
 def parents_batch(played: Sequence[Level], scores: np.ndarray, rollout: Rollout, k: int) -> list[Level]:
     """Every level the replay batch started with (the lava setting)."""

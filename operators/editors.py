@@ -2,7 +2,8 @@
 
 ``random_ops`` (the default) applies ``num_edits`` operators drawn uniformly from an enabled set;
 ``paper`` is the editing process of the paper's appendix B.2 (five (cell, action) steps, the goal and agent
-relocated in the final two); ``original`` is the paper authors' cell editor (dcd ``mutate_level``).
+relocated in the final two); ``original`` is the paper authors' cell editor (dcd ``mutate_level``);
+``flip`` is JaxUED's and minimax's mutator (no-op, wall flip or goal move per edit).
 All change the level in place and never touch the fitness. Their expected drift in walls is derived and
 measured in docs/editors.md.
 """
@@ -155,6 +156,46 @@ def edit_paper(individual: Level, rng: np.random.Generator, num_edits: int = 5, 
     return (individual,)
 
 
+@EDITORS.register("flip")
+def edit_flip(individual: Level, rng: np.random.Generator, num_edits: int = 5, **kw) -> tuple[Level]:
+    """JaxUED's (and minimax's ``move_goal_flip_walls``) mutator: each of ``num_edits`` steps is, with
+    probability 1/3 each,
+
+    - nothing (a no-op);
+    - a wall flip: a uniformly random interior cell other than the agent's and the goal's toggles
+      between wall and floor (lava on it is cleared);
+    - a goal move: the goal goes to a uniformly random interior cell that is neither wall, lava, the
+      agent nor the goal (no-op when there is none).
+
+    The agent and its direction never change. No solvability check, as in JaxUED.
+    """
+    if num_edits < 0:
+        raise ValueError(f"num_edits must be >= 0, got {num_edits}")
+    walls, lava = individual.walls, individual.lava
+    interior = np.zeros_like(walls)
+    interior[1:-1, 1:-1] = True
+    for kind in rng.integers(3, size=num_edits).tolist():
+        if kind == 1:
+            cells = interior.copy()
+            for x, y in (individual.agent, individual.goal):
+                cells[y, x] = False
+            x, y = _random_xy(cells, rng)
+            walls[y, x] = not walls[y, x]
+            lava[y, x] = False
+        elif kind == 2:
+            cells = interior & ~walls & ~lava
+            for x, y in (individual.agent, individual.goal):
+                cells[y, x] = False
+            if cells.any():
+                individual.goal = _random_xy(cells, rng)
+    return (individual,)
+
+
+def _random_xy(mask: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
+    y, x = divmod(int(np.flatnonzero(mask)[rng.integers(int(mask.sum()))]), mask.shape[1])
+    return x, y
+
+
 def _place_free(walls: np.ndarray, lava: np.ndarray, other: tuple[int, int] | None,
                 rng: np.random.Generator) -> tuple[int, int]:
     free = ~(walls | lava)
@@ -180,5 +221,5 @@ def _place(free: np.ndarray, walls: np.ndarray, lava: np.ndarray, other: tuple[i
 
 
 def get_editor(spec):
-    """A registered editor name (``random_ops``, ``paper``, ``original``), ``module:function``, or a callable."""
+    """A registered editor name (``random_ops``, ``paper``, ``original``, ``flip``), ``module:function``, or a callable."""
     return EDITORS.get(spec)

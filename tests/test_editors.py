@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from evo_ued import Level
-from evo_ued.operators import add_cell, edit, edit_original, edit_paper, remove_cell
+from evo_ued.operators import add_cell, edit, edit_flip, edit_original, edit_paper, remove_cell
 
 WALL, FLOOR, GOAL = 0, 1, 2
 
@@ -185,3 +185,67 @@ def test_measured_drift_matches_the_derivation(name, start):
     se = float(np.std(deltas)) / np.sqrt(len(deltas))
     # The derivations ignore goal/agent relocations and void steps (O(2/N) per step).
     assert abs(measured - expected(base.num_walls())) < 4 * se + 0.03, (measured, expected(base.num_walls()))
+
+
+NOOP, FLIP, MOVE_GOAL = 0, 1, 2
+
+
+class ListRng:
+    """Answers each ``integers`` call with the next scripted value, checking it is below ``high``."""
+
+    def __init__(self, *answers):
+        self.answers = list(answers)
+
+    def integers(self, high, size=None):
+        out = self.answers.pop(0)
+        assert np.all(np.asarray(out) < high)
+        return np.asarray(out)
+
+
+def flip(kinds, picks, text=ROOM7):
+    """``edit_flip`` on ``text`` with scripted kinds and, per flip or goal move, the index of the chosen
+    cell among the allowed ones in row-major order."""
+    lv = Level.from_text(text)
+    r = ListRng(np.array(kinds), *picks)
+    edit_flip(lv, r, num_edits=len(kinds))
+    assert r.answers == [], "every scripted draw is used"
+    lv.validate()
+    return lv
+
+
+def test_flip_noop_flip_and_goal_move_by_hand():
+    # Interior cells other than agent (1,1) and goal (5,5), row-major: (2,1) is index 0, (1,2) index 4.
+    lv = flip([NOOP, FLIP, FLIP], [0, 4])
+    assert walls_of(lv) == {(2, 1), (1, 2)} and lv.goal == (5, 5) and lv.agent == (1, 1) and lv.agent_dir == 0
+    # Flipping (2,1) twice gives the floor back.
+    lv = flip([FLIP, FLIP], [0, 0])
+    assert walls_of(lv) == set()
+    # The goal moves to a free cell: with (2,1) a wall the free cells start (3,1), (4,1), (5,1), (1,2).
+    lv = flip([FLIP, MOVE_GOAL], [0, 3])
+    assert walls_of(lv) == {(2, 1)} and lv.goal == (1, 2)
+
+
+def test_flip_never_touches_agent_or_goal_and_clears_lava():
+    text = "#####\n#>L.#\n#..G#\n#####\n"   # agent (1,1), lava (2,1), goal (3,2)
+    lv = flip([FLIP], [0])                   # default room: (2,1) becomes a wall
+    assert walls_of(lv) == {(2, 1)}
+    lv = flip([FLIP], [0], text)             # the lava cell is the first allowed: it becomes a wall
+    assert lv.walls[1, 2] and not lv.lava[1, 2]
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        lv = Level.from_text(ROOM7)
+        edit_flip(lv, rng, num_edits=20)
+        lv.validate()
+        assert lv.agent == (1, 1) and not lv.walls[lv.goal[1], lv.goal[0]]
+
+
+def test_flip_goal_move_without_a_free_cell_is_a_noop():
+    lv = flip([MOVE_GOAL], [], "####\n#>G#\n####\n####\n")
+    assert lv.goal == (2, 1)
+
+
+def test_flip_kinds_are_uniform():
+    # Over many edits a third are wall flips: on an empty 15x15 room the walls grow ~ num_edits / 3.
+    rng = np.random.default_rng(1)
+    walls = [edit_flip(Level.empty(15), rng, num_edits=5)[0].num_walls() for _ in range(3000)]
+    assert abs(np.mean(walls) - 5 / 3) < 0.08

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from evo_ued import Level, LevelError
-from evo_ued.generators import GENERATORS, dr, empty, get_generator, lava_binomial, lava_empty, lava_uniform
+from evo_ued.generators import GENERATORS, dr, empty, get_generator, jaxued, lava_binomial, lava_empty, lava_uniform
 
 
 def sample(gen, n, seed=0, **kw):
@@ -63,9 +63,9 @@ def test_lava_generators():
 
 
 def test_registry_and_plugins(tmp_path, monkeypatch):
-    assert GENERATORS.names() == ["dr", "empty", "lava_binomial", "lava_empty", "lava_uniform"]
+    assert GENERATORS.names() == ["dr", "empty", "jaxued", "lava_binomial", "lava_empty", "lava_uniform"]
     assert get_generator("dr") is dr
-    with pytest.raises(ValueError, match=r"^unknown generator 'maze'; known: dr, empty, lava_binomial, "
+    with pytest.raises(ValueError, match=r"^unknown generator 'maze'; known: dr, empty, jaxued, lava_binomial, "
                                          r"lava_empty, lava_uniform; or module:function$"):
         get_generator("maze")
     (tmp_path / "my_gen_plugin.py").write_text(textwrap.dedent("""
@@ -81,3 +81,19 @@ def test_registry_and_plugins(tmp_path, monkeypatch):
 def test_bad_size():
     with pytest.raises(LevelError, match="size"):
         dr(np.random.default_rng(0), size=3)
+
+
+def test_jaxued_places_walls_then_agent_then_goal():
+    for seed in range(200):
+        lv = jaxued(np.random.default_rng(seed))
+        lv.validate()
+        rng = np.random.default_rng(seed)
+        locs = rng.integers(169, size=25)
+        walls = {(int(l % 13 + 1), int(l // 13 + 1)) for l in locs}
+        got = {(int(x), int(y)) for y, x in np.argwhere(lv.walls[1:-1, 1:-1]) + 1}
+        assert got == walls  # agent and goal go on free cells: no wall is removed
+        assert lv.agent not in walls and lv.goal not in walls and lv.agent != lv.goal
+    mean_walls = np.mean([jaxued(np.random.default_rng(s)).num_walls() for s in range(400)])
+    assert abs(mean_walls - 169 * (1 - (168 / 169) ** 25)) < 0.3  # 23.3 distinct cells of 25 placements
+    with pytest.raises(LevelError, match="no free cell"):
+        jaxued(np.random.default_rng(0), size=4, placements=200)

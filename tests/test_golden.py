@@ -31,6 +31,8 @@ from evo_ued.records import flat_records
 GOLDEN = Path(__file__).parent / "golden" / "loop.json"
 PRESETS = ("accel", "plr-robust", "plr", "dr", "lava-accel")
 UPDATES = 20
+# Metrics added after the recording (pure additions: every recorded metric must still match exactly).
+ADDED_SINCE_RECORDING = ("_levels_solved", "_first_solved")
 SMALL = dict(num_envs=4, num_steps=48, capacity=12, grid_size=9, max_steps=30, threads=1, act_threads=1,
              eval_interval=0, image_interval=0, seed=3)
 
@@ -112,7 +114,9 @@ def test_run_is_bit_identical_to_the_recording(preset):
     assert len(got["cycles"]) == len(want["cycles"]), "a different number of cycles to reach the same updates"
     for i, (g, w) in enumerate(zip(got["cycles"], want["cycles"])):
         assert (g["kind"], g["trained"]) == (w["kind"], w["trained"]), f"cycle {i}"
-        assert g["metrics"].keys() == w["metrics"].keys(), f"cycle {i}: metric names"
+        added = set(g["metrics"]) - set(w["metrics"])
+        assert set(w["metrics"]) <= set(g["metrics"]), f"cycle {i}: recorded metrics missing"
+        assert all(k.endswith(ADDED_SINCE_RECORDING) for k in added), f"cycle {i}: unexpected metrics {added}"
         diff = {k: (g["metrics"][k], w["metrics"][k]) for k in w["metrics"] if g["metrics"][k] != w["metrics"][k]}
         assert not diff, f"cycle {i}: metrics differ (got, recorded): {diff}"
     assert got["state"] == want["state"], "checkpoint state differs (parts with a different digest)"

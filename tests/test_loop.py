@@ -150,3 +150,44 @@ def test_nonfinite_loss_stops_with_clear_error():
         loop.student.actor_out.bias.fill_(float("nan"))
     with pytest.raises(FloatingPointError, match="non-finite PPO"):
         loop.cycle()
+
+
+def _replay_rollout(refill: str):
+    loop = small("accel", replay_refill=refill)
+    run_cycles(loop, 2)
+    batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
+    return loop, batch, *loop.toolbox.play(batch, replay=True)
+
+
+def test_replay_refill_same_replays_each_level_for_the_whole_rollout():
+    # The horizon (20 steps) is shorter than the rollout (48): every env finishes episodes mid-rollout.
+    loop, batch, rollout, played = _replay_rollout("same")
+    n = loop.cfg.num_envs
+    assert len(rollout.levels) == n and played == batch
+    np.testing.assert_array_equal(rollout.level_idx, np.broadcast_to(np.arange(n), rollout.level_idx.shape))
+    assert all((rollout.ep_env == e).sum() >= 2 for e in range(n))
+    # With draw, each finished episode brings a fresh replay level into its env.
+    loop, batch, rollout, played = _replay_rollout("draw")
+    finished_mid = int(rollout.ep_complete.sum())
+    assert len(rollout.levels) == n + finished_mid and played[:n] == batch
+    assert all(len(set(rollout.level_idx[:, e].tolist())) >= 2 for e in range(n))
+
+
+def test_published_parents_are_env_zeros_first_level():
+    loop = small("accel", parents="published")
+    _, batch, rollout, played = _replay_rollout("draw")
+    parents = loop.toolbox.select_parents(played, np.linspace(0, 1, len(played)), rollout, 6)
+    assert parents == [played[0]] * 6 and played[0] is batch[0]
+
+
+def test_per_level_yardsticks_by_hand():
+    from evo_ued.records import level_record
+    _, _, rollout, played = _replay_rollout("same")
+    rec = level_record(rollout, played, np.zeros(len(played)))
+    won = {int(lv) for lv, ok, ret in zip(rollout.ep_level, rollout.ep_complete, rollout.ep_return) if ok and ret > 0}
+    first = [bool(ok and ret > 0) for s, ok, ret in zip(rollout.ep_start, rollout.ep_complete, rollout.ep_return)
+             if s == 0]
+    assert len(first) == rollout.num_envs
+    assert rec["levels_solved"] == len(won) / len(played)
+    assert rec["first_solved"] == np.mean(first)
+    assert 0 < rec["levels_solved"] < 1  # the small student solves some levels, not all

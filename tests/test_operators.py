@@ -174,7 +174,7 @@ def test_deap_varand_with_the_editor():
 def test_registries(tmp_path, monkeypatch):
     assert OPERATORS.names() == sorted(["add", "remove", "add_cell", "remove_cell", "move_goal", "move_agent",
                                         "add_lava", "remove_lava"])
-    assert EDITORS.names() == ["original", "paper", "random_ops"]
+    assert EDITORS.names() == ["flip", "original", "paper", "random_ops"]
     assert get_editor("random_ops") is edit and get_editor("original") is edit_original
     assert get_editor("paper") is edit_paper
     assert get_operator("move_goal") is move_goal

@@ -202,3 +202,21 @@ def test_bad_arguments():
         Population(staleness_coef=1.5)
     with pytest.raises(ValueError, match="empty population"):
         Population(capacity=3).sample_replay(1, np.random.default_rng(0))
+
+
+def test_constant_schedule_replays_with_p_once_min_fill_full():
+    # At fill 0.5 the proportionate schedule replays with min(0.5, 0.8) = 0.5, the constant one with 0.8.
+    for schedule, p in (("proportionate", 0.5), ("constant", 0.8)):
+        pop = Population(capacity=10, min_fill=0.5, replay_prob=0.8, schedule=schedule)
+        pop.curate(inds(0, 4), np.ones(4), np.zeros(4))
+        r = np.random.default_rng(0)
+        assert not any(pop.replay_decision(r) for _ in range(100))
+        pop.curate(inds(50, 1), np.ones(1), np.zeros(1))
+        u = np.random.default_rng(3).random(1000)
+        r = np.random.default_rng(3)
+        assert [pop.replay_decision(r) for _ in range(1000)] == list(u < p)
+        state = pop.state_dict()
+        pop.load_state_dict(state)
+        assert pop.schedule == schedule
+    with pytest.raises(ValueError, match="allowed: proportionate, constant"):
+        Population(capacity=4, schedule="linear")

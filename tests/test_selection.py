@@ -22,7 +22,7 @@ def _population(scores):
 
 def test_builtin_names():
     assert SELECTIONS.names() == ["rank_staleness"]
-    assert PARENTS.names() == ["batch", "easy", "original"]
+    assert PARENTS.names() == ["batch", "easy", "original", "published"]
 
 
 def test_members_are_a_sequence_deap_selects_from():
@@ -60,7 +60,7 @@ def test_a_user_parent_choice_must_return_replayed_levels():
 
 
 @pytest.mark.parametrize("key,value,known", [("selection", "tournament", "rank_staleness"),
-                                             ("parents", "hardest", "batch, easy, original")])
+                                             ("parents", "hardest", "batch, easy, original, published")])
 def test_unknown_names_are_one_line_errors_listing_the_known(key, value, known):
     cfg = apply_overrides(preset_config("accel"), {key: value}, "test")
     with pytest.raises((ConfigError, ValueError), match=f"unknown {key} '{value}'; known: {known}"):
