@@ -1,0 +1,302 @@
+"""The parity bench's table and figures: JaxUED's runs (``jaxued-*.jsonl`` from jaxued_driver.py) next
+to evo-ued's (``evo-*.csv`` from evo_run.py), binned by gradient updates.
+
+    python bench/parity/compare.py OUT_DIR [--bin 50] [--figures docs/img] [--csv docs/parity-table.csv]
+
+The table (and its CSV) bins by 100 gradient updates, the figures by ``--bin``.
+
+Runs are grouped by their file name: ``<side>-<algo>[-<variant>]-s<seed>``, e.g. ``jaxued-accel-s0``,
+``evo-accel-s1``, ``evo-accel-draw-s0``. Per group and bin it prints the mean over seeds and the seeds'
+range; ``agree`` says whether evo-ued's range overlaps JaxUED's for the same algorithm (the two
+implementations' combined seed spread). Measures, all on the levels the student trained on (replay) or
+was scored on (edited = JaxUED's mutate branch; new = generated):
+
+- ``solved``: per episode, the fraction of complete episodes that reached the goal (biased towards
+  easy levels, which complete many short episodes in a rollout);
+- ``levels_solved``: per level, the fraction of the rollout's levels solved at least once;
+- ``first_solved``: per level, the fraction of envs whose first episode reached the goal;
+- ``return``: mean return of complete episodes; ``walls`` and ``path`` (shortest path, solvable levels).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import re
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from evo_ued.level import Level
+
+NAME = re.compile(r"^(jaxued|evo)-([a-z]+)(?:-([a-z0-9_]+))?-s(\d+)\.(jsonl|csv)$")
+# JaxUED branch -> evo-ued level chapter.
+CHAPTER = {"replay": "replay", "mutate": "edited", "new": "new", "dr": "new"}
+MEASURES = ("solved", "levels_solved", "first_solved", "return", "walls", "path")
+TABLE_BIN = 100  # the issue's yardstick: agreement at every 100-update bin
+SHARED = {"SixteenRooms": "SixteenRooms", "Labyrinth": "Labyrinth", "StandardMaze": "Maze"}
+
+
+def _level(code: str) -> Level:
+    """A JaxUED level as recorded by the driver (13x13 interior bits | goal | agent) as a 15x15 Level."""
+    bits, goal, agent = code.split("|")
+    inner = np.unpackbits(np.frombuffer(bytes.fromhex(bits), dtype=np.uint8))[:169].reshape(13, 13).astype(bool)
+    walls = np.ones((15, 15), dtype=bool)
+    walls[1:-1, 1:-1] = inner
+    gx, gy = (int(v) + 1 for v in goal.split(","))
+    ax, ay = (int(v) + 1 for v in agent.split(","))
+    walls[gy, gx] = walls[ay, ax] = False
+    return Level(walls, (gx, gy), (ax, ay))
+
+
+def _path_stats(codes: list[str]) -> tuple[float, float]:
+    levels = [_level(c) for c in codes]
+    paths = [lv.shortest_path() for lv in levels]
+    solvable = [p for p in paths if p is not None]
+    return float(np.mean([lv.num_walls() for lv in levels])), float(np.mean(solvable)) if solvable else math.nan
+
+
+def read_jaxued(path: Path) -> dict:
+    """Per cycle rows (chapter, gradient updates so far, measures), eval rows, seconds per update."""
+    rows, evals, times = [], [], []
+    grads = 0
+    steps_to_grads: dict[int, int] = {}
+    for line in path.read_text().splitlines():
+        r = json.loads(line)
+        if r["kind"] == "rollout":
+            if r["branch"] in ("replay", "dr"):
+                grads += 1
+            times.append((r["t"], grads))
+            steps_to_grads[r["step"] + 1] = grads
+            walls, sp = _path_stats(r["levels"])
+            eps = r["episodes"]
+            rows.append({"chapter": CHAPTER[r["branch"]], "updates": grads,
+                         "solved": r["solved_episodes"] / eps if eps else math.nan,
+                         "levels_solved": float(np.mean(r["env_any_solved"])),
+                         "first_solved": float(np.mean(r["env_first_solved"])) if r["branch"] != "dr" else math.nan,
+                         "return": r["return_sum"] / eps if eps else math.nan, "walls": walls, "path": sp})
+        elif r["kind"] == "eval":
+            at = steps_to_grads.get(int(r["num_updates"]), grads)
+            for jname, ename in SHARED.items():
+                if f"solve_rate/{jname}" in r:
+                    evals.append({"updates": at, "maze": ename, "solved_rate": r[f"solve_rate/{jname}"]})
+    return {"rows": rows, "evals": evals, "s_per_update": _s_per_update(times)}
+
+
+def _s_per_update(times: list[tuple[float, int]]) -> float:
+    """Wall seconds per gradient update over the rollouts, leaving out the gaps that hold an
+    evaluation or the compilation (any gap above 5x the median gap)."""
+    if len(times) < 3:
+        return math.nan
+    t = np.array([a for a, _ in times])
+    g = np.array([b for _, b in times])
+    gaps = np.diff(t)
+    keep = gaps < 5 * np.median(gaps)
+    done = g[-1] - g[0]
+    return float(gaps[keep].sum() / done) if done else math.nan
+
+
+def read_evo(path: Path) -> dict:
+    rows, evals, finals = [], [], []
+    seconds = 0.0
+    with path.open() as fh:
+        for r in csv.DictReader(fh):
+            kind = r["kind"]
+            if kind in ("new", "replay"):
+                seconds += float(r["perf/cycle_seconds"])
+                u = int(r["updates"])
+                for chapter in (["replay", "edited"] if kind == "replay" else ["new"]):
+                    if not r.get(f"student/{chapter}_solved"):
+                        continue
+                    rows.append({"chapter": chapter, "updates": u,
+                                 **{m: _num(r.get(f"student/{chapter}_{m}")) for m in
+                                    ("solved", "levels_solved", "first_solved", "return")},
+                                 "walls": _num(r.get(f"levels/{chapter}/walls")),
+                                 "path": _num(r.get(f"levels/{chapter}/shortest_path"))})
+                last = u
+            elif kind == "eval":
+                evals.append({"updates": int(r["updates"]), "maze": r["maze"], "solved_rate": float(r["solved_rate"])})
+            elif kind == "final":
+                finals.append({"maze": r["maze"], "solved_rate": float(r["solved_rate"]), "episodes": int(r["episodes"])})
+    return {"rows": rows, "evals": evals, "finals": finals, "s_per_update": seconds / last if rows else math.nan}
+
+
+def _num(v) -> float:
+    return float(v) if v not in (None, "") else math.nan
+
+
+def load(out: Path) -> dict[tuple[str, str, str], dict[int, dict]]:
+    """{(side, algo, variant): {seed: run}}."""
+    runs: dict = defaultdict(dict)
+    for f in sorted(out.iterdir()):
+        m = NAME.match(f.name)
+        if not m:
+            continue
+        side, algo, variant, seed, ext = m.groups()
+        runs[(side, algo, variant or "")][int(seed)] = read_jaxued(f) if ext == "jsonl" else read_evo(f)
+    return runs
+
+
+def binned(run: dict, chapter: str, measure: str, width: int) -> dict[int, float]:
+    """Mean of ``measure`` over the cycles of ``chapter`` per bin of gradient updates (bin b holds
+    updates (b*width, (b+1)*width]; cycles before the first update go in bin 0)."""
+    acc: dict[int, list[float]] = defaultdict(list)
+    for r in run["rows"]:
+        if r["chapter"] == chapter and np.isfinite(r[measure]):
+            acc[max(r["updates"] - 1, 0) // width].append(r[measure])
+    return {b: float(np.mean(v)) for b, v in acc.items()}
+
+
+def group_table(runs: dict, width: int) -> list[dict]:
+    """One row per (group, chapter, measure, bin): mean, min and max over the group's seeds."""
+    out = []
+    for (side, algo, variant), seeds in sorted(runs.items()):
+        for chapter in ("replay", "edited", "new"):
+            for measure in MEASURES:
+                per_seed = [binned(run, chapter, measure, width) for run in seeds.values()]
+                bins = sorted(set().union(*per_seed))
+                for b in bins:
+                    vals = [p[b] for p in per_seed if b in p]
+                    if len(vals) < len(per_seed):
+                        continue  # a bin not every seed reached
+                    out.append({"side": side, "algo": algo, "variant": variant, "chapter": chapter,
+                                "measure": measure, "bin_end": (b + 1) * width, "seeds": len(vals),
+                                "mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals))})
+    return out
+
+
+def mark_agreement(rows: list[dict]) -> None:
+    """``agree`` on evo-ued rows: its seeds' range overlaps JaxUED's for the same algorithm, chapter,
+    measure and bin (variants are compared against JaxUED too)."""
+    ref = {(r["algo"], r["chapter"], r["measure"], r["bin_end"]): r for r in rows if r["side"] == "jaxued"}
+    for r in rows:
+        j = ref.get((r["algo"], r["chapter"], r["measure"], r["bin_end"]))
+        if r["side"] == "evo" and j is not None:
+            r["agree"] = bool(r["min"] <= j["max"] and j["min"] <= r["max"])
+
+
+def label(key: tuple[str, str, str]) -> str:
+    side, algo, variant = key
+    return f"{side} {algo}" + (f" ({variant})" if variant else "")
+
+
+def print_tables(rows: list[dict], runs: dict, width: int) -> None:
+    """Markdown: per algorithm the training measures per bin of ``width`` updates; then held-out and speed."""
+    keep = {(r["side"], r["algo"], r["variant"], r["chapter"], r["measure"], r["bin_end"]): r for r in rows}
+    for algo in sorted({k[1] for k in runs}):
+        groups = [k for k in sorted(runs) if k[1] == algo]
+        chapters = ["replay", "edited"] if algo != "dr" else ["new"]
+        print(f"\n### {algo}: training measures (mean over seeds [min, max]), bins of {width} updates\n")
+        print("| measure | updates | " + " | ".join(label(g) for g in groups) + " |")
+        print("|---|---|" + "---|" * len(groups))
+        for chapter in chapters:
+            for measure in MEASURES:
+                ends = sorted({r["bin_end"] for r in rows if r["algo"] == algo and r["chapter"] == chapter
+                               and r["measure"] == measure})
+                for e in ends:
+                    cells = []
+                    for g in groups:
+                        r = keep.get((*g, chapter, measure, e))
+                        if r is None:
+                            cells.append("")
+                            continue
+                        mark = "" if "agree" not in r else (" ✓" if r["agree"] else " ✗")
+                        cells.append(f"{r['mean']:.2f} [{r['min']:.2f}, {r['max']:.2f}]{mark}")
+                    print(f"| {chapter} {measure} | {e} | " + " | ".join(cells) + " |")
+    print("\n### held-out solved rate (SixteenRooms, Labyrinth, Maze = JaxUED's StandardMaze), speed\n")
+    print("| run | seeds | updates | held-out mean per seed (3 mazes, last eval) | s / update |")
+    print("|---|---|---|---|---|")
+    for g in sorted(runs):
+        seeds = runs[g]
+        last = []
+        for run in seeds.values():
+            if run["evals"]:
+                at = max(e["updates"] for e in run["evals"])
+                last.append((at, np.mean([e["solved_rate"] for e in run["evals"] if e["updates"] == at])))
+        ups = max((r["updates"] for run in seeds.values() for r in run["rows"]), default=0)
+        spu = np.median([run["s_per_update"] for run in seeds.values()])
+        print(f"| {label(g)} | {len(seeds)} | {ups} | " + ", ".join(f"{v:.3f} (@{a})" for a, v in last)
+              + f" | {spu:.2f} |")
+    finals = {g: seeds for g, seeds in runs.items() if any(run.get("finals") for run in seeds.values())}
+    if finals:
+        mazes = [f["maze"] for f in next(run["finals"] for run in next(iter(finals.values())).values())]
+        print("\n### evo-ued transfer after the last update (solved rate, mean over seeds; 100 episodes a maze)\n")
+        print("| maze | " + " | ".join(label(g) for g in finals) + " |")
+        print("|---|" + "---|" * len(finals))
+        for maze in mazes + ["mean"]:
+            cells = []
+            for g, seeds in finals.items():
+                per_seed = []
+                for run in seeds.values():
+                    rates = {f["maze"]: f["solved_rate"] for f in run["finals"]}
+                    per_seed.append(np.mean(list(rates.values())) if maze == "mean" else rates.get(maze, math.nan))
+                cells.append(f"{np.mean(per_seed):.3f} ({', '.join(f'{v:.2f}' for v in per_seed)})")
+            print(f"| {maze} | " + " | ".join(cells) + " |")
+
+
+def figures(rows: list[dict], runs: dict, folder: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for algo in sorted({k[1] for k in runs}):
+        groups = [k for k in sorted(runs) if k[1] == algo]
+        chapters = ["replay", "edited"] if algo != "dr" else ["new"]
+        panels = [(c, m) for c in chapters for m in MEASURES]
+        cols = len(MEASURES)
+        fig, axes = plt.subplots(len(chapters), cols, figsize=(3.1 * cols, 2.6 * len(chapters)), squeeze=False)
+        for ax, (chapter, measure) in zip(axes.ravel(), panels):
+            for i, g in enumerate(groups):
+                pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"]) for r in rows
+                             if (r["side"], r["algo"], r["variant"]) == g and r["chapter"] == chapter
+                             and r["measure"] == measure)
+                if not pts:
+                    continue
+                x, mean, lo, hi = map(np.array, zip(*pts))
+                style = "-" if g[0] == "jaxued" else "--"
+                line, = ax.plot(x, mean, style, label=label(g), color=f"C{i}")
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+            ax.set_title(f"{chapter}: {measure.replace('_', ' ')}", fontsize=9)
+            ax.set_xlabel("gradient updates", fontsize=8)
+            ax.tick_params(labelsize=7)
+        axes[0, 0].legend(fontsize=7)
+        fig.suptitle(f"{algo}: JaxUED and evo-ued, mean over seeds, band = seeds' range", fontsize=10)
+        fig.tight_layout()
+        path = folder / f"parity-{algo}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--bin", type=int, default=50, help="bin width of the figures (the table's is 100)")
+    ap.add_argument("--figures", type=Path, default=None, help="folder for parity-<algo>.png (default: OUT)")
+    ap.add_argument("--csv", type=Path, default=None, help="write every binned row here (default: OUT/parity-table.csv)")
+    args = ap.parse_args()
+    runs = load(args.out)
+    if not runs:
+        sys.exit(f"compare.py: no jaxued-*.jsonl or evo-*.csv runs in {args.out}")
+    rows = group_table(runs, TABLE_BIN)
+    mark_agreement(rows)
+    print_tables(rows, runs, TABLE_BIN)
+    table = args.csv or args.out / "parity-table.csv"
+    with table.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds",
+                                           "mean", "min", "max", "agree"])
+        w.writeheader()
+        w.writerows(rows)
+    for p in figures(group_table(runs, args.bin), runs, args.figures or args.out):
+        print(f"figure: {p}", file=sys.stderr)
+    print(f"table: {table}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
