@@ -2,6 +2,7 @@
 
     python bench/editor_curves.py launch --out /tmp/editors --updates 1000   # 4 runs in parallel, 1 thread each
     python bench/editor_curves.py report --out /tmp/editors --figure docs/img/editors.png
+    python bench/editor_curves.py launch --study parents --only easy,published --out /tmp/parents --updates 500
 
 ``launch`` starts one ``evo-ued run`` per editor, each with its own MLflow sqlite store in ``OUT/<editor>``
 (no shared store, so nothing races on its creation), and returns; the runs log to ``OUT/<editor>/run.log``.
@@ -27,6 +28,16 @@ EDITORS: dict[str, list[str]] = {
     "paper": ["--editor", "paper"],
 }
 
+# The parent-choice study (docs/editors.md): the paper editor with each parent choice, and JaxUED's scheme.
+PARENTS: dict[str, list[str]] = {
+    "easy": ["--editor", "paper", "--parents", "easy"],
+    "published": ["--editor", "paper", "--parents", "published"],
+    "original": ["--editor", "paper", "--parents", "original"],
+    "batch": ["--editor", "paper", "--parents", "batch"],
+    "batch-flip": ["--editor", "flip", "--parents", "batch"],
+}
+STUDIES = {"editors": EDITORS, "parents": PARENTS}
+
 # (metric, column title) in table order; replayed levels are what the student trains on (Figure 5).
 COLUMNS = [
     ("levels/replay/walls", "replayed walls"),
@@ -38,8 +49,13 @@ COLUMNS = [
 ]
 
 
-def launch(out: Path, updates: int, seed: int) -> None:
-    for name, flags in EDITORS.items():
+def launch(out: Path, updates: int, seed: int, study: dict[str, list[str]], only: list[str] | None) -> None:
+    unknown = sorted(set(only or []) - set(study))
+    if unknown:
+        sys.exit(f"editor_curves.py: unknown run {unknown[0]!r}; allowed: {', '.join(study)}")
+    for name, flags in study.items():
+        if only and name not in only:
+            continue
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         cmd = [str(Path(sys.executable).with_name("evo-ued")), "run", "--preset", "accel", "--seed", str(seed),
@@ -75,8 +91,8 @@ def binned(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarr
     return out
 
 
-def report(out: Path, bin_size: int, figure: Path | None) -> None:
-    names = [n for n in EDITORS if (out / n / "mlflow.db").exists()]
+def report(out: Path, bin_size: int, figure: Path | None, study: dict[str, list[str]]) -> None:
+    names = [n for n in study if (out / n / "mlflow.db").exists()]
     reached = {n: int(read_series(out / n / "mlflow.db", "student/value_loss")[0].max(initial=0)) for n in names}
     top = min(reached.values())
     edges = np.arange(0, top + 1, bin_size, dtype=np.float64)
@@ -110,7 +126,7 @@ def plot(curves: dict, edges: np.ndarray, figure: Path) -> None:
         ax.set_xlabel("student updates")
         ax.grid(alpha=0.3)
     axes.flat[0].legend()
-    fig.suptitle("ACCEL by editor (paper settings, seed 0; means over 25-update bins)")
+    fig.suptitle("ACCEL by " + " / ".join(curves) + " (paper settings; means over 25-update bins)")
     figure.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(figure, dpi=110)
     print(f"\nwrote {figure}")
@@ -123,15 +139,19 @@ def main() -> None:
     a.add_argument("--out", type=Path, required=True)
     a.add_argument("--updates", type=int, default=1000)
     a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--only", default="", help="comma-separated run names to start (default: all of the study)")
     r = sub.add_parser("report")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--bin", type=int, default=250)
     r.add_argument("--figure", type=Path)
+    for p in (a, r):
+        p.add_argument("--study", choices=list(STUDIES), default="editors")
     args = ap.parse_args()
+    study = STUDIES[args.study]
     if args.cmd == "launch":
-        launch(args.out, args.updates, args.seed)
+        launch(args.out, args.updates, args.seed, study, [n for n in args.only.split(",") if n] or None)
     else:
-        report(args.out, args.bin, args.figure)
+        report(args.out, args.bin, args.figure, study)
 
 
 if __name__ == "__main__":
