@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_type_hints
 
+from .device import backend_for, resolve as resolve_device
 from .plugins import split_list
 from .ppo_config import PPOConfig
 
@@ -79,8 +80,10 @@ class RunConfig:
     """Student observation: view (egocentric view_size x view_size, the mazes), full (the whole grid as MiniGrid's FullyObsWrapper) or centred (the whole grid centred on the agent and turned to its heading, the lava setting)."""
     reward: Literal["minigrid", "lava_paper"] = "minigrid"
     """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
-    backend: Literal["fast", "reference"] = "fast"
-    """How the student is computed: fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; the default) or reference (the plain recurrence and nn.LSTM steps, readable, several times slower). Equal to float round-off."""
+    device: str = "auto"
+    """Where the student, its optimizer, PPO, held-out evaluation and the fitness inputs compute: auto (CUDA when torch sees a GPU, else the CPU), cpu, cuda or cuda:N. The environment stays on the CPU; CUDA and CPU results agree statistically, not bit for bit."""
+    backend: Literal["auto", "fast", "reference"] = "auto"
+    """How the student is computed: auto (fast on the CPU, reference on CUDA), fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; CPU only) or reference (nn.LSTM steps for acting and one cuDNN-style LSTM call over a rollout's episodes for PPO: the device path). Equal to float round-off."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
     threads: int = 2
@@ -117,7 +120,7 @@ class RunConfig:
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
-    "checkpoint_dir", "status_every",
+    "checkpoint_dir", "status_every", "device", "backend",
 })
 # Not the experiment: an MLflow run cannot move to another one.
 
@@ -297,6 +300,10 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.replay_prob == 0 and not cfg.train_on_new:
         raise ConfigError("'replay_prob' 0 with 'train_on_new' off never trains the student; "
                           "use --train-on-new (DR) or a replay_prob > 0")
+    try:
+        backend_for(cfg.backend, resolve_device(cfg.device))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     for key, allowed in choices(RunConfig).items():
         if getattr(cfg, key) not in allowed:
             raise ConfigError(f"unknown {key} '{getattr(cfg, key)}'; allowed: {', '.join(allowed)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import defaultdict
 from pathlib import Path
@@ -30,7 +31,9 @@ def maze_list(spec: str, setting: str = "maze") -> list[str]:
 
 
 def load_student(state: dict) -> Student:
-    student = make_student(from_dict(state["config"]))
+    """The checkpoint's student on this machine's device (``auto``), wherever it was trained."""
+    cfg = dataclasses.replace(from_dict(state["config"]), device="auto", backend="auto")
+    student = make_student(cfg)
     student.load_state_dict(state["loop"]["student"])
     student.eval()
     return student

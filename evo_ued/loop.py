@@ -24,6 +24,7 @@ from deap import base, tools
 from .checkpoint import (capture_rng, halloffame_state, logbook_state, restore_halloffame, restore_logbook,
                          restore_rng)
 from .config import RunConfig, replay_needs, split_list
+from .device import backend_for, resolve as resolve_device
 from .envs import BatchedMaze
 from .fitness import FitnessContext, get_fitness
 from .generators import get_generator
@@ -59,10 +60,16 @@ class LivelockError(RuntimeError):
 
 
 def make_student(cfg: RunConfig) -> Student:
-    """The student for a config: egocentric view (mazes) or the whole grid (lava setting)."""
+    """The student for a config, on the config's device: egocentric view (mazes) or the whole grid
+    (lava setting). Its parameters are made on the CPU from the torch seed and then moved, so the
+    initial weights are the same on every device."""
+    device = resolve_device(cfg.device)
+    backend = backend_for(cfg.backend, device)
     if cfg.observation in ("full", "centred"):
-        return Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), backend=cfg.backend)
-    return Student(view_size=cfg.view_size, backend=cfg.backend)
+        student = Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), backend=backend)
+    else:
+        student = Student(view_size=cfg.view_size, backend=backend)
+    return student.to(device)
 
 
 class Loop:

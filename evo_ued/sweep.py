@@ -61,6 +61,7 @@ class SweepSpec:
     seeds: list[int]
     run_args: list[str] = field(default_factory=list)
     cpus_per_run: int = 1
+    gpus_per_run: float = 0.0
     max_retries: int = 3
     checkpoint_root: str = ""
 
@@ -353,9 +354,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
               f"evo-ued sweep --resume {sweep_id} --tracking-uri {shlex.quote(uri)}", file=stream)
         return 1
     client.set_tag(sweep_id, "sweep.ray_start_s", f"{time.perf_counter() - t0:.2f}")
-    # max_calls=1: a fresh process per run (clean torch thread state; frees the worker's memory after).
-    task = ray.remote(num_cpus=spec.cpus_per_run, max_retries=spec.max_retries, retry_exceptions=False,
-                      max_calls=1)(train_cell)
+    task = ray.remote(**task_options(spec))(train_cell)
     pending = {}
     for c in todo:
         job = {"preset": c.preset, "seed": c.seed, "sweep_id": sweep_id, "experiment_id": exp_id,
@@ -421,6 +420,8 @@ def _parser():
     p.add_argument("--seeds", help="seeds: 0-4, 0,2,5 or 0-2,7")
     p.add_argument("--cpus-per-run", type=int, default=None, metavar="N",
                    help="Ray CPUs per run, also the run's torch threads (default: 1)")
+    p.add_argument("--gpus-per-run", type=float, default=None, metavar="F",
+                   help="Ray GPUs per run; a fraction shares one GPU (0.2: five runs per GPU; default: 0, CPU runs)")
     p.add_argument("--cpus", type=int, default=None, metavar="N",
                    help="CPUs of the local Ray (default: all of this machine's); runs queue when they are taken")
     p.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
@@ -451,12 +452,13 @@ def main(argv: Sequence[str]) -> int:
             check_address(ns.address)
         if ns.resume:
             if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
-                raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --max-retries "
-                                 "and --poll: the grid and run options are the sweep's own")
+                raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --gpus-per-run, "
+                                 "--max-retries and --poll: the grid and run options are the sweep's own")
             client = client_for(uri)
             parent, spec = load_sweep(client, ns.resume)
-            if ns.cpus_per_run is not None or ns.max_retries is not None:
+            if ns.cpus_per_run is not None or ns.max_retries is not None or ns.gpus_per_run is not None:
                 spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
+                spec.gpus_per_run = spec.gpus_per_run if ns.gpus_per_run is None else ns.gpus_per_run
                 spec.max_retries = spec.max_retries if ns.max_retries is None else ns.max_retries
                 client.set_tag(ns.resume, SPEC_TAG, json.dumps(asdict(spec)))
             exp_id, sweep_id = parent.info.experiment_id, ns.resume
@@ -470,6 +472,7 @@ def main(argv: Sequence[str]) -> int:
             check_run_args(run_args)
             spec = SweepSpec(parse_presets(ns.presets), parse_seeds(ns.seeds), list(run_args),
                              cpus_per_run=1 if ns.cpus_per_run is None else ns.cpus_per_run,
+                             gpus_per_run=0.0 if ns.gpus_per_run is None else ns.gpus_per_run,
                              max_retries=3 if ns.max_retries is None else ns.max_retries,
                              checkpoint_root=str(Path(ns.checkpoint_root).resolve()) if ns.checkpoint_root
                              else str(default_checkpoint_root(uri)))
@@ -490,8 +493,28 @@ def main(argv: Sequence[str]) -> int:
     return run_sweep(client, uri, exp_id, sweep_id, experiment, spec, ns.address, poll=ns.poll, cpus=ns.cpus)
 
 
+def task_options(spec: SweepSpec) -> dict[str, Any]:
+    """Ray's resource request of one run: ``--cpus-per-run`` CPUs and ``--gpus-per-run`` GPUs (a fraction
+    shares a GPU: 0.2 puts five runs on each). Ray gives a run with GPUs its own CUDA_VISIBLE_DEVICES, so
+    its ``--device auto`` is the GPU it was given; a run without GPUs sees none and trains on the CPU."""
+    # max_calls=1: a fresh process per run (clean torch thread state; frees the worker's memory after).
+    return {"num_cpus": spec.cpus_per_run, "num_gpus": spec.gpus_per_run, "max_retries": spec.max_retries,
+            "retry_exceptions": False, "max_calls": 1}
+
+
 def check_fits(spec: SweepSpec, cpus: int | None, address: str | None) -> None:
-    """A run asking for more CPUs than a local Ray has would wait forever: refuse it up front."""
+    """A run asking for more CPUs or GPUs than a local Ray has would wait forever: refuse it up front."""
     have = cpus or os.cpu_count() or 1
+    g = spec.gpus_per_run
+    if not (g >= 0) or (g > 1 and g != int(g)):  # Ray's rule: a fraction of one GPU or whole GPUs
+        raise SweepError(f"--gpus-per-run {g}: give 0 (CPU runs), a fraction in (0, 1] to share a GPU, or a whole "
+                         "number of GPUs")
     if address is None and spec.cpus_per_run > have:
         raise SweepError(f"--cpus-per-run {spec.cpus_per_run} is more than the local Ray's {have} CPUs")
+    if address is None and spec.gpus_per_run > 0:
+        import torch
+
+        gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if spec.gpus_per_run > gpus:
+            raise SweepError(f"--gpus-per-run {spec.gpus_per_run} needs a GPU; this machine has {gpus} for the "
+                             "local Ray (give --address for a cluster with GPUs)")

@@ -28,6 +28,27 @@ def test_parse_seeds_and_presets():
             S.parse_presets(bad)
 
 
+def test_gpus_per_run_is_rays_gpu_request():
+    spec = S.SweepSpec(["accel"], [0, 1, 2, 3, 4], cpus_per_run=2, gpus_per_run=0.2)
+    opts = S.task_options(spec)
+    assert opts["num_gpus"] == 0.2 and opts["num_cpus"] == 2 and int(1 / opts["num_gpus"] + 1e-9) == 5
+    assert S.task_options(S.SweepSpec(["dr"], [0]))["num_gpus"] == 0.0   # CPU runs by default
+    for bad in (-0.5, 1.5, float("nan")):
+        with pytest.raises(S.SweepError, match="--gpus-per-run"):
+            S.check_fits(S.SweepSpec(["dr"], [0], gpus_per_run=bad), None, "auto")
+
+
+def test_gpus_per_run_without_a_gpu_is_one_line(capsys, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    err = _one_line_error(capsys, ["--presets", "dr", "--seeds", "0", "--gpus-per-run", "0.2",
+                                   "--tracking-uri", f"sqlite:///{tmp_path}/never.db"])
+    assert "--gpus-per-run 0.2 needs a GPU; this machine has 0" in err
+    assert not (tmp_path / "never.db").exists()
+
+
 def _one_line_error(capsys, argv):
     rc = S.main(argv)
     err = capsys.readouterr().err.strip()

@@ -153,7 +153,7 @@ def collect_rollout(env, student: Student, num_steps: int = 256, on_episode_end:
         if bootstrap:
             _, v_next, _ = actor.forward(torch.from_numpy(np.ascontiguousarray(obs["image"])),
                                          torch.from_numpy(np.asarray(obs["direction"], dtype=np.int64)), (h, c))
-            boot = np.where(cut, v_next.numpy(), 0.0).astype(np.float32)
+            boot = np.where(cut, v_next.cpu().numpy(), 0.0).astype(np.float32)
 
     dones = terminated | truncated
     dones[T - 1] = True

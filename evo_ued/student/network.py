@@ -4,9 +4,10 @@ Images come as the environment gives them, uint8 ``[..., A, B, 3]`` indexed ``[v
 (or ``[x, y, c]`` for the fully observed grid); the network divides by 10 and moves channels first,
 as the original's preprocessing wrapper did.
 
-``backend`` picks how the same function is computed: ``fast`` (the default: the masked LSTM with a
+``backend`` picks how the same function is computed: ``fast`` (the CPU default: the masked LSTM with a
 hand-written backward and the fused acting path of :mod:`evo_ued.student.fast`) or ``reference``
-(:mod:`evo_ued.student.reference`: the plain recurrence and ``nn.LSTM`` steps).
+(:mod:`evo_ued.student.reference`: ``nn.LSTM`` steps and one ``nn.LSTM`` call over a rollout's episodes,
+the path a CUDA student takes).
 """
 
 from __future__ import annotations
@@ -109,8 +110,13 @@ class Student(nn.Module):
     def image_shape(self) -> tuple[int, int, int]:
         return (*self.spatial, 3)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the student computes; every tensor of its hot path is made here (evo_ued.device)."""
+        return self.conv.weight.device
+
     def initial_state(self, batch: int) -> State:
-        z = torch.zeros(batch, self.hidden, device=self.conv.weight.device)
+        z = torch.zeros(batch, self.hidden, device=self.device)
         return z, z.clone()
 
     def _check_image(self, image: torch.Tensor) -> None:
@@ -127,7 +133,7 @@ class Student(nn.Module):
         """The conv (with the /10 input scaling) as ``x @ w + b`` on the raw pixels in the env's
         ``[x, y, c]`` byte order: ``w`` [A*B*3, conv_out], ``b`` [conv_out]; differentiable in the conv."""
         n_in = int(np.prod(self.image_shape))
-        basis = torch.eye(n_in).reshape(n_in, *self.image_shape).permute(0, 3, 1, 2)
+        basis = torch.eye(n_in, device=self.device).reshape(n_in, *self.image_shape).permute(0, 3, 1, 2)
         w = F.conv2d(basis, self.conv.weight).flatten(1) / 10.0
         b = self.conv.bias.repeat_interleave(self.conv_out // CONV_FILTERS)
         return w, b
@@ -178,11 +184,9 @@ class Student(nn.Module):
         used instead of recomputing the recurrent forward (the caller checks that they match)."""
         x = self.features(images, directions)
         if self.backend == "reference":
-            from .reference import lstm_reference
+            from .reference import lstm_episodes
 
-            lstm = self.lstm
-            h = lstm_reference(x, torch.as_tensor(starts), lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0,
-                               lstm.bias_hh_l0)
+            h = lstm_episodes(self.lstm, x, starts)
         elif record is None:
             h = lstm_masked(self.lstm, x, starts)
         else:

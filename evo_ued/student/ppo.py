@@ -61,13 +61,13 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     N = rollout.num_envs
     if N % cfg.minibatches != 0:
         raise ValueError(f"minibatches {cfg.minibatches} must divide the number of envs {N}")
-    images = torch.from_numpy(rollout.images)
-    directions = torch.from_numpy(rollout.directions)
-    actions = torch.from_numpy(rollout.actions)
-    old_logp = torch.from_numpy(rollout.log_probs)
-    old_values = torch.from_numpy(rollout.values)
-    returns = torch.from_numpy(rollout.returns)
-    advantages = normalize_advantages(torch.from_numpy(rollout.advantages))
+    # The rollout goes to the student's device once per update; nothing returns to the host until the
+    # statistics at the end.
+    dev = student.device
+    images, directions, actions, old_logp, old_values, returns, advantages = (
+        torch.from_numpy(a).to(dev) for a in (rollout.images, rollout.directions, rollout.actions, rollout.log_probs,
+                                              rollout.values, rollout.returns, rollout.advantages))
+    advantages = normalize_advantages(advantages)
     starts = rollout.starts
     # The first optimizer step is at the acting parameters: its recurrent forward is the rollout's.
     if record is not None and record.key != parameter_key(student):
@@ -75,7 +75,8 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
 
     per_mb = N // cfg.minibatches
     keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm")
-    totals = dict.fromkeys(keys, 0.0)
+    # float64 sums in step order: the same numbers as summing Python floats, without a sync per step.
+    totals = {k: torch.zeros((), dtype=torch.float64, device=dev) for k in keys}
     count = 0
     student.train()
     for _ in range(cfg.epochs):
@@ -98,7 +99,7 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
             grad_norm = torch.nn.utils.clip_grad_norm_(student.parameters(), cfg.max_grad_norm)
             optimizer.step()
             for k in keys[:-1]:
-                totals[k] += float(terms[k].detach())
-            totals["grad_norm"] += float(grad_norm)
+                totals[k] += terms[k].detach().double()
+            totals["grad_norm"] += grad_norm.detach().double()
             count += 1
-    return {k: v / count for k, v in totals.items()}
+    return {k: float(v) / count for k, v in totals.items()}
