@@ -117,15 +117,18 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         flags["ppo"] = ppo
     cfg = C.apply_overrides(base, flags, "flags")
     if resume_path is not None and not ns.trust_plugins:
-        _refuse_checkpoint_plugins(base, {**file_values, **flags})
+        refuse_stored_plugins(base, {**file_values, **flags}, "the checkpoint's config", "a checkpoint")
     return cfg, resume_path, ns.progress
 
 
-def _refuse_checkpoint_plugins(saved: C.RunConfig, given: dict[str, Any]) -> None:
-    """A checkpoint's config is data: a plugin it names is imported (run) only when the user names it too."""
+def refuse_stored_plugins(saved: C.RunConfig, given: dict[str, Any] | None, source: str, what: str) -> None:
+    """A config read from a checkpoint or a store is data that anyone with write access to it controls:
+    a ``module:function`` plugin it names is imported (run) only when the user names it again in
+    ``given`` (the command line's values; None where the command cannot name plugins) or passes
+    --trust-plugins. ``source`` and ``what`` say where the config came from in the one-line ConfigError."""
     for key, spec in C.plugin_specs(saved):
-        value = given.get(key, "")
+        value = (given or {}).get(key, "")
         if spec not in (C.split_list(value) if isinstance(value, str) else value):
             flag = "--" + key.replace("_", "-")
-            raise C.ConfigError(f"the checkpoint's config names the plugin {key}={spec!r}; a checkpoint is not trusted "
-                                f"to import code: give {flag} {spec} on the command line (or --trust-plugins)")
+            way = "pass --trust-plugins" if given is None else f"give {flag} {spec} on the command line (or --trust-plugins)"
+            raise C.ConfigError(f"{source} names the plugin {key}={spec!r}; {what} is not trusted to import code: {way}")

@@ -160,7 +160,26 @@ def load_sweep(client, sweep_id: str) -> tuple[Any, SweepSpec]:
         raise SweepError(f"'{sweep_id}' is not a run in this store (see --tracking-uri)") from None
     if run.data.tags.get(SWEEP_TAG) != "true" or SPEC_TAG not in run.data.tags:
         raise SweepError(f"run '{sweep_id}' is not a sweep (no {SWEEP_TAG} tag); give the sweep's parent run id")
-    return run, SweepSpec(**json.loads(run.data.tags[SPEC_TAG]))
+    try:
+        spec = SweepSpec(**json.loads(run.data.tags[SPEC_TAG]))
+    except (TypeError, ValueError) as exc:
+        raise SweepError(f"sweep '{sweep_id}': its {SPEC_TAG} tag is not a sweep spec ({exc})") from None
+    if not (isinstance(spec.run_args, list) and all(isinstance(a, str) for a in spec.run_args)
+            and isinstance(spec.presets, list) and isinstance(spec.seeds, list)):
+        raise SweepError(f"sweep '{sweep_id}': its {SPEC_TAG} tag is not a sweep spec (presets, seeds and run_args "
+                         "must be lists)")
+    return run, spec
+
+
+def refuse_stored_plugins(spec: SweepSpec, sweep_id: str) -> None:
+    """The spec is store data: a plugin its run options name is imported only with --trust-plugins
+    (`evo-ued run --resume`'s rule, the same check). Building a config reads values and imports nothing."""
+    from .run_args import parse_run_args, refuse_stored_plugins as refuse
+
+    check_run_args(spec.run_args)
+    for preset in spec.presets:
+        cfg, _, _ = parse_run_args(["--preset", str(preset), *spec.run_args])
+        refuse(cfg, None, f"sweep {sweep_id}'s stored run options ({SPEC_TAG} tag)", "a sweep's store")
 
 
 def children(client, exp_id: str, sweep_id: str) -> list[Any]:
@@ -426,6 +445,9 @@ def _parser():
     p.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
                    help="an existing Ray cluster (default: start a private local Ray on this machine)")
     p.add_argument("--resume", metavar="SWEEP_ID", help="continue a stopped sweep (its parent run id)")
+    p.add_argument("--trust-plugins", action="store_true",
+                   help="with --resume: import the module:function plugins the sweep's stored run options name "
+                        "(refused without it: the store is data, not code)")
     p.add_argument("--tracking-uri", default=None,
                    help="MLflow store shared by every worker (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     p.add_argument("--experiment", default=None, help="the sweep's MLflow experiment (default: evo-ued-sweep-<date-time>)")
@@ -451,10 +473,12 @@ def main(argv: Sequence[str]) -> int:
             check_address(ns.address)
         if ns.resume:
             if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
-                raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --max-retries "
-                                 "and --poll: the grid and run options are the sweep's own")
+                raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --max-retries, "
+                                 "--poll and --trust-plugins: the grid and run options are the sweep's own")
             client = client_for(uri)
             parent, spec = load_sweep(client, ns.resume)
+            if not ns.trust_plugins:
+                refuse_stored_plugins(spec, ns.resume)
             if ns.cpus_per_run is not None or ns.max_retries is not None:
                 spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
                 spec.max_retries = spec.max_retries if ns.max_retries is None else ns.max_retries

@@ -1,0 +1,64 @@
+"""Reliability 3: store data never imports code, tracking URIs answer fast, every plugin failure is one
+line naming the plugin before the MLflow run exists, bounds on user numbers, errors that say what
+happened."""
+
+import sys
+
+import pytest
+from conftest import cli_error
+
+from evo_ued.sweep import SweepSpec, create_parent
+
+# Proves it was imported: importing it touches a file beside it.
+EVIL = "from pathlib import Path\nPath(__file__).with_name('imported').touch()\ndef x(rollout, ctx):\n    return 0\n"
+
+
+@pytest.fixture
+def crafted_sweep(tmp_path, monkeypatch):
+    """A store whose sweep parent run's spec names a plugin module (as anyone with write access could)."""
+    from mlflow.tracking import MlflowClient
+
+    (tmp_path / "rel26evil.py").write_text(EVIL)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    store = f"sqlite:///{tmp_path}/store.db"
+    from evo_ued.store import client_for
+
+    client = client_for(store)
+
+    def parent(run_args: list[str]) -> str:
+        spec = SweepSpec(["accel"], [0], run_args, checkpoint_root=str(tmp_path / "ckpt"))
+        return create_parent(client, store, "crafted", spec, "evo-ued sweep (crafted)")[1]
+
+    yield tmp_path, store, parent, MlflowClient(store)
+    sys.modules.pop("rel26evil", None)
+
+
+def test_sweep_resume_never_imports_a_plugin_named_in_the_store(crafted_sweep, capsys):
+    root, store, parent, _ = crafted_sweep
+    for run_args in (["--fitness", "rel26evil:x"], ["--operators", "add,rel26evil:x"], ["--selection", "rel26evil:x"]):
+        code, lines, err = cli_error(["sweep", "--resume", parent(run_args), "--tracking-uri", store], capsys)
+        assert code == 2 and len(lines) == 1, err
+        assert "a sweep's store is not trusted to import code: pass --trust-plugins" in lines[0], lines[0]
+        assert "rel26evil:x" in lines[0]
+        assert not (root / "imported").exists()
+    # A stored --resume would load (and trust) a checkpoint: refused as in a new sweep's options.
+    code, lines, _ = cli_error(["sweep", "--resume", parent(["--resume", "x"]), "--tracking-uri", store], capsys)
+    assert code == 2 and "--resume is set by the sweep" in lines[0]
+
+
+def test_sweep_resume_with_trust_plugins_imports_it(crafted_sweep, capsys):
+    root, store, parent, _ = crafted_sweep
+    # A missing attribute stops the sweep after the import and before Ray: the import is what is tested.
+    code, lines, err = cli_error(["sweep", "--resume", parent(["--fitness", "rel26evil:missing"]), "--trust-plugins",
+                                  "--tracking-uri", store], capsys)
+    assert (root / "imported").exists()
+    assert code == 2 and "has no attribute 'missing'" in lines[0], err
+
+
+def test_a_malformed_sweep_spec_tag_is_one_line(crafted_sweep, capsys):
+    _, store, parent, client = crafted_sweep
+    pid = parent([])
+    client.set_tag(pid, "sweep.spec", '{"presets": ["accel"], "seeds": [0], "evil": 1}')
+    code, lines, err = cli_error(["sweep", "--resume", pid, "--tracking-uri", store], capsys)
+    assert code == 2 and len(lines) == 1 and "is not a sweep spec" in lines[0], err
