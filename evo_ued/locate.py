@@ -74,13 +74,13 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         return p, ckpt.load(p)
     if not _RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
-    from .tracking import _sqlite_path
+    from .tracking import _sqlite_path, check_tracking_uri
 
     local = FALLBACK_ROOT / spec  # the default store's folder, and where earlier versions wrote them
     if local.is_dir() and ckpt.checkpoints(local):
         return ckpt.load_newest(local)
 
-    uri = store_uri(tracking_uri)
+    uri = check_tracking_uri(store_uri(tracking_uri))
     db = _sqlite_path(uri)
     if db is not None and not Path(db).is_file():
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "

@@ -18,7 +18,7 @@ from . import checkpoint as ckpt
 from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, split_list, validate
 from .locate import load_checkpoint, resolve_locations
 from .store import StoreError, open_store
-from .tracking import _sqlite_path, resolve_tracking_uri, resumable_run
+from .tracking import _sqlite_path, check_tracking_uri, resolve_tracking_uri, resumable_run
 
 
 @dataclass
@@ -37,6 +37,7 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     state = None
     experiment_given = cfg.experiment
     cfg = resolve_locations(cfg)
+    check_tracking_uri(cfg.tracking_uri)  # a dead server or a missing driver: seconds, not minutes
     if resume is not None:
         _, state = load_checkpoint(resume, cfg.tracking_uri)
         saved = from_dict(state["config"])

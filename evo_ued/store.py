@@ -16,7 +16,7 @@ import sqlite3
 from pathlib import Path
 
 from .tracking import _sqlite_path as sqlite_path
-from .tracking import _with_retry
+from .tracking import _with_retry, check_tracking_uri
 
 # Tag on every run evo-ued starts or resumes: which process writes it (host, boot, pid, start time).
 PROCESS_TAG = "evo_ued.process"
@@ -35,6 +35,7 @@ def open_store(uri: str) -> None:
     Cheap after the first call in a process (MLflow caches the store object per URI)."""
     if uri in _opened:
         return
+    check_tracking_uri(uri)
     path = sqlite_path(uri)
     if path is not None:
         import filelock

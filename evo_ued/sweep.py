@@ -32,7 +32,7 @@ from typing import Any, Sequence
 from . import config as C
 from .locate import absolute_uri, default_checkpoint_root
 from .store import client_for
-from .tracking import _is_locked, _with_retry, resolve_tracking_uri
+from .tracking import _is_locked, _with_retry, check_tracking_uri, resolve_tracking_uri
 
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
@@ -466,7 +466,7 @@ def main(argv: Sequence[str]) -> int:
 
     ns, run_args = _parser().parse_known_args(list(argv))
     try:
-        uri = absolute_uri(resolve_tracking_uri(ns.tracking_uri))
+        uri = check_tracking_uri(absolute_uri(resolve_tracking_uri(ns.tracking_uri)))
         if ns.cpus is not None and (ns.cpus < 1 or ns.address is not None):
             raise SweepError("--cpus (>= 1) sizes the local Ray; a cluster given by --address has its own CPUs")
         if ns.address is not None:

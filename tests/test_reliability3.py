@@ -2,7 +2,10 @@
 line naming the plugin before the MLflow run exists, bounds on user numbers, errors that say what
 happened."""
 
+import importlib.util
+import socket
 import sys
+import time
 
 import pytest
 from conftest import cli_error
@@ -62,3 +65,58 @@ def test_a_malformed_sweep_spec_tag_is_one_line(crafted_sweep, capsys):
     client.set_tag(pid, "sweep.spec", '{"presets": ["accel"], "seeds": [0], "evil": 1}')
     code, lines, err = cli_error(["sweep", "--resume", pid, "--tracking-uri", store], capsys)
     assert code == 2 and len(lines) == 1 and "is not a sweep spec" in lines[0], err
+
+
+# -- tracking URIs: checked before work, in bounded time ----------------------------------------------
+
+@pytest.fixture
+def sockets():
+    """(a closed port, a listening socket's port that never accepts nor answers) on 127.0.0.1."""
+    with socket.socket() as closed:
+        closed.bind(("127.0.0.1", 0))
+        closed_port = closed.getsockname()[1]
+    with socket.socket() as mute:
+        mute.bind(("127.0.0.1", 0))
+        mute.listen(8)
+        yield closed_port, mute.getsockname()[1]
+
+
+def test_the_connect_timeout_is_10_s_unless_set(monkeypatch):
+    from evo_ued.tracking import connect_timeout
+
+    monkeypatch.delenv("EVO_UED_CONNECT_TIMEOUT", raising=False)
+    assert connect_timeout() == 10.0
+    monkeypatch.setenv("EVO_UED_CONNECT_TIMEOUT", "-1")
+    with pytest.raises(ValueError, match="must be a number of seconds > 0"):
+        connect_timeout()
+
+
+@pytest.mark.parametrize("command", [["run", "--updates", "1"], ["sweep", "--presets", "dr", "--seeds", "0"],
+                                     ["eval", "a" * 32]])
+def test_an_unreachable_tracking_server_is_one_line_in_bounded_time(tmp_path, monkeypatch, capsys, sockets, command):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EVO_UED_CONNECT_TIMEOUT", "1")
+    closed, mute = sockets
+    for port, fragment in ((closed, "cannot reach a tracking server (connection refused)"),
+                           (mute, "no tracking server answered within 1 s")):
+        uri = f"http://127.0.0.1:{port}"
+        t0 = time.monotonic()
+        code, lines, err = cli_error([*command, "--tracking-uri", uri], capsys)
+        assert time.monotonic() - t0 < 5
+        assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+        assert f"tracking URI '{uri}': {fragment}" in lines[0], lines[0]
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_sqlite_and_database_uris_are_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "adir").mkdir()
+    cases = [("sqlite://", "names no database file; use sqlite:///PATH"),
+             ("sqlite:///adir", "names a directory, not a database file"),
+             ("postgresql+nodriver://h/db", "is not a database URL SQLAlchemy knows")]
+    if importlib.util.find_spec("pymysql") is None:
+        cases.append(("mysql+pymysql://u:secret@127.0.0.1/db", "driver, which is not installed: pip install 'PyMySQL'"))
+    for uri, fragment in cases:
+        code, lines, err = cli_error(["run", "--updates", "1", "--tracking-uri", uri], capsys)
+        assert code == 2 and len(lines) == 1 and fragment in lines[0], err
+        assert "secret" not in lines[0]
