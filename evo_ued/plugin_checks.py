@@ -21,6 +21,11 @@ class PluginError(ValueError):
     """A plugin broke its contract; one line naming the plugin and what it must do instead."""
 
 
+class NonFiniteScores(PluginError, FloatingPointError):
+    """A fitness returned NaN or +inf: bad input in the dry run (a ValueError), a stopped run during
+    training (a FloatingPointError, as the other non-finite values)."""
+
+
 def is_user_plugin(spec: object) -> bool:
     return isinstance(spec, str) and ":" in spec
 
@@ -122,7 +127,7 @@ def checked_parents(fn: Callable, name: str) -> Callable:
 
 
 def check_scores(scores: object, n: int, name: str, updates: int) -> np.ndarray:
-    """A fitness result as float64 ``[n]``: PluginError for a wrong type or shape, FloatingPointError
+    """A fitness result as float64 ``[n]``: PluginError for a wrong type or shape, NonFiniteScores
     for NaN or +inf (-inf is the only allowed 'no score')."""
     try:
         arr = np.asarray(scores, dtype=np.float64)
@@ -132,7 +137,7 @@ def check_scores(scores: object, n: int, name: str, updates: int) -> np.ndarray:
     if arr.shape != (n,):
         raise PluginError(f"fitness {name!r} returned shape {arr.shape}; expected one score per played level ({n},)")
     if np.isnan(arr).any() or np.isposinf(arr).any():
-        raise FloatingPointError(f"fitness {name!r} returned NaN or +inf at update {updates} "
+        raise NonFiniteScores(f"fitness {name!r} returned NaN or +inf at update {updates} "
                                  "(-inf is the only allowed 'no score')")
     return arr
 

@@ -60,6 +60,10 @@ class Registry:
             module = importlib.import_module(mod_name)
         except ImportError as exc:
             raise ValueError(f"{self.kind} {spec!r}: cannot import module {mod_name!r} ({exc})") from None
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - a syntax error, or any error the module raises
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise ValueError(f"{self.kind} {spec!r}: importing module {mod_name!r} raised "
+                             f"{type(exc).__name__}: {first}") from None
         obj = module
         for part in attr.split("."):
             try:

@@ -2,7 +2,7 @@
 
 :func:`prepare` checks the config's values and names, the resume target (checkpoint, changed keys,
 the store holding the run), the folders it will write, and dry-runs every configured generator,
-operator and fitness function on a small level and rollout. Every problem is a one-line ValueError or
+operator, fitness, parent choice and replay selection on a small level and rollout. Every problem is a one-line ValueError or
 CheckpointError; the CLI turns it into `evo-ued run: error: ...` and exit status 2.
 """
 
@@ -13,6 +13,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from . import checkpoint as ckpt
 from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, split_list, validate
@@ -61,8 +63,8 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
 
 
 def dry_run(cfg: RunConfig) -> None:
-    """Call the configured generator, editor, every operator and the fitness on a 2-level batch, as the
-    loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
+    """Call the configured generator, editor, every operator, the fitness, the parent choice and the
+    replay selection on a 2-level batch, as the loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
     from .loop import Loop
 
     if cfg.adversary != "none":
@@ -81,12 +83,15 @@ def dry_run(cfg: RunConfig) -> None:
             for spec in split_list(cfg.operators):
                 checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
         loop.edit(parents)
-        # Parent choice and replay selection on what the loop would give them.
+        # Parent choice on what the loop would give it.
         rollout, played = loop.toolbox.play(parents, replay=False)
         scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
         loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
-        if len(loop.population):
-            loop.toolbox.select(loop.population, small.num_envs)
+    if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
+        if not len(loop.population):  # a short rollout completes no episode, so nothing was stored yet
+            fresh = [loop.toolbox.individual() for _ in range(small.num_envs)]
+            loop.population.curate(fresh, np.arange(len(fresh), dtype=np.float64), now=0)
+        loop.toolbox.select(loop.population, small.num_envs)
 
 
 def _check_writable(path: str | None, what: str) -> None:
