@@ -243,6 +243,13 @@ def load_toml(path: str) -> dict[str, Any]:
 # i x i interior. Replay needs min_fill x capacity distinct levels, so a small grid can never start it.
 _ROOM_GENERATORS = frozenset({"empty", "lava_empty"})
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but torch and random agree on this range
+MAX_UPDATES = 10_000_000  # 500 times the paper's budget; a larger number is a typo, not a plan
+# Sizes that allocate per unit (environments, rollout steps, stored levels, edits, episodes, images,
+# threads); any other count or interval stays below 2**31 so numpy and torch index it safely.
+MAXIMA = {"updates": MAX_UPDATES, "num_envs": 4096, "num_steps": 100_000, "capacity": 10_000_000,
+          "num_edits": 10_000, "eval_episodes": 100_000, "image_count": 1024, "threads": 1024,
+          "act_threads": 1024, "keep_checkpoints": 100_000, "ppo.epochs": 1000, "ppo.minibatches": 4096}
+MAX_INT = 2**31 - 1
 
 
 def replay_needs(cfg: RunConfig) -> int:
@@ -269,9 +276,10 @@ def validate(cfg: RunConfig) -> RunConfig:
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
-    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes"):
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every"):
         if getattr(cfg, key) < 0:
             raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
+    _check_maxima(cfg)
     if not 0 <= cfg.seed <= MAX_SEED:
         raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
     for key in ("replay_prob", "min_fill", "staleness_coef", "rank_temperature"):
@@ -285,6 +293,12 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"'rank_temperature' must be > 0, got {cfg.rank_temperature}")
     if cfg.view_size % 2 == 0 or cfg.view_size < 3:
         raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
+    # A view larger than the training grid is allowed: the same student is evaluated on held-out mazes
+    # up to 101x101, and cells beyond a level read as wall. Past 2 * MAX_SIZE - 1 a view sees all of
+    # the largest level from any cell, so more is only cost.
+    if cfg.view_size > 2 * MAX_SIZE - 1:
+        raise ConfigError(f"'view_size' must be <= {2 * MAX_SIZE - 1} (a view that large sees all of the largest "
+                          f"level, {MAX_SIZE}x{MAX_SIZE}, from any cell), got {cfg.view_size}")
     if not 4 <= cfg.grid_size <= MAX_SIZE:
         raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
     if cfg.max_steps > MAX_EPISODE_STEPS:
@@ -311,7 +325,11 @@ def validate(cfg: RunConfig) -> RunConfig:
         get_operator(op)
     get_fitness(cfg.fitness)
     get_generator(cfg.generator)
-    for name in heldout.eval_mazes(cfg.eval_mazes, cfg.observation):
+    mazes = heldout.eval_mazes(cfg.eval_mazes, cfg.observation)
+    if cfg.eval_interval > 0 and not mazes:
+        raise ConfigError("'eval_mazes' is empty while 'eval_interval' > 0; give held-out names (e.g. "
+                          "SixteenRooms,Maze) or all, or --eval-interval 0 to turn evaluation off")
+    for name in mazes:
         heldout.get(name)
     try:
         cfg.ppo.validate()
@@ -325,6 +343,16 @@ def validate(cfg: RunConfig) -> RunConfig:
                           f"{cfg.capacity}) but generator '{cfg.generator}' makes only {inner**2 * (inner**2 - 1) * 4} "
                           f"on a {cfg.grid_size}x{cfg.grid_size} grid; lower --capacity or --min-fill, or raise --grid-size")
     return cfg
+
+
+def _check_maxima(cfg: RunConfig) -> None:
+    values = {**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)},
+              **{f"ppo.{f.name}": getattr(cfg.ppo, f.name) for f in dataclasses.fields(cfg.ppo)}}
+    for key, value in values.items():
+        if isinstance(value, int) and not isinstance(value, bool) and key != "seed":
+            top = MAXIMA.get(key, MAX_INT)
+            if value > top:
+                raise ConfigError(f"'{key}' must be <= {top:,}, got {value:,}")
 
 
 def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:

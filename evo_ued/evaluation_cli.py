@@ -22,6 +22,9 @@ from .student import Student
 def maze_list(spec: str, setting: str = "maze") -> list[str]:
     """``all`` is the whole suite of the run's setting (mazes, or the lava sets for full-view students)."""
     mazes = heldout.eval_mazes(spec, "view" if setting == "maze" else "full")
+    if not mazes:
+        raise ValueError(f"--mazes {spec!r} names no maze; give all, held-out names (e.g. SixteenRooms,Maze) "
+                         "or level files")
     if spec.strip().lower() == "all":
         return mazes
     for m in mazes:

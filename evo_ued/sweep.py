@@ -37,6 +37,7 @@ from .tracking import _is_locked, _with_retry, check_tracking_uri, resolve_track
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
 RUN_FLAGS_OWNED = ("--preset", "--seed", "--resume", "--experiment", "--tracking-uri")
+MAX_CELLS = 10_000  # runs in one sweep: each is a training run and an MLflow child run
 
 
 class SweepError(ValueError):
@@ -65,6 +66,10 @@ class SweepSpec:
     checkpoint_root: str = ""
 
     def cells(self) -> list[Cell]:
+        """The grid; SweepError past :data:`MAX_CELLS` (a stored spec too: --resume reads it from the store)."""
+        if len(self.presets) * len(self.seeds) > MAX_CELLS:
+            raise SweepError(f"the grid has {len(self.presets)} presets x {len(self.seeds)} seeds = "
+                             f"{len(self.presets) * len(self.seeds):,} runs; a sweep runs at most {MAX_CELLS:,}")
         return [Cell(p, s) for p in self.presets for s in self.seeds]
 
 
@@ -96,6 +101,11 @@ def parse_seeds(text: str) -> list[int]:
         lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
         if hi < lo:
             raise SweepError(f"--seeds: range {part!r} is empty (end before start)")
+        if hi > C.MAX_SEED:
+            raise SweepError(f"--seeds: {part!r} goes past the largest seed, {C.MAX_SEED}")
+        if len(seeds) + hi - lo + 1 > MAX_CELLS:  # counted before the list is built: 0-10**12 is instant
+            raise SweepError(f"--seeds {text!r} names at least {len(seeds) + hi - lo + 1:,} seeds; a sweep runs at "
+                             f"most {MAX_CELLS:,} runs")
         seeds.extend(range(lo, hi + 1))
     if len(set(seeds)) != len(seeds):
         raise SweepError(f"--seeds {text!r} names a seed twice")
@@ -116,6 +126,20 @@ def cell_config(spec: SweepSpec, cell: Cell, tracking_uri: str, experiment: str)
     cfg = C.apply_overrides(cfg, {**threads, "tracking_uri": tracking_uri, "experiment": experiment,
                                   "checkpoint_dir": spec.checkpoint_root}, "sweep")
     return C.validate(cfg)
+
+
+def cell_configs(spec: SweepSpec, tracking_uri: str, experiment: str) -> dict[Cell, C.RunConfig]:
+    """Every cell's config, checked: built and validated once per preset, since cells of one preset
+    differ only in the seed (parse_seeds bounds it). Building each of 10,000 cells would take minutes."""
+    import dataclasses
+
+    first: dict[str, C.RunConfig] = {}
+    out = {}
+    for cell in spec.cells():
+        if cell.preset not in first:
+            first[cell.preset] = cell_config(spec, cell, tracking_uri, experiment)
+        out[cell] = dataclasses.replace(first[cell.preset], seed=cell.seed)
+    return out
 
 
 def check_run_args(run_args: Sequence[str]) -> None:
@@ -350,7 +374,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
 
     stream = stream or sys.stderr
     cells = spec.cells()
-    configs = {c: cell_config(spec, c, uri, experiment) for c in cells}
+    configs = cell_configs(spec, uri, experiment)
     done = {(r.data.tags.get("preset"), r.data.tags.get("seed")) for r in children(client, exp_id, sweep_id)
             if r.info.status == "FINISHED"}
     todo = [c for c in cells if (c.preset, str(c.seed)) not in done]
@@ -486,8 +510,7 @@ def main(argv: Sequence[str]) -> int:
             exp_id, sweep_id = parent.info.experiment_id, ns.resume
             experiment = client.get_experiment(exp_id).name
             check_fits(spec, ns.cpus, ns.address)
-            for c in spec.cells():
-                cell_config(spec, c, uri, experiment)
+            cell_configs(spec, uri, experiment)
         else:
             if not ns.presets or not ns.seeds:
                 raise SweepError("give --presets and --seeds (or --resume SWEEP_ID)")
@@ -501,8 +524,7 @@ def main(argv: Sequence[str]) -> int:
                 raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
             experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
             check_fits(spec, ns.cpus, ns.address)
-            for c in spec.cells():  # every cell's config is checked before anything is created
-                cell_config(spec, c, uri, experiment)
+            cell_configs(spec, uri, experiment)  # every cell's config is checked before anything is created
             client = client_for(uri)
             command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
             exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)

@@ -120,3 +120,35 @@ def test_bad_sqlite_and_database_uris_are_one_line(tmp_path, monkeypatch, capsys
         code, lines, err = cli_error(["run", "--updates", "1", "--tracking-uri", uri], capsys)
         assert code == 2 and len(lines) == 1 and fragment in lines[0], err
         assert "secret" not in lines[0]
+
+
+# -- bounds -------------------------------------------------------------------------------------------
+
+def test_cell_configs_equal_each_cell_built_alone(tmp_path):
+    from evo_ued.sweep import cell_config, cell_configs
+
+    spec = SweepSpec(["accel", "dr"], [0, 7, 4294967295], ["--num-envs", "4", "--capacity", "8"],
+                     checkpoint_root=str(tmp_path))
+    uri = f"sqlite:///{tmp_path}/s.db"
+    assert cell_configs(spec, uri, "x") == {c: cell_config(spec, c, uri, "x") for c in spec.cells()}
+
+
+def test_a_grid_past_the_cap_is_refused_with_its_count_at_once():
+    from evo_ued.sweep import MAX_CELLS, SweepError, parse_seeds
+
+    t0 = time.monotonic()
+    with pytest.raises(SweepError, match="names at least 1,000,000,000,001 seeds; a sweep runs at most 10,000"):
+        parse_seeds("0-1000000000000")
+    with pytest.raises(SweepError, match=r"2 presets x 6000 seeds = 12,000 runs"):
+        SweepSpec(["accel", "dr"], list(range(6000))).cells()
+    assert time.monotonic() - t0 < 1
+    assert len(parse_seeds(f"0-{MAX_CELLS - 1}")) == MAX_CELLS
+
+
+def test_a_view_larger_than_the_grid_is_accepted_up_to_the_largest_level():
+    from evo_ued.config import ConfigError, apply_overrides, preset_config, validate
+
+    cfg = apply_overrides(preset_config("accel"), {"grid_size": 7, "view_size": 31}, "test")
+    assert validate(cfg).view_size == 31  # evaluated on mazes up to 101x101 with the same view
+    with pytest.raises(ConfigError, match=r"'view_size' must be <= 511"):
+        validate(apply_overrides(cfg, {"view_size": 513}, "test"))
