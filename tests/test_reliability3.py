@@ -137,8 +137,8 @@ def test_a_grid_past_the_cap_is_refused_with_its_count_at_once():
     from evo_ued.sweep import MAX_CELLS, SweepError, parse_seeds
 
     t0 = time.monotonic()
-    with pytest.raises(SweepError, match="names at least 1,000,000,000,001 seeds; a sweep runs at most 10,000"):
-        parse_seeds("0-1000000000000")
+    with pytest.raises(SweepError, match="names at least 4,000,000,002 seeds; a sweep runs at most 10,000"):
+        parse_seeds("5,0-4000000000")
     with pytest.raises(SweepError, match=r"2 presets x 6000 seeds = 12,000 runs"):
         SweepSpec(["accel", "dr"], list(range(6000))).cells()
     assert time.monotonic() - t0 < 1
