@@ -9,7 +9,6 @@ from elsewhere cannot execute code. numpy arrays travel as tensors (the safe loa
 
 from __future__ import annotations
 
-import errno
 import os
 import pickle
 import random
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 
 from .errors import CheckpointError  # re-exported; defined torch-free for the CLI
+from .errors import write_failure
 
 FORMAT_VERSION = 1
 _ND = "__ndarray__"
@@ -146,21 +146,9 @@ def save(payload: dict[str, Any], path: str | os.PathLike) -> Path:
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:
         tmp.unlink(missing_ok=True)
-        raise CheckpointError(f"cannot write checkpoint {path}: {_write_failure(exc, path.parent)}; "
+        raise CheckpointError(f"cannot write checkpoint {path}: {write_failure(exc, path.parent)}; "
                               "the previous checkpoint is kept") from None
     return path
-
-
-def _write_failure(exc: BaseException, folder: Path) -> str:
-    errno_ = getattr(exc, "errno", None)
-    text = str(exc)
-    if errno_ in (errno.ENOSPC, errno.EDQUOT) or "No space left" in text or "file write failed" in text:
-        return "disk full"
-    if errno_ in (errno.EACCES, errno.EPERM, errno.EROFS):
-        return f"{folder} is not writable"
-    if getattr(exc, "strerror", None):
-        return exc.strerror
-    return text.strip().splitlines()[0][:200] if text.strip() else type(exc).__name__
 
 
 def load(path: str | os.PathLike) -> dict[str, Any]:
@@ -201,7 +189,10 @@ def rotate(folder: Path, keep: int) -> list[Path]:
     """Keep the ``keep`` newest ``ckpt-*.pt`` files in ``folder``; returns the removed ones."""
     old = checkpoints(folder)[:-keep] if keep > 0 else []
     for p in old:
-        p.unlink(missing_ok=True)
+        try:
+            p.unlink(missing_ok=True)
+        except OSError as exc:
+            raise CheckpointError(f"cannot remove old checkpoint {p}: {write_failure(exc, folder)}") from None
     return old
 
 

@@ -237,6 +237,8 @@ def load_toml(path: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:  # a binary file: tomllib's codec message alone names no file
+        raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: byte {exc.start} is {exc.object[exc.start]:#04x})") from None
 
 
 # Generators whose levels differ only in goal, agent and start direction: i^2 (i^2 - 1) 4 levels on an

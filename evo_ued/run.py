@@ -30,6 +30,7 @@ from deap import tools
 
 from . import checkpoint as ckpt
 from .config import RunConfig, changes, from_dict, to_dict
+from .errors import write_failure
 from .evaluate import evaluate, results_metrics
 from .heldout import eval_mazes
 from .loop import LivelockError, Loop
@@ -158,7 +159,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
     except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
         bar.close()
-        msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        # An OSError here is a write beside the checkpoint (rotation, artifact copies): say what it means.
+        msg = write_failure(exc) if isinstance(exc, OSError) else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         with contextlib.suppress(Exception):  # the store itself may be what failed
             steps.write(upto=loop.updates)
             tracker.set_tags({"evo_ued.failure": msg[:5000]})

@@ -2,7 +2,9 @@
 line naming the plugin before the MLflow run exists, bounds on user numbers, errors that say what
 happened."""
 
+import errno
 import importlib.util
+import os
 import socket
 import sys
 import time
@@ -152,3 +154,53 @@ def test_a_view_larger_than_the_grid_is_accepted_up_to_the_largest_level():
     assert validate(cfg).view_size == 31  # evaluated on mazes up to 101x101 with the same view
     with pytest.raises(ConfigError, match=r"'view_size' must be <= 511"):
         validate(apply_overrides(cfg, {"view_size": 513}, "test"))
+
+
+# -- errors that say what happened --------------------------------------------------------------------
+
+def _failing_save(monkeypatch, exc):
+    from evo_ued import checkpoint as ckpt
+
+    def save(obj, fh):
+        fh.write(b"partial")
+        raise exc
+
+    monkeypatch.setattr(ckpt.torch, "save", save)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 4416 vs 4304"),
+                                 RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"),
+                                 OSError(errno.ENOSPC, "No space left on device")])
+def test_a_full_disk_says_disk_full(tmp_path, monkeypatch, exc):
+    from evo_ued import checkpoint as ckpt
+
+    _failing_save(monkeypatch, exc)
+    with pytest.raises(ckpt.CheckpointError) as info:
+        ckpt.save({"n": 1}, tmp_path / "ckpt-1.pt")
+    assert str(info.value) == f"cannot write checkpoint {tmp_path / 'ckpt-1.pt'}: disk full; the previous checkpoint is kept"
+    assert list(tmp_path.iterdir()) == []  # the temp file is removed
+
+
+def test_a_read_only_file_system_says_read_only(tmp_path, monkeypatch):
+    from evo_ued import checkpoint as ckpt
+    from evo_ued import errors
+
+    path = tmp_path / "ckpt-1.pt"
+    _failing_save(monkeypatch, OSError(errno.EROFS, "Read-only file system"))
+    with pytest.raises(ckpt.CheckpointError, match=rf"^cannot write checkpoint {path}: {tmp_path} is on a read-only "
+                                                   "file system; the previous checkpoint is kept$"):
+        ckpt.save({"n": 1}, path)
+    # torch's short write on a file system turned read-only: the folder's own state decides, not the text.
+    _failing_save(monkeypatch, RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"))
+    real = os.statvfs(tmp_path)
+    monkeypatch.setattr(errors.os, "statvfs", lambda p: os.statvfs_result(
+        (*real[:8], real.f_flag | os.ST_RDONLY, real.f_namemax)))
+    with pytest.raises(ckpt.CheckpointError, match=rf"{path}: {tmp_path} is on a read-only file system"):
+        ckpt.save({"n": 1}, path)
+
+
+def test_a_binary_toml_file_is_named(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00binary\x80")
+    code, lines, err = cli_error(["run", "--config", "bin.toml"], capsys)
+    assert code == 2 and lines == ["evo-ued run: error: bin.toml: not valid TOML (not UTF-8 text: byte 0 is 0xff)"], err
