@@ -1,5 +1,6 @@
-"""Count how `evo-ued` answers issue 14's bad inputs (the table of tests/test_bad_inputs.py), each run as
-a user would run it: its own process, with a time limit.
+"""Count how `evo-ued` answers the bad inputs of bench/bad_input_cases.py (the table tests/test_bad_inputs.py
+also runs), each run as a user would run it: its own process, with a time limit. Needs the installed
+package and mlflow, not pytest or the tests folder.
 
 Each input is classified as a clean error (exit 2, one line, no traceback), a traceback, a hang (still
 running at the limit, no MLflow run created), accepted silently (exit 0, or still running at the limit
@@ -19,10 +20,9 @@ import tempfile
 from collections import Counter
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the case table beside this script
 
-from test_bad_inputs import CASES, case_args, make_world  # noqa: E402
+from bad_input_cases import CASES, case_args, make_world  # noqa: E402
 
 
 def _runs(store: str) -> int:
@@ -61,14 +61,16 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per input before it counts as running on")
     ns = ap.parse_args()
     counts: Counter[str] = Counter()
-    with tempfile.TemporaryDirectory() as tmp, socket.socket() as busy:
-        busy.bind(("127.0.0.1", 0))
-        busy.listen(1)
+    with tempfile.TemporaryDirectory() as tmp, socket.socket() as mute, socket.socket() as closed:
+        mute.bind(("127.0.0.1", 0))
+        mute.listen(1)  # listens, never accepts nor answers
+        closed.bind(("127.0.0.1", 0))
         root = Path(tmp)
-        store = make_world(root)
+        places = {**make_world(root), "port": mute.getsockname()[1], "closed": closed.getsockname()[1]}
+        closed.close()
         for raw, _ in CASES:
-            args = case_args(raw, root, store, busy.getsockname()[1])
-            kind, detail = classify(args, root, store, ns.timeout)
+            args = case_args(raw, places)
+            kind, detail = classify(args, root, places["store"], ns.timeout)
             counts[kind] += 1
             print(f"{kind:<18} evo-ued {' '.join(raw)[:70]}  | {detail}", flush=True)
     print(f"\n{len(CASES)} bad inputs tried: " + ", ".join(

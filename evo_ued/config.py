@@ -281,7 +281,6 @@ def validate(cfg: RunConfig) -> RunConfig:
     for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every"):
         if getattr(cfg, key) < 0:
             raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
-    _check_maxima(cfg)
     if not 0 <= cfg.seed <= MAX_SEED:
         raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
     for key in ("replay_prob", "min_fill", "staleness_coef", "rank_temperature"):
@@ -305,6 +304,7 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
     if cfg.max_steps > MAX_EPISODE_STEPS:
         raise ConfigError(f"'max_steps' must be <= {MAX_EPISODE_STEPS}, got {cfg.max_steps}")
+    _check_maxima(cfg)  # after the keys with bounds of their own, which say more
     if cfg.capacity < cfg.num_envs:
         raise ConfigError(f"'capacity' ({cfg.capacity}) must be >= 'num_envs' ({cfg.num_envs}): the population "
                           "holds at least one batch of levels")

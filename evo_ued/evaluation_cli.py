@@ -11,10 +11,11 @@ import numpy as np
 from . import heldout
 from .config import from_dict
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
-from .locate import load_checkpoint
+from .locate import load_checkpoint, store_uri
 from .run import algorithm_name
 from .stats import iqm_ci, mean_stderr
 from .threads import torch_threads
+from .tracking import check_tracking_uri
 from .loop import make_student
 from .student import Student
 
@@ -49,6 +50,8 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
+    if log:  # a dead server or a missing driver before the evaluation, not after it
+        check_tracking_uri(store_uri(tracking_uri))
     loaded = []
     for t in targets:
         path, state = load_checkpoint(t, tracking_uri)
