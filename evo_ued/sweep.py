@@ -32,11 +32,12 @@ from typing import Any, Sequence
 from . import config as C
 from .locate import absolute_uri, default_checkpoint_root
 from .store import client_for
-from .tracking import _is_locked, _with_retry, resolve_tracking_uri
+from .tracking import _is_locked, _with_retry, check_tracking_uri, resolve_tracking_uri
 
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
 RUN_FLAGS_OWNED = ("--preset", "--seed", "--resume", "--experiment", "--tracking-uri")
+MAX_CELLS = 10_000  # runs in one sweep: each is a training run and an MLflow child run
 
 
 class SweepError(ValueError):
@@ -66,6 +67,10 @@ class SweepSpec:
     checkpoint_root: str = ""
 
     def cells(self) -> list[Cell]:
+        """The grid; SweepError past :data:`MAX_CELLS` (a stored spec too: --resume reads it from the store)."""
+        if len(self.presets) * len(self.seeds) > MAX_CELLS:
+            raise SweepError(f"the grid has {len(self.presets)} presets x {len(self.seeds)} seeds = "
+                             f"{len(self.presets) * len(self.seeds):,} runs; a sweep runs at most {MAX_CELLS:,}")
         return [Cell(p, s) for p in self.presets for s in self.seeds]
 
 
@@ -97,6 +102,11 @@ def parse_seeds(text: str) -> list[int]:
         lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
         if hi < lo:
             raise SweepError(f"--seeds: range {part!r} is empty (end before start)")
+        if hi > C.MAX_SEED:
+            raise SweepError(f"--seeds: {part!r} goes past the largest seed, {C.MAX_SEED}")
+        if len(seeds) + hi - lo + 1 > MAX_CELLS:  # counted before the list is built: 0-10**12 is instant
+            raise SweepError(f"--seeds {text!r} names at least {len(seeds) + hi - lo + 1:,} seeds; a sweep runs at "
+                             f"most {MAX_CELLS:,} runs")
         seeds.extend(range(lo, hi + 1))
     if len(set(seeds)) != len(seeds):
         raise SweepError(f"--seeds {text!r} names a seed twice")
@@ -117,6 +127,20 @@ def cell_config(spec: SweepSpec, cell: Cell, tracking_uri: str, experiment: str)
     cfg = C.apply_overrides(cfg, {**threads, "tracking_uri": tracking_uri, "experiment": experiment,
                                   "checkpoint_dir": spec.checkpoint_root}, "sweep")
     return C.validate(cfg)
+
+
+def cell_configs(spec: SweepSpec, tracking_uri: str, experiment: str) -> dict[Cell, C.RunConfig]:
+    """Every cell's config, checked: built and validated once per preset, since cells of one preset
+    differ only in the seed (parse_seeds bounds it). Building each of 10,000 cells would take minutes."""
+    import dataclasses
+
+    first: dict[str, C.RunConfig] = {}
+    out = {}
+    for cell in spec.cells():
+        if cell.preset not in first:
+            first[cell.preset] = cell_config(spec, cell, tracking_uri, experiment)
+        out[cell] = dataclasses.replace(first[cell.preset], seed=cell.seed)
+    return out
 
 
 def check_run_args(run_args: Sequence[str]) -> None:
@@ -161,7 +185,26 @@ def load_sweep(client, sweep_id: str) -> tuple[Any, SweepSpec]:
         raise SweepError(f"'{sweep_id}' is not a run in this store (see --tracking-uri)") from None
     if run.data.tags.get(SWEEP_TAG) != "true" or SPEC_TAG not in run.data.tags:
         raise SweepError(f"run '{sweep_id}' is not a sweep (no {SWEEP_TAG} tag); give the sweep's parent run id")
-    return run, SweepSpec(**json.loads(run.data.tags[SPEC_TAG]))
+    try:
+        spec = SweepSpec(**json.loads(run.data.tags[SPEC_TAG]))
+    except (TypeError, ValueError) as exc:
+        raise SweepError(f"sweep '{sweep_id}': its {SPEC_TAG} tag is not a sweep spec ({exc})") from None
+    if not (isinstance(spec.run_args, list) and all(isinstance(a, str) for a in spec.run_args)
+            and isinstance(spec.presets, list) and isinstance(spec.seeds, list)):
+        raise SweepError(f"sweep '{sweep_id}': its {SPEC_TAG} tag is not a sweep spec (presets, seeds and run_args "
+                         "must be lists)")
+    return run, spec
+
+
+def refuse_stored_plugins(spec: SweepSpec, sweep_id: str) -> None:
+    """The spec is store data: a plugin its run options name is imported only with --trust-plugins
+    (`evo-ued run --resume`'s rule, the same check). Building a config reads values and imports nothing."""
+    from .run_args import parse_run_args, refuse_stored_plugins as refuse
+
+    check_run_args(spec.run_args)
+    for preset in spec.presets:
+        cfg, _, _ = parse_run_args(["--preset", str(preset), *spec.run_args])
+        refuse(cfg, None, f"sweep {sweep_id}'s stored run options ({SPEC_TAG} tag)", "a sweep's store")
 
 
 def children(client, exp_id: str, sweep_id: str) -> list[Any]:
@@ -332,7 +375,7 @@ def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spe
 
     stream = stream or sys.stderr
     cells = spec.cells()
-    configs = {c: cell_config(spec, c, uri, experiment) for c in cells}
+    configs = cell_configs(spec, uri, experiment)
     done = {(r.data.tags.get("preset"), r.data.tags.get("seed")) for r in children(client, exp_id, sweep_id)
             if r.info.status == "FINISHED"}
     todo = [c for c in cells if (c.preset, str(c.seed)) not in done]
@@ -427,6 +470,9 @@ def _parser():
     p.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
                    help="an existing Ray cluster (default: start a private local Ray on this machine)")
     p.add_argument("--resume", metavar="SWEEP_ID", help="continue a stopped sweep (its parent run id)")
+    p.add_argument("--trust-plugins", action="store_true",
+                   help="with --resume: import the module:function plugins the sweep's stored run options name "
+                        "(refused without it: the store is data, not code)")
     p.add_argument("--tracking-uri", default=None,
                    help="MLflow store shared by every worker (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     p.add_argument("--experiment", default=None, help="the sweep's MLflow experiment (default: evo-ued-sweep-<date-time>)")
@@ -445,7 +491,7 @@ def main(argv: Sequence[str]) -> int:
 
     ns, run_args = _parser().parse_known_args(list(argv))
     try:
-        uri = absolute_uri(resolve_tracking_uri(ns.tracking_uri))
+        uri = check_tracking_uri(absolute_uri(resolve_tracking_uri(ns.tracking_uri)))
         if ns.cpus is not None and (ns.cpus < 1 or ns.address is not None):
             raise SweepError("--cpus (>= 1) sizes the local Ray; a cluster given by --address has its own CPUs")
         if ns.address is not None:
@@ -453,9 +499,11 @@ def main(argv: Sequence[str]) -> int:
         if ns.resume:
             if ns.presets or ns.seeds or run_args or ns.experiment or ns.checkpoint_root:
                 raise SweepError("--resume takes only --address, --cpus, --tracking-uri, --cpus-per-run, --gpus-per-run, "
-                                 "--max-retries and --poll: the grid and run options are the sweep's own")
+                                 "--max-retries, --poll and --trust-plugins: the grid and run options are the sweep's own")
             client = client_for(uri)
             parent, spec = load_sweep(client, ns.resume)
+            if not ns.trust_plugins:
+                refuse_stored_plugins(spec, ns.resume)
             if ns.cpus_per_run is not None or ns.max_retries is not None or ns.gpus_per_run is not None:
                 spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
                 spec.gpus_per_run = spec.gpus_per_run if ns.gpus_per_run is None else ns.gpus_per_run
@@ -464,8 +512,7 @@ def main(argv: Sequence[str]) -> int:
             exp_id, sweep_id = parent.info.experiment_id, ns.resume
             experiment = client.get_experiment(exp_id).name
             check_fits(spec, ns.cpus, ns.address)
-            for c in spec.cells():
-                cell_config(spec, c, uri, experiment)
+            cell_configs(spec, uri, experiment)
         else:
             if not ns.presets or not ns.seeds:
                 raise SweepError("give --presets and --seeds (or --resume SWEEP_ID)")
@@ -480,8 +527,7 @@ def main(argv: Sequence[str]) -> int:
                 raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
             experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
             check_fits(spec, ns.cpus, ns.address)
-            for c in spec.cells():  # every cell's config is checked before anything is created
-                cell_config(spec, c, uri, experiment)
+            cell_configs(spec, uri, experiment)  # every cell's config is checked before anything is created
             client = client_for(uri)
             command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
             exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)
