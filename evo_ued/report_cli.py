@@ -28,7 +28,7 @@ def _parser():
 
     p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
-        "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95%% stratified bootstrap CIs, "
+        "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95 % stratified bootstrap CIs, "
         "the probability of improvement of the baseline over each method, and four figures. Runs without a "
         "final evaluation are evaluated from their newest checkpoint (as evo-ued eval) and it is logged back."))
     p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")

@@ -88,7 +88,10 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
             raise ckpt.CheckpointError(f"the checkpoint of run {run_id} does not hold a complete evo-ued state "
                                        f"({type(exc).__name__}: {first})") from None
 
-    tags = standard_tags(algorithm_name(cfg), cfg.operators if cfg.edit_levels else "", cfg.fitness, cfg.generator)
+    # The operators tag names what edits: only random_ops draws from --operators; the other editors are their own.
+    ops = cfg.operators if cfg.edit_levels and cfg.editor == "random_ops" else ""
+    tags = standard_tags(algorithm_name(cfg), ops, cfg.fitness, cfg.generator)
+    tags["editor"] = cfg.editor if cfg.edit_levels else ""
     tags["preset"] = cfg.preset
     tags.update(extra_tags or {})
     params = to_dict(cfg)
