@@ -16,10 +16,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .palette import METHOD_COLOURS, OTHER
+
 DPI = 100
-# Fixed colours per method (colour-blind-safe Okabe-Ito), so a method looks the same in every figure.
-COLOURS = {"ACCEL": "#D55E00", "PLR-robust": "#0072B2", "PLR": "#56B4E9", "DR": "#009E73"}
-_SPARE = ["#CC79A7", "#E69F00", "#000000", "#F0E442"]
+# Colours for methods outside the palette (user algorithms), in order.
+_SPARE = ["#000000", "#F0E442", "#8C564B"]
 
 # (population metric, fallback for a method without a population (DR): its generated training levels, label)
 COMPLEXITY = (("population/walls_mean", "levels/new/walls", "walls"),
@@ -28,8 +29,9 @@ COMPLEXITY = (("population/walls_mean", "levels/new/walls", "walls"),
 
 
 def colours(methods: Sequence[str]) -> dict[str, str]:
+    """Each method's colour from :mod:`evo_ued.palette` (the UI's too); others get spare colours."""
     spare = iter(_SPARE)
-    return {m: COLOURS.get(m) or next(spare, "#777777") for m in methods}
+    return {m: METHOD_COLOURS.get(m) or next(spare, OTHER) for m in methods}
 
 
 def _figure(width_px: int, height_px: int, ncols: int = 1, nrows: int = 1):

@@ -17,6 +17,8 @@ import time
 import uuid
 from typing import Any
 
+from .palette import seed_shades
+
 VIEW_ID = "evo-ued-curves"
 VIEW_NAME = "evo-ued curves"
 VIEW_TAG = f"mlflow.sharedViewState.{VIEW_ID}"
@@ -41,20 +43,10 @@ TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("metrics", "population/walls_mean"), ("metrics", "population/shortest_path_mean"),
 )
 
-# One hue family per algorithm, a shade per seed: methods stand apart, seeds of one method stay close.
-_PALETTE = {
-    "ACCEL": ("#1f6fd1", "#5b9bea", "#0d4a94"),
-    "PLR-robust": ("#e8710a", "#f5a04d", "#a84f00"),
-    "PLR": ("#8e44ad", "#b57ad1", "#5e2a75"),
-    "DR": ("#2ca02c", "#6cc96c", "#1a6b1a"),
-    "PAIRED": ("#d62728", "#ea6b6b", "#8f1a1a"),
-    "Minimax": ("#7f7f7f", "#a6a6a6", "#4d4d4d"),
-}
-
-
 def run_color(algorithm: str, seed: int) -> str:
-    """The run's colour in MLflow's charts (``mlflow.runColor`` tag)."""
-    shades = _PALETTE.get(algorithm, ("#7f7f7f", "#b0b0b0", "#4d4d4d"))
+    """The run's colour in MLflow's charts (``mlflow.runColor`` tag): its method's colour
+    (:mod:`evo_ued.palette`), a shade per seed."""
+    shades = seed_shades(algorithm)
     return shades[seed % len(shades)]
 
 

@@ -13,7 +13,7 @@ SOURCES = {"evo_ued": ROOT / "evo_ued", "evo_ued.operators": ROOT / "operators",
 
 LAYERS = [
     # 0: helpers without evo_ued imports
-    {"errors", "ppo_config", "plugins", "threads", "device", "gym_registration", "stats", "sweep_progress", "uiview", "data",
+    {"errors", "ppo_config", "plugins", "threads", "device", "palette", "gym_registration", "stats", "sweep_progress", "uiview", "data",
      "student.fast.lstm_kernels", "provenance"},
     # 1: the level
     {"level"},
