@@ -37,7 +37,7 @@ def cmd_run(argv: Sequence[str]) -> int:
     except RuntimeError as exc:
         print(f"evo-ued run: {exc}", file=sys.stderr)
         return 1
-    print(f"run {result.run_id}: {result.status.lower()} at {result.updates} updates; checkpoint {result.checkpoint}")
+    print(result.summary())
     return 130 if result.status == "KILLED" else 0
 
 

@@ -38,7 +38,7 @@ from .paired import PairedLoop
 from .plugin_checks import PluginError
 from .preflight import prepare
 from .records import flat_records
-from .status import Status, banner, status_mode
+from .status import Status, banner, status_mode, summary
 from .threads import torch_threads
 from .tracking import Tracker, TrackingError, standard_tags
 from .uiview import ensure_saved_view, run_color
@@ -53,6 +53,14 @@ class RunResult:
     updates: int
     status: str
     checkpoint: Path | None
+    wall_s: float = float("nan")
+    held_out: tuple[int, float] | None = None   # (update, mean solved rate) of the last training-time evaluation
+    experiment_id: str = ""
+    tracking_uri: str = ""
+
+    def summary(self) -> str:
+        return summary(self.run_id, self.status, self.updates, self.wall_s, self.held_out, self.checkpoint,
+                       self.tracking_uri, self.experiment_id)
 
 
 def algorithm_name(cfg: RunConfig) -> str:
@@ -117,6 +125,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
     t_start, u_start = time.perf_counter(), loop.updates
+    held_out: tuple[int, float] | None = None
 
     def write_checkpoint() -> Path:
         tracker.flush()  # metrics up to the checkpoint are durable before it is
@@ -149,6 +158,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                         res = evaluate(loop.student, eval_mazes(cfg.eval_mazes, cfg.observation), cfg.eval_episodes,
                                        seed=cfg.seed + loop.updates, reward=cfg.reward)
                     em = results_metrics(res)
+                    held_out = (loop.updates, em["eval/mean/solved_rate"])
                     steps.add(em, loop.updates)
                     bar.update(loop.updates, em, eval_step=loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
@@ -188,7 +198,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
               f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
     return RunResult(loop.student, getattr(loop, "population", None), getattr(loop, "logbook", None), run_id,
-                     loop.updates, status, last_ckpt)
+                     loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
+                     tracker.experiment_id, cfg.tracking_uri)
 
 
 def make_loop(cfg: RunConfig) -> Loop | PairedLoop:

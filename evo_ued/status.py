@@ -60,6 +60,19 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
     ])
 
 
+def summary(run_id: str, status: str, updates: int, wall_s: float, held_out: tuple[int, float] | None,
+            checkpoint: Any, tracking_uri: str, experiment_id: str) -> str:
+    """The lines a run prints at its end: how far it got, how the student transfers, where to look."""
+    ho = (f"{held_out[1]:.3f} (mean over the training-time mazes, at update {held_out[0]})" if held_out
+          else "not measured (--eval-interval 0); evo-ued eval " + run_id)
+    return "\n".join([
+        f"run {run_id}: {status.lower()} at {updates} updates in {_duration(wall_s)}",
+        f"  held-out solved  {ho}",
+        f"  checkpoint       {checkpoint}",
+        f"  open in UI       evo-ued ui --tracking-uri '{tracking_uri}'  then  {ui_url(experiment_id, run_id)}",
+    ])
+
+
 def _duration(seconds: float) -> str:
     if not math.isfinite(seconds):
         return "?"

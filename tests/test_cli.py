@@ -1,6 +1,7 @@
 """`evo-ued` as a user runs it: a subprocess against a temporary SQLite MLflow store."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -30,7 +31,18 @@ def finished_run(tmp_path_factory):
                 *SMALL], cwd=tmp / "start")
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_id = proc.stdout.split("run ")[1].split(":")[0]
+    (tmp / "stdout.txt").write_text(proc.stdout)
     return tmp, uri, run_id, proc.stderr
+
+
+def test_a_run_ends_with_a_summary(finished_run):
+    tmp, uri, run_id, _ = finished_run
+    lines = (tmp / "stdout.txt").read_text().splitlines()
+    assert re.fullmatch(rf"run {run_id}: finished at 2 updates in \d+m\d\ds", lines[0]), lines
+    assert re.fullmatch(r"  held-out solved  \d\.\d{3} \(mean over the training-time mazes, at update 2\)", lines[1])
+    assert lines[2] == f"  checkpoint       {tmp / 'store' / 'checkpoints' / run_id / 'ckpt-2.pt'}"
+    assert lines[3].startswith(f"  open in UI       evo-ued ui --tracking-uri '{uri}'  then  http://127.0.0.1:5000/#/")
+    assert lines[3].endswith(f"/runs/{run_id}")
 
 
 def checkpoints_of(tmp, run_id):
@@ -50,6 +62,7 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     t = run.data.tags
     assert t["algorithm"] == "ACCEL" and t["fitness"] == "pvl" and t["generator"] == "empty"
     assert t["operators"] == "add,remove,move_goal" and "torch.version" in t and "evo_ued.version" in t
+    assert t["editor"] == "random_ops"
     assert t["preset"] == "accel" and t["mlflow.runColor"].startswith("#")
     # The package's own checkout (this project's editable install), although the run started in a plain folder.
     head = subprocess.run(["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"], capture_output=True, text=True)
