@@ -17,6 +17,11 @@ def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, spec)
 
 
+def _clock(seconds: float) -> str:
+    s = int(seconds)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
 class SweepProgress:
     def __init__(self, cells: Sequence[Any], budgets: Mapping[Any, int], stream: TextIO,
                  tty: bool | None = None, width: int = 30) -> None:
@@ -28,6 +33,7 @@ class SweepProgress:
         self.t0 = time.monotonic()
         self._last: dict[Any, str] = {}
         self._drawn = 0
+        self._base: tuple[int, float] | None = None   # updates reached at the first poll, and when
 
     def lines(self, runs: Sequence[Any], failed: Mapping[Any, str]) -> list[str]:
         """One line per cell, then the overall bar (pure: for tests and both display modes)."""
@@ -54,10 +60,20 @@ class SweepProgress:
                        f"held-out solved {_fmt(m.get('eval/mean/solved_rate'), '.2f'):>4}  {state}")
         frac = reached / total if total else 1.0
         filled = int(round(frac * self.width))
-        elapsed = int(time.monotonic() - self.t0)
+        now = time.monotonic()
         out.append(f"[{'#' * filled}{'.' * (self.width - filled)}] {finished}/{len(self.cells)} runs finished, "
-                   f"{reached}/{total} updates ({100 * frac:.0f}%), {elapsed // 3600}:{elapsed // 60 % 60:02d}:{elapsed % 60:02d}")
+                   f"{reached}/{total} updates ({100 * frac:.0f}%), {_clock(now - self.t0)}, "
+                   f"ETA {self._eta(reached, total, now)}")
         return out
+
+    def _eta(self, reached: int, total: int, now: float) -> str:
+        """Time left at the rate since the first poll (a resumed sweep's earlier updates do not count)."""
+        if self._base is None:
+            self._base = (reached, now)
+        done, dt = reached - self._base[0], now - self._base[1]
+        if reached >= total:
+            return "0:00:00"
+        return _clock((total - reached) * dt / done) if done > 0 and dt > 0 else "-"
 
     def update(self, runs: Sequence[Any], failed: Mapping[Any, str], final: bool = False) -> None:
         lines = self.lines(runs, failed)

@@ -316,3 +316,24 @@ def test_a_busy_store_skips_a_progress_poll_instead_of_ending_the_sweep(tmp_path
         lock.rollback()
         lock.close()
     assert len(S.poll_children(client, exp, parent)) == 1
+
+
+def test_overall_progress_has_an_eta_from_the_rate_since_the_first_poll(monkeypatch):
+    import io
+    from types import SimpleNamespace
+
+    from evo_ued import sweep_progress as P
+
+    cells = [S.Cell("dr", 0), S.Cell("dr", 1)]
+    clock = iter([0.0, 0.0, 100.0])   # the constructor, then one poll each
+    monkeypatch.setattr(P.time, "monotonic", lambda: next(clock))
+
+    def runs(u0, u1):   # what the progress reads of an MLflow run: its tags, latest metrics and status
+        return [SimpleNamespace(data=SimpleNamespace(tags={"preset": "dr", "seed": str(c.seed)},
+                                                     metrics={"perf/updates": float(u)}),
+                                info=SimpleNamespace(status="RUNNING")) for c, u in zip(cells, (u0, u1))]
+
+    bar = P.SweepProgress(cells, {c: 100 for c in cells}, io.StringIO(), tty=False)
+    assert bar.lines(runs(10, 10), {})[-1].endswith("ETA -")          # a resumed sweep's 20 updates: no rate yet
+    # 40 more updates in 100 s: the 140 left take 350 s.
+    assert bar.lines(runs(30, 30), {})[-1].endswith("60/200 updates (30%), 0:01:40, ETA 0:05:50")
