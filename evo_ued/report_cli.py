@@ -80,10 +80,17 @@ def main(argv: Sequence[str]) -> int:
 def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, out: Path,
           argv: Sequence[str]) -> list[R.RunRecord]:
     records = []
-    for run in runs:
+    for i, run in enumerate(runs, 1):
         rec = R.record(client, run)
+        t0 = time.perf_counter()
+        # A run without a final evaluation is evaluated here (minutes each): say what is happening.
+        print(f"[report] {i}/{len(runs)} {rec.method} s{rec.seed} ({rec.run_id[:8]}): final scores ...",
+              file=sys.stderr, flush=True, end="")
         rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed)
+        print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr, flush=True)
         records.append(rec)
+    print("[report] tables and figures ...", file=sys.stderr, flush=True)
     from .evaluate import resolve_maze
 
     mazes = [resolve_maze(m).name for m in mazes]

@@ -34,7 +34,18 @@ def report(cluster_sweep, tmp_path_factory):
     proc = evo_cli(["report", sweep_id, "-o", str(out / "rep"), "--tracking-uri", uri, "--mazes", ",".join(MAZES),
                     "--episodes", "10", "--reps", "300", "--levels", "4"], cwd=tmp)
     assert proc.returncode == 0, proc.stderr[-4000:]
+    (out / "stderr.txt").write_text(proc.stderr)
     return out / "rep", uri, sweep_id
+
+
+def test_report_says_what_it_evaluates(report):
+    out, _, _ = report
+    lines = [ln for ln in (out.parent / "stderr.txt").read_text().splitlines() if ln.startswith("[report]")]
+    runs = [ln for ln in lines if re.match(r"\[report\] \d/4 (ACCEL|DR) s[01] \([0-9a-f]{8}\): final scores \.\.\. "
+                                          r"\d\.\d{3} mean solved, \d+ s$", ln)]
+    assert len(runs) == 4 and lines[-1] == "[report] tables and figures ..."
+    # The three injected runs report their logged scores; dr seed 0's mean is (0.2 + 0.5) / 2.
+    assert any(ln.startswith("[report]") and " DR s0 " in ln and "0.350 mean solved" in ln for ln in runs)
 
 
 def _stored_scores(uri, sweep_id):
