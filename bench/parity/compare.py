@@ -74,9 +74,11 @@ def read_jaxued(path: Path) -> dict:
             steps_to_grads[r["step"] + 1] = grads
             walls, sp = _path_stats(r["levels"])
             eps = r["episodes"]
-            rows.append({"chapter": CHAPTER[r["branch"]], "updates": grads,
-                         "solved": r["solved_episodes"] / eps if eps else math.nan,
-                         "levels_solved": float(np.mean(r["env_any_solved"])),
+            solved = r["solved_episodes"] / eps if eps else math.nan
+            # maze_dr.py plays a fresh level per episode, so there a level is an episode; elsewhere an
+            # env replays one level for the whole rollout.
+            rows.append({"chapter": CHAPTER[r["branch"]], "updates": grads, "solved": solved,
+                         "levels_solved": solved if r["branch"] == "dr" else float(np.mean(r["env_any_solved"])),
                          "first_solved": float(np.mean(r["env_first_solved"])) if r["branch"] != "dr" else math.nan,
                          "return": r["return_sum"] / eps if eps else math.nan, "walls": walls, "path": sp})
         elif r["kind"] == "eval":
