@@ -37,7 +37,7 @@ import torch
 
 import evo_ued.paired as paired_mod
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.run import make_loop
+from evo_ued.algorithms import make_algorithm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_throughput import fill_fast  # noqa: E402  (a sibling script, not a package)
@@ -68,7 +68,7 @@ def run_preset(name: str, args: argparse.Namespace) -> dict:
     over = {"num_envs": args.num_envs, "num_steps": args.num_steps, "threads": args.threads,
             "act_threads": args.threads, "seed": args.seed, "eval_interval": 0, "image_interval": 0}
     cfg = apply_overrides(preset_config(name), over, "bench")
-    loop = make_loop(cfg)
+    loop = make_algorithm(cfg)
     if cfg.adversary == "none" and cfg.replay_prob > 0:
         fill_fast(loop, args.seed)
     spent = dict.fromkeys(PARTS, 0.0)

@@ -35,9 +35,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_throughput import fill_fast  # noqa: E402  (a sibling script, not a package)
 
+from evo_ued.algorithms import make_algorithm  # noqa: E402
 from evo_ued.config import apply_overrides, preset_config, validate  # noqa: E402
-from evo_ued.loop import Loop  # noqa: E402
-from evo_ued.paired import PairedLoop  # noqa: E402
 
 PAPER = dict(eval_interval=0, image_interval=0)
 # --small: a rehearsal of the whole script in a minute (the GPU time is precious; run this first).
@@ -49,12 +48,10 @@ GPU = "cuda"
 def make(preset: str, device: str, threads: int, seed: int = 0):
     cfg = validate(apply_overrides(preset_config(preset), {**SETTINGS, "device": device, "threads": threads,
                                                            "act_threads": threads, "seed": seed}, "gpu_check"))
-    if cfg.adversary != "none":
-        return PairedLoop(cfg)
-    loop = Loop(cfg)
-    if cfg.replay_prob > 0:
-        fill_fast(loop, seed)
-    return loop
+    algo = make_algorithm(cfg)
+    if algo.population is not None and cfg.replay_prob > 0:
+        fill_fast(algo, seed)
+    return algo
 
 
 def s_per_update(preset: str, device: str, threads: int, updates: int) -> dict:

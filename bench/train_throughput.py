@@ -61,6 +61,7 @@ import numpy as np
 import torch
 
 import evo_ued.loop as loop_mod
+from evo_ued.learner import make_student
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.student.fast.lstm import LSTMRecord
 from evo_ued.student.fast.actor import LeanActor
@@ -381,7 +382,7 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
     starts = seen["starts"]
     if starts is not None:
         res.episodes_per_update = float(starts.sum())
-        fresh = loop_mod.make_student(cfg)
+        fresh = make_student(cfg)
         res.floor_update_s, res.floor_update_cpu = floor_update(fresh, starts, cfg.ppo.epochs, fresh.image_shape,
                                                                 args.floor_repeats)
         res.floor_act_step_s, res.floor_act_step_cpu = floor_act(fresh, cfg.num_envs, fresh.image_shape, cfg.num_steps)

@@ -50,6 +50,8 @@ class RunConfig:
     """Replay selection: rank_staleness (Robust PLR's rank prioritisation mixed with staleness, the default) or module:function (fn(population, k, rng) -> k stored individuals)."""
     fitness: str = "pvl"
     """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
+    algorithm: str = "auto"
+    """The algorithm that runs the cycles: auto (the population loop of ACCEL, PLR and DR, or with --adversary the learned generator's loop), population, learned_generator, or module:Class (a user algorithm meeting evo_ued/algorithm.py's contract; examples/my_algorithm.py)."""
     adversary: Literal["none", "paired", "minimax"] = "none"
     """A learned generator instead of the population loop: paired (an adversary trained on the regret between an antagonist and the student) or minimax (an adversary trained on minus the student's return); none for ACCEL / PLR / DR."""
     adversary_blocks: int = 50
@@ -367,7 +369,7 @@ def _check_maxima(cfg: RunConfig) -> None:
 def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
     """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
     specs = [("fitness", cfg.fitness), ("generator", cfg.generator), ("selection", cfg.selection),
-             ("parents", cfg.parents)]
+             ("parents", cfg.parents), ("algorithm", cfg.algorithm)]
     specs += [("operators", op) for op in split_list(cfg.operators)]
     return [(k, v) for k, v in specs if ":" in v]
 

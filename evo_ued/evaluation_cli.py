@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from . import heldout
+from .algorithms import algorithm_name
 from .config import from_dict
 from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
+from .learner import make_student
 from .locate import load_checkpoint, store_uri
-from .run import algorithm_name
 from .stats import iqm_ci, mean_stderr
 from .threads import torch_threads
 from .tracking import check_tracking_uri
-from .loop import make_student
 from .student import Student
 
 

@@ -12,19 +12,21 @@ as in the original code.
 
 from __future__ import annotations
 
-import random
+import csv
+import dataclasses
+import io
+import json
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 import torch
 from deap import base, tools
 
+from .algorithm import CycleStats
 from .checkpoint import (capture_rng, halloffame_state, logbook_state, restore_halloffame, restore_logbook,
                          restore_rng)
 from .config import RunConfig, replay_needs, split_list
-from .device import backend_for, resolve as resolve_device
 from .envs import BatchedMaze
 from .fitness import FitnessContext, get_fitness
 from .generators import get_generator
@@ -34,20 +36,12 @@ from .operators import EDITORS, get_operator
 from .plugin_checks import (PluginError, check_scores, checked_fitness, checked_generator, checked_operator,
                             checked_parents, checked_selection, is_user_plugin)
 from .population import Population
-from .records import level_metrics, level_record, metrics, population_record, population_statistics
+from .records import flat_records, level_metrics, level_record, metrics, population_record, population_statistics
 from .rollout import Rollout
 from .selection import get_parents, get_selection
-from .student import LSTMRecord, Student, collect_rollout, ppo_update
+from .learner import Learner, seed_all
+from .student import LSTMRecord
 from .student.collect import Refill
-from .student.ppo import make_optimizer
-from .threads import torch_threads
-
-
-@dataclass
-class CycleStats:
-    kind: str                      # "new" or "replay"
-    trained: bool
-    metrics: dict[str, float] = field(default_factory=dict)
 
 
 # Cycles without a student update in which the population did not grow, below min_fill, before the
@@ -57,19 +51,6 @@ STALL_CYCLES = 50
 
 class LivelockError(RuntimeError):
     """The loop can make no progress (no update and no population growth); one line naming the cause."""
-
-
-def make_student(cfg: RunConfig) -> Student:
-    """The student for a config, on the config's device: egocentric view (mazes) or the whole grid
-    (lava setting). Its parameters are made on the CPU from the torch seed and then moved, so the
-    initial weights are the same on every device."""
-    device = resolve_device(cfg.device)
-    backend = backend_for(cfg.backend, device)
-    if cfg.observation in ("full", "centred"):
-        student = Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), backend=backend)
-    else:
-        student = Student(view_size=cfg.view_size, backend=backend)
-    return student.to(device)
 
 
 class Loop:
@@ -85,12 +66,9 @@ class Loop:
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
         torch.set_num_threads(cfg.threads)
-        self.rng = np.random.default_rng(cfg.seed)
-        random.seed(cfg.seed)  # DEAP's tools use Python's global random
-        torch.manual_seed(cfg.seed)
-        self.torch_gen = torch.Generator().manual_seed(cfg.seed)
-        self.student = make_student(cfg)
-        self.optimizer = make_optimizer(self.student, cfg.ppo)
+        self.rng, self.torch_gen = seed_all(cfg.seed)
+        self.learner = Learner(cfg)
+        self.student, self.optimizer = self.learner.student, self.learner.optimizer
         self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
                                      replay_prob=cfg.replay_prob, schedule=cfg.replay_schedule)
@@ -209,7 +187,7 @@ class Loop:
         return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
 
     def _activations(self) -> LSTMRecord:
-        return LSTMRecord.empty(self.cfg.num_steps, self.cfg.num_envs, self.student.hidden)
+        return self.learner.activations()
 
     def _play(self, individuals: list[Level], replay: bool,
               acts: LSTMRecord | None = None) -> tuple[Rollout, list[Level]]:
@@ -227,10 +205,7 @@ class Loop:
                 tags = list(range(len(pool), len(pool) + len(picks)))
                 pool.extend(picks)
                 return Refill([self._play_copy(ind) for ind in picks], tags)
-        with torch_threads(self.cfg.act_threads):
-            rollout = collect_rollout(self.env, self.student, self.cfg.num_steps, on_episode_end=on_end,
-                                      generator=self.torch_gen, gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
-                                      record=acts)
+        rollout = self.learner.rollout(self.env, self.torch_gen, on_end, acts)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [pool[t] for t in rollout.level_tags]
 
@@ -254,11 +229,8 @@ class Loop:
         return scores, max_returns
 
     def _train(self, rollout: Rollout, acts: LSTMRecord | None = None) -> dict[str, float]:
-        stats = ppo_update(self.student, self.optimizer, rollout, self.cfg.ppo, record=acts)
+        stats = self.learner.train(rollout, acts, self.updates + 1)
         self.updates += 1
-        for k, v in stats.items():
-            if not np.isfinite(v):
-                raise FloatingPointError(f"non-finite PPO {k} ({v}) at update {self.updates}")
         return stats
 
     def _curate(self, individuals: list[Level], scores: np.ndarray, max_returns: np.ndarray) -> np.ndarray:
@@ -298,6 +270,72 @@ class Loop:
     def top_levels(self, k: int) -> list[Level]:
         """The k highest-fitness levels in the population (ties: lower slot first)."""
         return tools.selBest(self.population.members, k)
+
+    # ----------------------------------------------------------------- the algorithm contract
+    @classmethod
+    def display_name(cls, cfg: RunConfig) -> str:
+        """ACCEL (editing), DR (never replays), PLR (trains on new levels too) or PLR-robust."""
+        if cfg.edit_levels:
+            return "ACCEL"
+        if cfg.replay_prob == 0:
+            return "DR"
+        return "PLR" if cfg.train_on_new else "PLR-robust"
+
+    @classmethod
+    def dry_run(cls, cfg: RunConfig) -> None:
+        """Call the configured generator, editor, every operator, the fitness, the parent choice and the
+        replay selection on a 2-level batch, as the loop does (a tiny copy of the loop, no gradient
+        step), so a broken plugin fails now, by name."""
+        small = dataclasses.replace(cfg, num_envs=2, num_steps=min(cfg.num_steps, 32), capacity=max(2, cfg.num_envs),
+                                    train_on_new=False, threads=1, act_threads=1,
+                                    ppo=dataclasses.replace(cfg.ppo, minibatches=1))
+        loop = cls(small)
+        loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
+        if cfg.edit_levels:
+            parents = [loop.toolbox.individual() for _ in range(small.num_envs)]
+            if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
+                for spec in split_list(cfg.operators):
+                    checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
+            loop.edit(parents)
+            # Parent choice on what the loop would give it.
+            rollout, played = loop.toolbox.play(parents, replay=False)
+            scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
+            loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
+        if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
+            if not len(loop.population):  # a short rollout completes no episode, so nothing was stored yet
+                fresh = [loop.toolbox.individual() for _ in range(small.num_envs)]
+                loop.population.curate(fresh, np.arange(len(fresh), dtype=np.float64), now=0)
+            loop.toolbox.select(loop.population, small.num_envs)
+
+    def final_artifacts(self) -> dict[str, str]:
+        """The population as level files plus a lineage table, the hall of fame and the DEAP logbook."""
+        pop = self.population
+        buf = io.StringIO()
+        writer = csv.writer(buf)
+        writer.writerow(["slot", "uid", "parent", "generation", "born", "score", "staleness", "max_return",
+                         "last_scored", "walls", "shortest_path", "solvable", "lava"])
+        files: dict[str, str] = {}
+        for slot in np.flatnonzero(pop.filled):
+            ind = pop.individuals[slot]
+            writer.writerow([int(slot), ind.uid, "" if ind.parent is None else ind.parent, ind.generation, ind.born,
+                             f"{pop.scores[slot]:.6g}", int(pop.staleness[slot]), f"{pop.max_returns[slot]:.6g}",
+                             getattr(ind, "scored_at", ""), *ind.metrics])
+            files[f"population/levels/{ind.uid}.txt"] = ind.to_text()
+        files["population/lineage.csv"] = buf.getvalue()
+        # Blocks of level text (lineage and score as header lines) separated by blank lines.
+        blocks = []
+        for ind in self.halloffame:
+            lv = ind.copy()
+            lv.meta = {"uid": str(ind.uid), "parent": str(ind.parent), "generation": str(ind.generation),
+                       "fitness": f"{ind.fitness.values[0]:.6g}", "scored_at_update": str(getattr(ind, "scored_at", "?"))}
+            blocks.append(lv.to_text())
+        files["halloffame.txt"] = "\n".join(blocks)
+        files["logbook.json"] = json.dumps(logbook_state(self.logbook), default=float)
+        flat = tools.Logbook()
+        for row in flat_records(self.logbook):
+            flat.record(**row)
+        files["logbook.txt"] = str(flat)
+        return files
 
     # ----------------------------------------------------------------- checkpoint state
     def state_dict(self) -> dict:

@@ -15,7 +15,6 @@ Budgets count protagonist updates, as for every other preset.
 from __future__ import annotations
 
 import dataclasses
-import random
 
 import numpy as np
 import torch
@@ -25,14 +24,12 @@ from .envs import BatchedMaze
 from .envs.adversary import AdversaryEnv
 from .individual import make_individual, set_fitness
 from .level import Level
-from .loop import CycleStats, make_student
+from .algorithm import CycleStats
 from .config import RunConfig
+from .learner import Learner, seed_all
 from .records import finite_mean, level_metrics
 from .rollout import Rollout
-from .student import LSTMRecord, collect_rollout, ppo_update
 from .student.adversary import AdversaryNetwork, adversary_ppo_update, collect_adversary_rollout
-from .student.ppo import make_optimizer
-from .threads import torch_threads
 
 
 def episode_max_mean(rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
@@ -80,14 +77,12 @@ class PairedLoop:
             raise ValueError(f"objective {objective!r} is not one of paired, minimax")
         self.cfg, self.objective = cfg, objective
         torch.set_num_threads(cfg.threads)
-        self.rng = np.random.default_rng(cfg.seed)
-        random.seed(cfg.seed)
-        torch.manual_seed(cfg.seed)
-        self.torch_gen = torch.Generator().manual_seed(cfg.seed)
-        self.student = make_student(cfg)
-        self.optimizer = make_optimizer(self.student, cfg.ppo)
-        self.antagonist = make_student(cfg) if objective == "paired" else None
-        self.antagonist_optimizer = make_optimizer(self.antagonist, cfg.ppo) if self.antagonist else None
+        self.rng, self.torch_gen = seed_all(cfg.seed)
+        self.learner = Learner(cfg)
+        self.student, self.optimizer = self.learner.student, self.learner.optimizer
+        self.antagonist_learner = Learner(cfg) if objective == "paired" else None
+        self.antagonist = self.antagonist_learner.student if self.antagonist_learner else None
+        self.antagonist_optimizer = self.antagonist_learner.optimizer if self.antagonist_learner else None
         self.adversary_ppo = dataclasses.replace(cfg.ppo, entropy_coef=0.0)
         self.adversary = AdversaryNetwork(cfg.grid_size, n_blocks + 2, z_dim, recurrent=objective == "paired")
         # Fused: one pass over PAIRED's 22.5 M parameters instead of several (15 ms a step, not 114).
@@ -99,6 +94,26 @@ class PairedLoop:
         self.updates = self.cycles = self.env_steps = 0
         self.last_levels: list = []              # the latest generated batch and its adversary reward
         self.last_reward = np.zeros(0)
+
+    population = None   # no level population and no DEAP logbook: the adversary makes every batch anew
+    logbook = None
+
+    @classmethod
+    def display_name(cls, cfg: RunConfig) -> str:
+        return {"paired": "PAIRED", "minimax": "Minimax"}[cfg.adversary]
+
+    @classmethod
+    def dry_run(cls, cfg: RunConfig) -> None:
+        """A learned generator calls no plugin: nothing to try."""
+
+    def final_artifacts(self) -> dict[str, str]:
+        """The latest generated batch, best adversary reward first, each level with its reward."""
+        blocks = []
+        for ind in self.top_levels(len(self.last_levels)):
+            lv = ind.copy()
+            lv.meta = {"uid": str(ind.uid), "score": f"{ind.fitness.values[0]:.6g}"}
+            blocks.append(lv.to_text())
+        return {"generated_levels.txt": "\n".join(blocks)}
 
     def top_levels(self, k: int) -> list:
         """The latest batch's ``k`` levels of highest adversary reward, as individuals with it as fitness."""
@@ -113,10 +128,10 @@ class PairedLoop:
     def cycle(self) -> CycleStats:
         """One update of every network on one batch of generated levels; returns the loop's CycleStats."""
         built = collect_adversary_rollout(self.adversary_env, self.adversary, self.torch_gen)
-        protagonist, p_stats = self._play_and_train(self.student, self.optimizer, built.levels)
+        protagonist, p_stats = self._play_and_train(self.learner, built.levels)
         out = {f"student/{k}": v for k, v in p_stats.items()}
-        if self.antagonist is not None:
-            antagonist, a_stats = self._play_and_train(self.antagonist, self.antagonist_optimizer, built.levels)
+        if self.antagonist_learner is not None:
+            antagonist, a_stats = self._play_and_train(self.antagonist_learner, built.levels)
             out.update({f"antagonist/{k}": v for k, v in a_stats.items()})
             reward = paired_regret(protagonist, antagonist)
             out["antagonist/return"] = float(episode_max_mean(antagonist)[1].mean())
@@ -138,20 +153,13 @@ class PairedLoop:
         out["loop/cycles"] = float(self.cycles)
         return CycleStats("generated", True, out)
 
-    def _play_and_train(self, student, optimizer, levels):
-        cfg = self.cfg
-        acts = LSTMRecord.empty(cfg.num_steps, cfg.num_envs, student.hidden)
+    def _play_and_train(self, learner: Learner, levels: list) -> tuple[Rollout, dict[str, float]]:
+        acts = learner.activations()
         # Env i plays level i all rollout long (an ended episode restarts it), tagged i.
-        self.env.set_levels(np.arange(cfg.num_envs), levels, tags=np.arange(cfg.num_envs))
-        with torch_threads(cfg.act_threads):
-            rollout = collect_rollout(self.env, student, cfg.num_steps, generator=self.torch_gen, gamma=cfg.ppo.gamma,
-                                      lam=cfg.ppo.gae_lambda, record=acts)
+        self.env.set_levels(np.arange(self.cfg.num_envs), levels, tags=np.arange(self.cfg.num_envs))
+        rollout = learner.rollout(self.env, self.torch_gen, record=acts)
         self.env_steps += rollout.num_steps * rollout.num_envs
-        stats = ppo_update(student, optimizer, rollout, cfg.ppo, record=acts)
-        for k, v in stats.items():
-            if not np.isfinite(v):
-                raise FloatingPointError(f"non-finite PPO {k} ({v}) at update {self.updates}")
-        return rollout, stats
+        return rollout, learner.train(rollout, acts, self.updates)
 
     def state_dict(self) -> dict:
         nets = {"student": self.student, "optimizer": self.optimizer, "adversary": self.adversary,

@@ -14,10 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from . import checkpoint as ckpt
-from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, split_list, validate
+from .config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
 from .locate import load_checkpoint, resolve_locations
 from .store import StoreError, open_store
 from .tracking import _sqlite_path, check_tracking_uri, resolve_tracking_uri, resumable_run
@@ -63,35 +62,11 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
 
 
 def dry_run(cfg: RunConfig) -> None:
-    """Call the configured generator, editor, every operator, the fitness, the parent choice and the
-    replay selection on a 2-level batch, as the loop does (a tiny copy of the loop, no gradient step), so a broken plugin fails now, by name."""
-    from .loop import Loop
+    """The algorithm's own dry run: every plugin the configuration names called once on a tiny batch,
+    so a broken one fails now, by name (an unknown ``--algorithm`` is one line too)."""
+    from .algorithms import algorithm_class
 
-    if cfg.adversary != "none":
-        return  # a learned generator calls no plugin
-    from .operators import get_operator
-    from .plugin_checks import checked_operator
-
-    small = dataclasses.replace(cfg, num_envs=2, num_steps=min(cfg.num_steps, 32), capacity=max(2, cfg.num_envs),
-                                train_on_new=False, threads=1, act_threads=1,
-                                ppo=dataclasses.replace(cfg.ppo, minibatches=1))
-    loop = Loop(small)
-    loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
-    if cfg.edit_levels:
-        parents = [loop.toolbox.individual() for _ in range(small.num_envs)]
-        if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
-            for spec in split_list(cfg.operators):
-                checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
-        loop.edit(parents)
-        # Parent choice on what the loop would give it.
-        rollout, played = loop.toolbox.play(parents, replay=False)
-        scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
-        loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
-    if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
-        if not len(loop.population):  # a short rollout completes no episode, so nothing was stored yet
-            fresh = [loop.toolbox.individual() for _ in range(small.num_envs)]
-            loop.population.curate(fresh, np.arange(len(fresh), dtype=np.float64), now=0)
-        loop.toolbox.select(loop.population, small.num_envs)
+    algorithm_class(cfg).dry_run(cfg)
 
 
 def _check_writable(path: str | None, what: str) -> None:

@@ -13,9 +13,6 @@ checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at th
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
-import json
 import signal
 import sys
 import tempfile
@@ -25,19 +22,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from deap import tools
 
 from . import checkpoint as ckpt
+from .algorithm import Algorithm
+from .algorithms import algorithm_name, make_algorithm
 from .config import RunConfig, changes, from_dict, to_dict
 from .errors import write_failure
 from .evaluate import evaluate, results_metrics
 from .heldout import eval_mazes
-from .loop import LivelockError, Loop
-from .paired import PairedLoop
+from .loop import LivelockError
 from .plugin_checks import PluginError
 from .preflight import prepare
-from .records import flat_records
 from .status import Status, banner, status_mode, summary
 from .threads import torch_threads
 from .tracking import Tracker, TrackingError, standard_tags
@@ -63,16 +58,6 @@ class RunResult:
                        self.tracking_uri, self.experiment_id)
 
 
-def algorithm_name(cfg: RunConfig) -> str:
-    if cfg.adversary != "none":
-        return {"paired": "PAIRED", "minimax": "Minimax"}[cfg.adversary]
-    if cfg.edit_levels:
-        return "ACCEL"
-    if cfg.replay_prob == 0:
-        return "DR"
-    return "PLR" if cfg.train_on_new else "PLR-robust"
-
-
 def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         extra_tags: dict[str, str] | None = None) -> RunResult:
     """Train as configured; returns the student, the population and the DEAP logbook.
@@ -87,7 +72,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     cfg, state = plan.cfg, plan.state
     run_id = state["run_id"] if state is not None else None
     ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
-    loop = make_loop(cfg)
+    loop = make_algorithm(cfg)
     if state is not None:
         try:
             loop.load_state_dict(state["loop"])
@@ -197,14 +182,9 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     if status == "KILLED":
         print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
               f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
-    return RunResult(loop.student, getattr(loop, "population", None), getattr(loop, "logbook", None), run_id,
+    return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
                      tracker.experiment_id, cfg.tracking_uri)
-
-
-def make_loop(cfg: RunConfig) -> Loop | PairedLoop:
-    """The population loop (ACCEL, PLR, DR) or a learned generator's loop (PAIRED, Minimax)."""
-    return Loop(cfg) if cfg.adversary == "none" else PairedLoop(cfg)
 
 
 class _StepMetrics:
@@ -265,7 +245,7 @@ def _next_mark(updates: int, interval: int) -> int:
     return 0 if interval <= 0 else (updates // interval + 1) * interval
 
 
-def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
+def _log_top_levels(tracker: Tracker, loop: Algorithm, k: int) -> None:
     from .render import render_grid
 
     top = loop.top_levels(k)
@@ -277,45 +257,11 @@ def _log_top_levels(tracker: Tracker, loop: Loop, k: int) -> None:
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
 
 
-def _log_final(tracker: Tracker, loop: Loop | PairedLoop) -> None:
-    """The population as level files plus a lineage table, and the DEAP logbook (a learned generator:
-    its latest levels, best first)."""
-    if isinstance(loop, PairedLoop):
-        blocks = []
-        for ind in loop.top_levels(len(loop.last_levels)):
-            lv = ind.copy()
-            lv.meta = {"uid": str(ind.uid), "score": f"{ind.fitness.values[0]:.6g}"}
-            blocks.append(lv.to_text())
-        tracker.log_text("\n".join(blocks), "generated_levels.txt")
-        return
-    pop = loop.population
-    buf = io.StringIO()
-    writer = csv.writer(buf)
-    writer.writerow(["slot", "uid", "parent", "generation", "born", "score", "staleness", "max_return",
-                     "last_scored", "walls", "shortest_path", "solvable", "lava"])
-    files: dict[str, str] = {}
-    for slot in np.flatnonzero(pop.filled):
-        ind = pop.individuals[slot]
-        writer.writerow([int(slot), ind.uid, "" if ind.parent is None else ind.parent, ind.generation, ind.born,
-                         f"{pop.scores[slot]:.6g}", int(pop.staleness[slot]), f"{pop.max_returns[slot]:.6g}",
-                         getattr(ind, "scored_at", ""), *ind.metrics])
-        files[f"{ind.uid}.txt"] = ind.to_text()
-    tracker.log_text(buf.getvalue(), "population/lineage.csv")
+def _log_final(tracker: Tracker, algo: Algorithm) -> None:
+    """The files the algorithm stores at the end (its ``final_artifacts``), in one copy of their tree."""
     with tempfile.TemporaryDirectory() as tmp:
-        for name, text in files.items():
-            Path(tmp, name).write_text(text, encoding="utf-8")
-        tracker.log_artifact(tmp, "population/levels")
-    # Blocks of level text (lineage and score as header lines) separated by blank lines.
-    blocks = []
-    for ind in loop.halloffame:
-        lv = ind.copy()
-        lv.meta = {"uid": str(ind.uid), "parent": str(ind.parent), "generation": str(ind.generation),
-                   "fitness": f"{ind.fitness.values[0]:.6g}", "scored_at_update": str(getattr(ind, "scored_at", "?"))}
-        blocks.append(lv.to_text())
-    hof = "\n".join(blocks)
-    tracker.log_text(hof, "halloffame.txt")
-    tracker.log_text(json.dumps(ckpt.logbook_state(loop.logbook), default=float), "logbook.json")
-    flat = tools.Logbook()
-    for row in flat_records(loop.logbook):
-        flat.record(**row)
-    tracker.log_text(str(flat), "logbook.txt")
+        for name, text in algo.final_artifacts().items():
+            path = Path(tmp, name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text, encoding="utf-8")
+        tracker.log_artifact(tmp)

@@ -79,3 +79,46 @@ def test_user_plugins_run_through_the_cli(tmp_path):
     assert run.data.params["selection"] == "my_selection:regret_tournament"
     assert run.data.metrics["loop/replay"] in (0.0, 1.0) and "levels/replay/walls" in run.data.metrics
     assert run.info.status == "FINISHED" and "population/fitness_mean" in run.data.metrics
+
+
+def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
+    # examples/my_algorithm.py: one file, no change to evo-ued. A run of 4 updates killed after 2 and
+    # resumed equals the uninterrupted one (its buffer travels in the checkpoint).
+    from mlflow.tracking import MlflowClient
+
+    import torch
+
+    from evo_ued import checkpoint as ckpt
+
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        import my_algorithm
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    uri = f"sqlite:///{tmp_path}/m.db"
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(EXAMPLES)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "evo_ued.cli", "run", "--preset", "dr", *TINY, "--algorithm",
+         "my_algorithm:SamplingForLearnability", "--updates", "4", "--checkpoint-interval", "2", "--tracking-uri", uri],
+        cwd=tmp_path, env=env,
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_id = proc.stdout.split("run ")[1].split(":")[0]
+    run = MlflowClient(uri).get_run(run_id)
+    assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == "SFL"
+    assert run.data.params["algorithm"] == "my_algorithm:SamplingForLearnability"
+    assert "student/replay_levels_solved" in run.data.metrics and "levels/new/walls" in run.data.metrics
+    arts = {a.path for a in MlflowClient(uri).list_artifacts(run_id)}
+    assert "sfl_buffer.txt" in arts
+    # Continuing from the update-2 checkpoint in this process gives the run's own update-4 state.
+    folder = tmp_path / "checkpoints" / run_id
+    mid, end = ckpt.load(folder / "ckpt-2.pt"), ckpt.load(folder / "ckpt-4.pt")
+    from evo_ued.config import from_dict
+
+    algo = my_algorithm.SamplingForLearnability(from_dict(mid["config"]))
+    algo.load_state_dict(mid["loop"])
+    while algo.updates < 4:
+        algo.cycle()
+    for name, value in algo.state_dict()["student"].items():
+        assert torch.equal(value, end["loop"]["student"][name]), name
+    assert algo.state_dict()["sfl"] == end["loop"]["sfl"]

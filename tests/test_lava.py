@@ -17,7 +17,7 @@ from evo_ued.envs import BatchedMaze, to_minigrid
 from evo_ued.evaluate import evaluate
 from evo_ued.generators import lava_binomial, lava_empty, lava_uniform
 from evo_ued.level import Level
-from evo_ued.loop import make_student
+from evo_ued.learner import make_student
 from evo_ued.student import Student
 
 SIZE = 9

@@ -32,7 +32,7 @@ LAYERS = [
     # 5: configuration
     {"config", "status", "show"},
     # 6: the algorithm and its state
-    {"loop", "checkpoint", "evaluate", "paired"},
+    {"algorithm", "learner", "loop", "checkpoint", "evaluate", "paired", "algorithms"},
     # 7: runs, tracking, sweeps, reports
     {"store", "tracking", "locate", "preflight", "run", "run_args", "evaluation_cli", "report", "report_figures",
      "sweep", "ui"},

@@ -1,0 +1,104 @@
+"""A user UED algorithm in one file: sampling for learnability, in the spirit of SFL (Rutherford et al.,
+2024). Every ``REFRESH`` updates the student plays ``ROUNDS`` batches of fresh generator levels without
+a gradient; the ``KEEP`` levels of highest learnability ``p (1 - p)`` (p: the level's solved rate)
+become the buffer, and every cycle trains on a batch drawn uniformly from it.
+
+    PYTHONPATH=examples evo-ued run --preset dr --algorithm my_algorithm:SamplingForLearnability
+
+It reuses the population loop's parts (generator, rollouts, PPO through the shared Learner, level
+statistics) and meets the contract of evo_ued/algorithm.py: ``cycle``, ``state_dict`` /
+``load_state_dict``, ``top_levels``, ``final_artifacts``, ``display_name`` and ``dry_run``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from evo_ued.algorithm import CycleStats
+from evo_ued.config import RunConfig
+from evo_ued.fitness import FitnessContext, get_fitness
+from evo_ued.individual import make_individual, set_fitness
+from evo_ued.level import Level
+from evo_ued.loop import Loop
+from evo_ued.records import level_metrics, level_record, metrics
+
+
+class SamplingForLearnability(Loop):
+    REFRESH = 10   # updates between buffer refreshes
+    ROUNDS = 2     # batches of fresh levels scored per refresh
+    KEEP = 32      # buffer size
+
+    def __init__(self, cfg: RunConfig) -> None:
+        super().__init__(cfg)
+        self.buffer: list[Level] = []
+        self.refreshed_at = -self.REFRESH
+        self.learnability = get_fitness("learnability")
+
+    @classmethod
+    def display_name(cls, cfg: RunConfig) -> str:
+        return "SFL"
+
+    @classmethod
+    def dry_run(cls, cfg: RunConfig) -> None:
+        """The generator is the only plugin this algorithm calls: try it."""
+        cls(cfg).toolbox.individual()
+
+    def cycle(self) -> CycleStats:
+        tb, cfg = self.toolbox, self.cfg
+        record: dict[str, dict] = {}
+        if self.updates - self.refreshed_at >= self.REFRESH:
+            record["new"] = self._refresh()
+        batch = [self.buffer[i] for i in self.rng.integers(len(self.buffer), size=cfg.num_envs)]
+        acts = self._activations()
+        rollout, played = tb.play(batch, replay=False, acts=acts)
+        record["student"] = tb.train(rollout, acts)
+        record["replay"] = level_record(rollout, played, self._scores(rollout))
+        self.cycles += 1
+        out = metrics(record)
+        out["loop/cycles"] = float(self.cycles)
+        return CycleStats("replay", True, out)
+
+    def _scores(self, rollout) -> np.ndarray:
+        ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda, max_steps=self.cfg.max_steps)
+        return self.learnability(rollout, ctx)
+
+    def _refresh(self) -> dict[str, float]:
+        """Score ROUNDS batches of fresh levels by learnability; keep the KEEP best (unsolved-by-chance
+        levels with no complete episode score -inf and go last)."""
+        scored: list[tuple[float, Level]] = []
+        last = {}
+        for _ in range(self.ROUNDS):
+            rollout, played = self.toolbox.play([self.toolbox.individual() for _ in range(self.cfg.num_envs)],
+                                                replay=False)
+            scores = self._scores(rollout)
+            scored += list(zip(scores.tolist(), played))
+            last = level_record(rollout, played, scores)
+        scored.sort(key=lambda sl: -sl[0])
+        self.buffer = []
+        for score, level in scored[:self.KEEP]:
+            set_fitness(level, score if np.isfinite(score) else 0.0)
+            self.buffer.append(level)
+        self.refreshed_at = self.updates
+        return last
+
+    def top_levels(self, k: int) -> list[Level]:
+        return self.buffer[:k]
+
+    def final_artifacts(self) -> dict[str, str]:
+        return {"sfl_buffer.txt": "\n".join(lv.to_text() for lv in self.buffer)}
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "sfl": {"buffer": [lv.to_text() for lv in self.buffer],
+                                                "scores": [lv.fitness.values[0] for lv in self.buffer],
+                                                "refreshed_at": self.refreshed_at}}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        sfl = state["sfl"]
+        self.buffer = []
+        for i, (text, score) in enumerate(zip(sfl["buffer"], sfl["scores"])):
+            ind = make_individual(Level.from_text(text), uid=i + 1)
+            set_fitness(ind, float(score))
+            ind.metrics = level_metrics(ind)
+            self.buffer.append(ind)
+        self.refreshed_at = int(sfl["refreshed_at"])
