@@ -1,4 +1,4 @@
-"""Reliability 2 (issue 14): concurrent first use of a store, livelock detection, checkpoint I/O
+"""Reliability: concurrent first use of a store, livelock detection, checkpoint I/O
 fallbacks, idempotent logging after kill -9, stale RUNNING runs, artifact rotation."""
 
 import importlib.util
