@@ -84,6 +84,10 @@ class RunConfig:
     """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
     device: str = "auto"
     """Where the student, its optimizer, PPO, held-out evaluation and the fitness inputs compute: auto (CUDA when torch sees a GPU, else the CPU), cpu, cuda or cuda:N. The environment stays on the CPU; CUDA and CPU results agree statistically, not bit for bit."""
+    head_activation: Literal["tanh", "relu"] = "tanh"
+    """Activation of the student's 32-unit actor and critic layers: tanh (the paper's code) or relu (JaxUED's)."""
+    student_init: Literal["original", "jaxued"] = "original"
+    """The student's initialisation: original (the paper's code: Xavier conv, orthogonal LSTM, head gains sqrt 2) or jaxued (flax's defaults as JaxUED's maze network: LeCun-normal conv and LSTM input, orthogonal recurrent per gate, head gains 2)."""
     backend: Literal["auto", "fast", "reference"] = "auto"
     """How the student is computed: auto (fast on the CPU, reference on CUDA), fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; CPU only) or reference (nn.LSTM steps for acting and one cuDNN-style LSTM call over a rollout's episodes for PPO: the device path). Equal to float round-off."""
     ppo: PPOConfig = field(default_factory=PPOConfig)

@@ -37,10 +37,11 @@ def make_student(cfg: RunConfig) -> Student:
     initial weights are the same on every device."""
     device = resolve_device(cfg.device)
     backend = backend_for(cfg.backend, device)
+    net = dict(backend=backend, head_activation=cfg.head_activation, init=cfg.student_init)
     if cfg.observation in ("full", "centred"):
-        student = Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), backend=backend)
+        student = Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), **net)
     else:
-        student = Student(view_size=cfg.view_size, backend=backend)
+        student = Student(view_size=cfg.view_size, **net)
     return student.to(device)
 
 
@@ -62,11 +63,16 @@ class Learner:
         cfg = self.cfg
         with torch_threads(cfg.act_threads):
             return collect_rollout(env, self.student, cfg.num_steps, on_episode_end=on_episode_end,
-                                   generator=generator, gamma=cfg.ppo.gamma, lam=cfg.ppo.gae_lambda, record=record)
+                                   generator=generator, bootstrap=cfg.ppo.bootstrap_cut, gamma=cfg.ppo.gamma,
+                                   lam=cfg.ppo.gae_lambda, record=record)
 
     def train(self, rollout: Rollout, record: LSTMRecord | None, update: int) -> dict[str, float]:
-        """One PPO update on ``rollout``; FloatingPointError naming the statistic and ``update`` (the
-        update's number) when a loss or the gradient norm is not finite."""
+        """One PPO update on ``rollout``, the run's ``update``-th (from 1; it sets an annealed learning
+        rate); FloatingPointError naming the statistic and ``update`` when a loss or the gradient norm
+        is not finite."""
+        if self.cfg.ppo.lr_anneal_updates:
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.cfg.ppo.lr_at(update - 1)
         stats = ppo_update(self.student, self.optimizer, rollout, self.cfg.ppo, record=record)
         for k, v in stats.items():
             if not np.isfinite(v):

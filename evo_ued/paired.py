@@ -159,7 +159,7 @@ class PairedLoop:
         self.env.set_levels(np.arange(self.cfg.num_envs), levels, tags=np.arange(self.cfg.num_envs))
         rollout = learner.rollout(self.env, self.torch_gen, record=acts)
         self.env_steps += rollout.num_steps * rollout.num_envs
-        return rollout, learner.train(rollout, acts, self.updates)
+        return rollout, learner.train(rollout, acts, self.updates + 1)
 
     def state_dict(self) -> dict:
         nets = {"student": self.student, "optimizer": self.optimizer, "adversary": self.adversary,

@@ -32,12 +32,24 @@ class PPOConfig:
     """Epochs over the rollout per update."""
     minibatches: int = 1
     """Minibatches per epoch, each of whole env sequences (must divide num_envs)."""
+    lr_anneal_updates: int = 0
+    """Anneal the learning rate linearly: lr x (1 - u / N) at the run's u-th update (from 0), N this setting, as JaxUED's examples do over their whole run; 0: constant (the paper's)."""
+    bootstrap_cut: bool = False
+    """Value an episode that the rollout's end cuts with the next state's value in GAE (as JaxUED); off: the cut is terminal (the original code)."""
+
+    def lr_at(self, done: int) -> float:
+        """The learning rate of the update that follows ``done`` earlier updates."""
+        if self.lr_anneal_updates == 0:
+            return self.lr
+        return self.lr * max(0.0, 1.0 - done / self.lr_anneal_updates)
 
     def validate(self) -> None:
         """ValueError naming the first bad setting and its allowed range (every setting is checked)."""
         for name in ("epochs", "minibatches"):
             if getattr(self, name) < 1:
                 raise ValueError(f"'{name}' must be >= 1, got {getattr(self, name)}")
+        if self.lr_anneal_updates < 0:
+            raise ValueError(f"'lr_anneal_updates' must be >= 0 (0: a constant learning rate), got {self.lr_anneal_updates}")
         for name in ("gamma", "gae_lambda", "clip", "value_clip", "value_coef", "entropy_coef", "lr", "adam_eps",
                      "max_grad_norm"):
             if not math.isfinite(getattr(self, name)):

@@ -290,3 +290,44 @@ def test_the_kernels_leave_torchs_thread_count_alone():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-1000:]
     assert out.stdout.split() == ["1"]
+
+
+def test_learning_rate_annealing_hand_computed():
+    assert PPOConfig().lr_at(500) == 1e-4                      # 0: constant, the paper's
+    cfg = PPOConfig(lr=1e-4, lr_anneal_updates=1000)
+    assert [cfg.lr_at(u) for u in (0, 250, 400, 1000, 1200)] == pytest.approx([1e-4, 0.75e-4, 0.6e-4, 0.0, 0.0])
+    with pytest.raises(ValueError, match="lr_anneal_updates"):
+        PPOConfig(lr_anneal_updates=-1).validate()
+
+
+def test_the_learner_sets_the_annealed_rate_before_each_update():
+    from evo_ued.config import preset_config, apply_overrides
+    from evo_ued.envs import BatchedMaze
+    from evo_ued.learner import Learner
+
+    cfg = apply_overrides(preset_config("dr"), {"num_envs": 2, "num_steps": 8, "threads": 1, "act_threads": 1,
+                                                "ppo": {"lr_anneal_updates": 4, "epochs": 1}}, "test")
+    learner = Learner(cfg)
+    env = BatchedMaze([Level.empty(15)] * 2, max_steps=250)
+    gen = torch.Generator().manual_seed(0)
+    seen = []
+    for update in (1, 2, 4):
+        learner.train(learner.rollout(env, gen), None, update)
+        seen.append(learner.optimizer.param_groups[0]["lr"])
+    assert seen == pytest.approx([1e-4, 0.75e-4, 0.25e-4])
+
+
+def test_the_learner_bootstraps_cut_episodes_when_asked():
+    from evo_ued.config import preset_config, apply_overrides
+    from evo_ued.envs import BatchedMaze
+    from evo_ued.learner import Learner
+
+    advantages = []
+    for boot in (False, True):
+        cfg = apply_overrides(preset_config("dr"), {"num_envs": 2, "num_steps": 8, "threads": 1, "act_threads": 1,
+                                                    "ppo": {"bootstrap_cut": boot}}, "test")
+        torch.manual_seed(0)
+        r = Learner(cfg).rollout(BatchedMaze([Level.empty(15)] * 2, max_steps=250), torch.Generator().manual_seed(0))
+        assert r.extras["cut_at_end"].all()
+        advantages.append(r.advantages)
+    assert np.abs(advantages[0][-1] - advantages[1][-1]).min() > 0

@@ -49,6 +49,37 @@ def test_initialisation_gains():
     assert s.dir_embed.bias.abs().max() > 0
 
 
+def test_jaxued_initialisation():
+    torch.manual_seed(1)
+    s = Student(init="jaxued")
+    # LeCun normal (flax's default kernel init): truncated at 2 sigma, variance 1/fan_in after truncation.
+    for w, fan_in in ((s.conv.weight, 27), (s.lstm.weight_ih_l0, 149)):
+        sigma = 1 / math.sqrt(fan_in) / 0.87962566103423978
+        assert w.abs().max() <= 2 * sigma
+        assert abs(w.std().item() * math.sqrt(fan_in) - 1.0) < 0.05
+    # The recurrent kernel is orthogonal gate by gate ([H, H] blocks), not as one [4H, H] matrix.
+    blocks = s.lstm.weight_hh_l0.split(256, 0)
+    for w in blocks:
+        torch.testing.assert_close(w @ w.t(), torch.eye(256), atol=1e-5, rtol=0)
+    assert (blocks[0].t() @ blocks[1]).abs().max() > 0.1
+    assert all(torch.all(p == 0) for n, p in s.named_parameters() if n.endswith("bias") or "bias_" in n)
+    # The direction Dense: orthogonal with gain sqrt 2 ([5, 4] is tall: W^T W = 2 I); heads gain 2.
+    torch.testing.assert_close(s.dir_embed.weight.t() @ s.dir_embed.weight, 2 * torch.eye(4), atol=1e-5, rtol=0)
+    for layer, gain in ((s.actor_hidden, 2.0), (s.actor_out, 0.01), (s.critic_hidden, 2.0), (s.critic_out, 1.0)):
+        torch.testing.assert_close(layer.weight @ layer.weight.t(), gain ** 2 * torch.eye(layer.weight.shape[0]),
+                                   atol=1e-5, rtol=0)
+
+
+def test_relu_heads_are_relu():
+    torch.manual_seed(3)
+    s = Student(head_activation="relu")
+    h = torch.randn(6, 256)
+    logits, value = s.heads(h)
+    torch.testing.assert_close(logits, s.actor_out(torch.relu(s.actor_hidden(h))))
+    torch.testing.assert_close(value, s.critic_out(torch.relu(s.critic_hidden(h))).squeeze(-1))
+    assert not torch.allclose(logits, Student.heads(Student(), h)[0])
+
+
 def test_image_layout_is_channels_first_view_x_view_y():
     s = Student()
     with torch.no_grad():
@@ -77,7 +108,8 @@ def test_direction_is_a_per_sample_one_hot():
 @pytest.mark.parametrize("kwargs,shape", [({"view_size": 5}, (5, 5)), ({"view_size": 7}, (7, 7)),
                                           ({"observation": "full", "grid_shape": (9, 7)}, (9, 7)),
                                           ({"observation": "full", "grid_shape": (15, 15)}, (15, 15)),
-                                          ({"observation": "centred", "grid_shape": (9, 9)}, (13, 13))])
+                                          ({"observation": "centred", "grid_shape": (9, 9)}, (13, 13)),
+                                          ({"view_size": 5, "head_activation": "relu"}, (5, 5))])
 def test_lean_actor_equals_module(kwargs, shape):
     torch.manual_seed(2)
     s = Student(**kwargs)
@@ -146,6 +178,9 @@ def test_gumbel_kernel_hand_cases():
     np.testing.assert_allclose(logp, [np.log(3.0) - lse, -np.log(3.0)], rtol=1e-6)
 
 def test_bad_inputs_raise_clear_errors():
+    for kw in ({"head_activation": "gelu"}, {"init": "kaiming"}, {"backend": "jax"}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            Student(**kw)
     with pytest.raises(ValueError, match="observation"):
         Student(observation="pixels")
     with pytest.raises(ValueError, match="grid_shape"):

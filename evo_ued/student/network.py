@@ -1,4 +1,5 @@
-"""The paper's MiniGrid student: 3x3 conv (16) + direction embedding + LSTM(256) + 32-unit tanh heads.
+"""The paper's MiniGrid student: 3x3 conv (16) + direction embedding + LSTM(256) + 32-unit tanh heads
+(ReLU heads and JaxUED's initialisation are options, for the parity bench).
 
 Images come as the environment gives them, uint8 ``[..., A, B, 3]`` indexed ``[view_x, view_y, c]``
 (or ``[x, y, c]`` for the fully observed grid); the network divides by 10 and moves channels first,
@@ -23,6 +24,8 @@ from ..envs.batched import OBSERVATIONS, centred_view_size
 from .fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
 
 BACKENDS = ("fast", "reference")
+HEAD_ACTIVATIONS = ("tanh", "relu")
+INITS = ("original", "jaxued")
 
 NUM_ACTIONS = 7
 NUM_DIRECTIONS = 4
@@ -34,6 +37,15 @@ HEAD_HIDDEN = 32
 MAX_DENSE_CONV = 400_000
 
 State = tuple[torch.Tensor, torch.Tensor]
+
+
+def lecun_normal_(weight: torch.Tensor) -> torch.Tensor:
+    """flax's default kernel initialiser in place: a normal truncated at two standard deviations whose
+    variance after truncation is 1 / fan_in (fan_in over every axis but the first of torch's layout)."""
+    fan_in = weight[0].numel()
+    # The truncation at +-2 sigma leaves 0.8796 of the standard deviation; flax scales it back.
+    std = math.sqrt(1.0 / fan_in) / 0.87962566103423978
+    return nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
 
 
 def parameter_key(module: nn.Module) -> tuple:
@@ -52,11 +64,16 @@ class Student(nn.Module):
     """
 
     def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "view",
-                 grid_shape: tuple[int, int] | None = None, backend: str = "fast") -> None:
+                 grid_shape: tuple[int, int] | None = None, backend: str = "fast", head_activation: str = "tanh",
+                 init: str = "original") -> None:
         super().__init__()
-        if backend not in BACKENDS:
-            raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+        for name, value, allowed in (("backend", backend, BACKENDS), ("head_activation", head_activation,
+                                     HEAD_ACTIVATIONS), ("init", init, INITS)):
+            if value not in allowed:
+                raise ValueError(f"{name} {value!r} is not one of {', '.join(allowed)}")
         self.backend = backend
+        self.head_activation = head_activation
+        self.init = init
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
         if observation == "view":
@@ -91,17 +108,32 @@ class Student(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        """The original's initialisation (the direction Linear keeps PyTorch's default)."""
-        nn.init.xavier_uniform_(self.conv.weight, gain=1.0)
+        """``init="original"``: the original code's (a Xavier conv, one orthogonal matrix per LSTM weight,
+        the direction Linear at PyTorch's default, head gains sqrt 2 and 0.01 / 1). ``init="jaxued"``:
+        JaxUED's maze network under flax's defaults (LeCun-normal conv and LSTM input kernels, an
+        orthogonal recurrent kernel per gate, the direction Dense orthogonal with gain sqrt 2, head
+        gains 2 and 0.01 / 1). Every bias is zero but the original's direction Linear's."""
+        hidden_gain = math.sqrt(2) if self.init == "original" else 2.0
+        if self.init == "original":
+            nn.init.xavier_uniform_(self.conv.weight, gain=1.0)
+            self.dir_embed.reset_parameters()
+            for name, p in self.lstm.named_parameters():
+                if name.startswith("weight"):
+                    nn.init.orthogonal_(p, gain=1.0)
+        else:
+            lecun_normal_(self.conv.weight)
+            nn.init.orthogonal_(self.dir_embed.weight, gain=math.sqrt(2))
+            nn.init.zeros_(self.dir_embed.bias)
+            lecun_normal_(self.lstm.weight_ih_l0)
+            with torch.no_grad():
+                for gate in self.lstm.weight_hh_l0.split(self.hidden, 0):
+                    gate.copy_(nn.init.orthogonal_(torch.empty_like(gate)))
         nn.init.zeros_(self.conv.bias)
-        self.dir_embed.reset_parameters()
         for name, p in self.lstm.named_parameters():
-            if name.startswith("weight"):
-                nn.init.orthogonal_(p, gain=1.0)
-            else:
+            if name.startswith("bias"):
                 nn.init.zeros_(p)
-        for layer, gain in ((self.actor_hidden, math.sqrt(2)), (self.actor_out, 0.01),
-                            (self.critic_hidden, math.sqrt(2)), (self.critic_out, 1.0)):
+        for layer, gain in ((self.actor_hidden, hidden_gain), (self.actor_out, 0.01),
+                            (self.critic_hidden, hidden_gain), (self.critic_out, 1.0)):
             nn.init.orthogonal_(layer.weight, gain=gain)
             nn.init.zeros_(layer.bias)
 
@@ -160,8 +192,9 @@ class Student(nn.Module):
 
     def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(logits [..., 7], value [...]) from LSTM outputs [..., hidden]."""
-        logits = self.actor_out(torch.tanh(self.actor_hidden(h)))
-        value = self.critic_out(torch.tanh(self.critic_hidden(h))).squeeze(-1)
+        act = torch.relu if self.head_activation == "relu" else torch.tanh
+        logits = self.actor_out(act(self.actor_hidden(h)))
+        value = self.critic_out(act(self.critic_hidden(h))).squeeze(-1)
         return logits, value
 
     # ------------------------------------------------------------------ forward

@@ -40,11 +40,11 @@ def gate_input(image, conv_w, conv_b, h, xh):
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
-def cell_and_heads(gates, c_prev, c, tanh_c, h, w1, b1, w2, b2, hidden, out):
+def cell_and_heads(gates, c_prev, c, tanh_c, h, w1, b1, w2, b2, relu, hidden, out):
     """The LSTM cell on ``gates`` [N, 4H] (pre-activations in, activations out; no reset: the caller
     zeroes finished envs' state), writing ``c``, ``tanh_c``, ``h`` [N, H], then both heads:
-    ``hidden = tanh(h @ w1.T + b1)`` [N, D] (``w1`` [D, H]) and ``out = hidden @ w2 + b2`` [N, O]
-    (logits, value)."""
+    ``hidden = tanh(h @ w1.T + b1)`` [N, D] (``w1`` [D, H]; ReLU if ``relu``) and
+    ``out = hidden @ w2 + b2`` [N, O] (logits, value)."""
     N = gates.shape[0]
     H = h.shape[1]
     D = w1.shape[0]
@@ -58,7 +58,7 @@ def cell_and_heads(gates, c_prev, c, tanh_c, h, w1, b1, w2, b2, hidden, out):
             acc = b1[j]
             for k in range(H):
                 acc += hn[k] * w[k]
-            hid[j] = fast_tanh(acc)
+            hid[j] = max(acc, _F(0.0)) if relu else fast_tanh(acc)
         o = out[n]
         for m in range(O):
             o[m] = b2[m]

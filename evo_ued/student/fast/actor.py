@@ -36,7 +36,7 @@ class LeanActor:
         emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
         self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b).contiguous()   # [4, 4H]
         self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous()
-        # Both heads as one pair: hidden = tanh(h @ w1.T + b1) [64], [logits, value] = hidden @ w2 + b2.
+        # Both heads as one pair: hidden = act(h @ w1.T + b1) [64], [logits, value] = hidden @ w2 + b2.
         w1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).contiguous()     # [64, H]
         b1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
         w2 = torch.zeros(2 * HEAD_HIDDEN, NUM_ACTIONS + 1)
@@ -73,7 +73,7 @@ class LeanActor:
         gates = torch.addmm(self.gate_offset.index_select(0, direction), xh, self.w_gates, out=g_out)
         res = torch.empty(N, NUM_ACTIONS + 1)
         cell_and_heads(gates.numpy(), c.detach().contiguous().numpy(), c_new.numpy(), tanh_c.numpy(), h_new.numpy(),
-                       *self._heads_np, hidden.numpy(), res.numpy())
+                       *self._heads_np, s.head_activation == "relu", hidden.numpy(), res.numpy())
         return res[:, :NUM_ACTIONS], res[:, NUM_ACTIONS], (h_new, c_new)
 
     __call__ = forward
