@@ -73,8 +73,8 @@ def make_world(root: Path) -> dict[str, str]:
     from mlflow.tracking import MlflowClient
 
     from evo_ued.config import apply_overrides, preset_config, to_dict
-    from evo_ued.store import client_for
-    from evo_ued.sweep import SweepSpec, create_parent
+    from evo_ued.tracking.store import client_for
+    from evo_ued.experiments.sweep import SweepSpec, create_parent
 
     (root / "rel14plug.py").write_text(PLUGINS)
     (root / "rel14evil.py").write_text(EVIL)
@@ -109,7 +109,7 @@ def case_args(args: list[str], places: dict[str, str | int]) -> list[str]:
 
 
 def _checkpoint(root: Path, run_id: str, config: dict) -> None:
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     ckpt.save({"config": config, "run_id": run_id, "loop": {}}, root / "runs" / "checkpoints" / run_id / "ckpt-1.pt")
 

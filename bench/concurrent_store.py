@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def child(uri: str, folder: str, index: int) -> None:
-    from evo_ued.tracking import Tracker
+    from evo_ued.tracking.tracker import Tracker
 
     Path(folder, f"ready-{index}").touch()
     go = Path(folder, "go")

@@ -15,7 +15,7 @@ import gymnasium
 import numpy as np
 
 from evo_ued.envs import BatchedMaze, to_minigrid
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 
 
 def random_levels(n: int, size: int, num_walls: int, rng: np.random.Generator) -> list[Level]:

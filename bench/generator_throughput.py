@@ -7,7 +7,7 @@ recurrent, 22.5 M parameters; Minimax: feed-forward, 1.4 M). ACCEL's population 
 windows of ``--updates`` student updates; medians and [min-max] are printed.
 
 For PAIRED / Minimax an update is split by wrapping, in this process only, the functions
-``evo_ued.paired`` calls:
+``evo_ued.algorithms.paired`` calls:
 
   student play   ``collect_rollout`` (the protagonist's, and PAIRED's antagonist's)
   student ppo    ``ppo_update`` of those students
@@ -35,9 +35,9 @@ from pathlib import Path
 
 import torch
 
-import evo_ued.paired as paired_mod
+import evo_ued.algorithms.paired as paired_mod
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.algorithms import make_algorithm
+from evo_ued.algorithms.registry import make_algorithm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_throughput import fill_fast  # noqa: E402  (a sibling script, not a package)
@@ -48,7 +48,7 @@ WRAPPED = {"collect_rollout": "student play", "ppo_update": "student ppo",
 
 
 def instrument(spent: dict[str, float]) -> None:
-    """Route the calls ``evo_ued.paired`` makes through timers adding into ``spent``."""
+    """Route the calls ``evo_ued.algorithms.paired`` makes through timers adding into ``spent``."""
     for name, part in WRAPPED.items():
         orig = getattr(paired_mod, f"_bench_{name}", None) or getattr(paired_mod, name)
         setattr(paired_mod, f"_bench_{name}", orig)

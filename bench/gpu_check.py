@@ -35,7 +35,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_throughput import fill_fast  # noqa: E402  (a sibling script, not a package)
 
-from evo_ued.algorithms import make_algorithm  # noqa: E402
+from evo_ued.algorithms.registry import make_algorithm  # noqa: E402
 from evo_ued.config import apply_overrides, preset_config, validate  # noqa: E402
 
 PAPER = dict(eval_interval=0, image_interval=0)

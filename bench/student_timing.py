@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from evo_ued.envs import BatchedMaze
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 from evo_ued.student import LSTMRecord, PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.collect import lean_actor
 from evo_ued.student.network import parameter_key

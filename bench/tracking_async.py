@@ -1,6 +1,6 @@
 """evo-ued's metric writer against MLflow's own asynchronous logging, on one sqlite store.
 
-Issue 16 asked whether ``evo_ued.tracking.Tracker``'s background writer could be replaced by
+Issue 16 asked whether ``evo_ued.tracking.tracker.Tracker``'s background writer could be replaced by
 ``MlflowClient.log_batch(..., synchronous=False)``. Both are driven the way a run drives them:
 ``--cycles`` cycles of ``--metrics`` values each, one call per cycle, optionally ``--gap`` seconds
 of simulated training between calls, then everything drained. Printed per side (median of
@@ -23,7 +23,7 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 from mlflow.entities import Metric  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 
-from evo_ued.tracking import Tracker  # noqa: E402
+from evo_ued.tracking.tracker import Tracker  # noqa: E402
 
 
 def keys(n: int) -> list[str]:

@@ -9,7 +9,7 @@ and the exclusive time share of
 
   env        ``loop.env.step`` / ``set_levels`` / ``reset``
   act        the no-grad acting forward (``LeanActor.act`` and its ``refresh`` after each update)
-  ppo        ``evo_ued.loop.ppo_update`` (5 epochs of forward + backward + Adam)
+  ppo        ``evo_ued.algorithms.loop.ppo_update`` (5 epochs of forward + backward + Adam)
   curate     population curation, replay sampling, score updates
   edit/gen   mutation (ACCEL edits), level generation and per-level metrics (shortest path)
   score      the fitness function
@@ -18,7 +18,7 @@ and the exclusive time share of
 
 timed by wrapping the loop's callables *in this process only* (the library is not changed). Shares
 are medians over windows. ``--tracked`` logs every cycle's metrics to a temporary sqlite MLflow store
-through ``evo_ued.tracking.Tracker`` inside the timed window (background writer included) and
+through ``evo_ued.tracking.tracker.Tracker`` inside the timed window (background writer included) and
 times one checkpoint, amortised over ``checkpoint_interval``.
 
 The floor, measured in the same process and thread setting: one PPO update's epochs of forward +
@@ -60,8 +60,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import evo_ued.loop as loop_mod
-from evo_ued.learner import make_student
+import evo_ued.algorithms.loop as loop_mod
+from evo_ued.algorithms.learner import make_student
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.student.fast.lstm import LSTMRecord
 from evo_ued.student.fast.actor import LeanActor
@@ -334,7 +334,7 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
     tracker = None
     tmp = None
     if args.tracked:
-        from evo_ued.tracking import Tracker
+        from evo_ued.tracking.tracker import Tracker
         tmp = tempfile.TemporaryDirectory(prefix="evo-ued-bench-")
         uri = f"sqlite:///{tmp.name}/mlflow.db"
         tracker = Tracker.start(uri, f"bench-{name}", run_name="bench", params={"preset": name})
@@ -371,7 +371,7 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         res.windows.append(Window(wall, cpu, loop.updates - u0, loop.cycles - c0, loop.env_steps - s0,
                                   seen["rollouts"], shares, track_s))
     if tracker is not None:
-        from evo_ued import checkpoint as ckpt
+        from evo_ued.algorithms import checkpoint as ckpt
         t0 = time.perf_counter()
         ckpt.save({"config": {}, "run_id": tracker.run_id, "loop": loop.state_dict()}, Path(tmp.name) / "ckpt.pt")
         res.checkpoint_s = time.perf_counter() - t0

@@ -143,7 +143,7 @@ def main() -> None:
     ap.add_argument("--out", default="docs/img")
     ap.add_argument("--wait", type=float, default=25.0)
     ns = ap.parse_args()
-    from evo_ued.uiview import VIEW_ID
+    from evo_ued.tracking.uiview import VIEW_ID
 
     exp = f"/#/experiments/{ns.experiment}/runs?viewStateShareKey={VIEW_ID}"
     shots = shoot(ns.ui, {"ui-runs-accel-dr.png": exp, "ui-charts-accel-dr.png": exp + "&compareRunsMode=CHART"},

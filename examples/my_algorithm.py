@@ -6,7 +6,7 @@ become the buffer, and every cycle trains on a batch drawn uniformly from it.
     PYTHONPATH=examples evo-ued run --preset dr --algorithm my_algorithm:SamplingForLearnability
 
 It reuses the population loop's parts (generator, rollouts, PPO through the shared Learner, level
-statistics) and meets the contract of evo_ued/algorithm.py: ``cycle``, ``state_dict`` /
+statistics) and meets the contract of evo_ued/algorithms/contract.py: ``cycle``, ``state_dict`` /
 ``load_state_dict``, ``top_levels``, ``final_artifacts``, ``display_name`` and ``dry_run``.
 """
 
@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.algorithm import CycleStats
+from evo_ued.algorithms.contract import CycleStats
 from evo_ued.config import RunConfig
 from evo_ued.fitness import FitnessContext, get_fitness
-from evo_ued.individual import make_individual, set_fitness
-from evo_ued.level import Level
-from evo_ued.loop import Loop
-from evo_ued.records import level_metrics, level_record, metrics
+from evo_ued.levels.individual import make_individual, set_fitness
+from evo_ued.levels.level import Level
+from evo_ued.algorithms.loop import Loop
+from evo_ued.evolution.records import level_metrics, level_record, metrics
 
 
 class SamplingForLearnability(Loop):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from evo_ued.fitness import FitnessContext, pvl
-from evo_ued.rollout import Rollout
+from evo_ued.envs.rollout import Rollout
 
 
 def pvl_times_uncertainty(rollout: Rollout, ctx: FitnessContext) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 
 # (dx, dy) of the four neighbours.
 _STEPS = ((1, 0), (0, 1), (-1, 0), (0, -1))

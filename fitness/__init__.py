@@ -4,6 +4,6 @@
 Look one up by name or ``module:function`` with :func:`get_fitness`.
 """
 
-from .scores import FITNESS, FitnessContext, get_fitness, l1, learnability, maxmc, oracle_regret, pvl
+from evo_ued.fitness.scores import FITNESS, FitnessContext, get_fitness, l1, learnability, maxmc, oracle_regret, pvl
 
 __all__ = ["FITNESS", "FitnessContext", "get_fitness", "pvl", "maxmc", "l1", "learnability", "oracle_regret"]

@@ -2,7 +2,7 @@
 
 Every function is ``fn(rollout, ctx) -> float64 [len(rollout.levels)]``: per level, the mean over its
 complete episodes of each episode's score, ``-inf`` for a level with no complete episode (never NaN).
-Step-based scores use ``rollout.advantages`` (GAE, filled by :func:`evo_ued.rollout.compute_gae`).
+Step-based scores use ``rollout.advantages`` (GAE, filled by :func:`evo_ued.envs.rollout.compute_gae`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from evo_ued.envs.rewards import optimal_return
-from evo_ued.plugins import Registry
-from evo_ued.rollout import Rollout
+from evo_ued.common.plugins import Registry
+from evo_ued.envs.rollout import Rollout
 
 FITNESS = Registry("fitness")
 
@@ -35,7 +35,7 @@ class FitnessContext:
 
 def _advantages(rollout: Rollout) -> np.ndarray:
     if rollout.advantages is None:
-        raise ValueError("rollout.advantages is None: run evo_ued.rollout.compute_gae before scoring")
+        raise ValueError("rollout.advantages is None: run evo_ued.envs.rollout.compute_gae before scoring")
     return rollout.advantages
 
 

@@ -14,10 +14,10 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from evo_ued.level import Level
-from evo_ued.plugins import Registry
+from evo_ued.levels.level import Level
+from evo_ued.common.plugins import Registry
 
-from .mutation import get_operator
+from evo_ued.operators.mutation import get_operator
 
 EDITORS = Registry("editor")
 

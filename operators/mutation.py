@@ -1,4 +1,4 @@
-"""Single-tile mutation operators on a :class:`~evo_ued.level.Level` (DEAP contract).
+"""Single-tile mutation operators on a :class:`~evo_ued.levels.level.Level` (DEAP contract).
 
 ``op(individual, rng, **kw) -> (individual,)``: the level is changed in place and its fitness is never
 touched (the caller invalidates it, as DEAP's ``varAnd`` does). The agent and goal cells are never
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.level import Level
-from evo_ued.plugins import Registry
+from evo_ued.levels.level import Level
+from evo_ued.common.plugins import Registry
 
 OPERATORS = Registry("operator")
 

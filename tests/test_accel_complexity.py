@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.loop import Loop
+from evo_ued.algorithms.loop import Loop
 
 
 @pytest.mark.slow

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from evo_ued.envs.adversary import AdversaryEnv
-from evo_ued.ppo_config import PPOConfig
+from evo_ued.config.ppo import PPOConfig
 from evo_ued.student.adversary import (AdversaryNetwork, adversary_gae, adversary_ppo_update,
                                        collect_adversary_rollout)
 

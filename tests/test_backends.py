@@ -6,8 +6,8 @@ import torch
 
 from evo_ued.config import apply_overrides, preset_config
 from evo_ued.envs import BatchedMaze
-from evo_ued.generators import dr
-from evo_ued.loop import Loop
+from evo_ued.levels.generators import dr
+from evo_ued.algorithms.loop import Loop
 from evo_ued.student import LeanActor, ReferenceActor, Student, actor_for, collect_rollout
 
 

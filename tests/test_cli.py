@@ -266,7 +266,7 @@ def test_status_mode_falls_back_to_lines_on_a_zero_column_terminal():
     import struct
     import termios
 
-    from evo_ued.status import status_mode, terminal_columns
+    from evo_ued.experiments.status import status_mode, terminal_columns
 
     master, slave = os.openpty()
     try:

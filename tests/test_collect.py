@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from evo_ued.envs import BatchedMaze
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 from evo_ued.student import Student, collect_rollout
 from evo_ued.student.collect import Refill
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from evo_ued import checkpoint as ckpt
+from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.config import ConfigError, apply_overrides, preset_config, validate
-from evo_ued.device import DeviceError, backend_for, resolve
-from evo_ued.loop import Loop
-from evo_ued.student.reference import episode_layout, lstm_episodes, lstm_reference
+from evo_ued.common.device import DeviceError, backend_for, resolve
+from evo_ued.algorithms.loop import Loop
+from evo_ued.student.sequences import episode_layout, lstm_episodes, lstm_reference
 
 SMALL = dict(num_envs=4, num_steps=48, capacity=8, grid_size=7, max_steps=20, threads=1, act_threads=1,
              eval_interval=0, image_interval=0)

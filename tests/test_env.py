@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from evo_ued.envs import ENV_ID, BatchedMaze, to_minigrid
-from evo_ued.level import Level, LevelError
+from evo_ued.levels.level import Level, LevelError
 
 LEFT, RIGHT, FORWARD, PICKUP, DROP, TOGGLE, DONE = range(7)
 EAST, SOUTH, WEST, NORTH = range(4)
@@ -370,5 +370,5 @@ def test_level_env_rejects_a_bad_level():
 
     with pytest.raises(ValueError, match="neither a held-out maze"):
         LevelEnv("Atlantis")
-    with pytest.raises(ValueError, match="must be an evo_ued.level.Level, a held-out maze name or a level file"):
+    with pytest.raises(ValueError, match="must be an evo_ued.levels.level.Level, a held-out maze name or a level file"):
         LevelEnv(42)

@@ -14,7 +14,7 @@ import pytest
 from minigrid.wrappers import FullyObsWrapper
 
 from evo_ued.envs import BatchedMaze, to_minigrid
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 
 # forward-heavy random actions so agents travel and reach goals and lava; 3-6 are no-ops
 ACTION_P = np.array([0.2, 0.2, 0.44, 0.04, 0.04, 0.04, 0.04])

@@ -31,7 +31,7 @@ def test_user_operator_adds_two_neighbouring_walls():
         from my_operators import add_wall_pair
     finally:
         sys.path.remove(str(EXAMPLES))
-    from evo_ued.level import Level
+    from evo_ued.levels.level import Level
 
     lv = Level.empty(9, goal=(7, 7), agent=(1, 1))
     (out,) = add_wall_pair(lv, np.random.default_rng(0))
@@ -48,9 +48,9 @@ def test_user_selection_is_a_tournament_on_regret():
         sys.path.remove(str(EXAMPLES))
     import random
 
-    from evo_ued.individual import make_individual
-    from evo_ued.level import Level
-    from evo_ued.population import Population
+    from evo_ued.levels.individual import make_individual
+    from evo_ued.levels.level import Level
+    from evo_ued.evolution.population import Population
 
     pop = Population(capacity=4)
     low, high = (make_individual(Level.empty(7, goal=(5, 5), agent=(1, g)), uid=g) for g in (1, 2))
@@ -88,7 +88,7 @@ def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
 
     import torch
 
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     sys.path.insert(0, str(EXAMPLES))
     try:

@@ -14,7 +14,7 @@ import pytest
 
 from evo_ued import Level
 from evo_ued.fitness import FITNESS, FitnessContext, get_fitness, l1, learnability, maxmc, oracle_regret, pvl
-from evo_ued.rollout import Rollout, compute_gae
+from evo_ued.envs.rollout import Rollout, compute_gae
 
 T, N = 5, 2
 GAMMA, LAM = 0.9, 0.5

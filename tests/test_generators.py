@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from evo_ued import Level, LevelError
-from evo_ued.generators import GENERATORS, dr, empty, get_generator, jaxued, lava_binomial, lava_empty, lava_uniform
+from evo_ued.levels.generators import GENERATORS, dr, empty, get_generator, jaxued, lava_binomial, lava_empty, lava_uniform
 
 
 def sample(gen, n, seed=0, **kw):

@@ -25,8 +25,8 @@ import pytest
 import torch
 
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.loop import Loop
-from evo_ued.records import flat_records
+from evo_ued.algorithms.loop import Loop
+from evo_ued.evolution.records import flat_records
 
 GOLDEN = Path(__file__).parent / "golden" / "loop.json"
 PRESETS = ("accel", "plr-robust", "plr", "dr", "lava-accel")

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from evo_ued import Level, LevelError
-from evo_ued import heldout
-from evo_ued.heldout import get, goal_candidates, level_from_minigrid, load_level, names, perfect_maze
+from evo_ued.levels import heldout
+from evo_ued.levels.heldout import get, goal_candidates, level_from_minigrid, load_level, names, perfect_maze
 
 # Checksums of the data README and the original-implementation table: interior walls, BFS moves,
 # start and goal (x, y).

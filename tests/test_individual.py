@@ -6,8 +6,8 @@ import warnings
 from deap import creator, tools
 
 from evo_ued import Level
-from evo_ued import individual as individual_mod
-from evo_ued.individual import LevelIndividual, clone_child, lineage, make_individual
+from evo_ued.levels import individual as individual_mod
+from evo_ued.levels.individual import LevelIndividual, clone_child, lineage, make_individual
 
 
 def test_creator_classes():

@@ -11,13 +11,13 @@ import torch
 from minigrid.wrappers import FullyObsWrapper
 from scipy import stats as sps
 
-from evo_ued import heldout
+from evo_ued.levels import heldout
 from evo_ued.config import preset_config, validate
 from evo_ued.envs import BatchedMaze, to_minigrid
-from evo_ued.evaluate import evaluate
-from evo_ued.generators import lava_binomial, lava_empty, lava_uniform
-from evo_ued.level import Level
-from evo_ued.learner import make_student
+from evo_ued.student.evaluate import evaluate
+from evo_ued.levels.generators import lava_binomial, lava_empty, lava_uniform
+from evo_ued.levels.level import Level
+from evo_ued.algorithms.learner import make_student
 from evo_ued.student import Student
 
 SIZE = 9
@@ -359,7 +359,7 @@ def probe_population(loop, seed: int) -> tuple[float, float, float]:
     The loop's replay metrics count only episodes that *complete* inside a 128-step rollout, which
     over-weights short successes (a 100-step time-out completes at most once per rollout, a 10-step
     success many times), so they are no measure of how well the student plays the population."""
-    from evo_ued.evaluate import play_episodes
+    from evo_ued.student.evaluate import play_episodes
 
     pop = loop.population
     slots = np.random.default_rng(seed).choice(np.flatnonzero(pop.filled), PROBE_LEVELS)
@@ -376,7 +376,7 @@ def test_lava_accel_grows_lava_while_the_student_keeps_solving():
     keeps rising, the student solves at least 80 % of whole episodes on levels drawn from the
     population with a return of at least 0.7, and solves held-out empty rooms. Figures: docs/lava.md."""
     from evo_ued.config import apply_overrides
-    from evo_ued.loop import Loop
+    from evo_ued.algorithms.loop import Loop
 
     loop = Loop(apply_overrides(preset_config("lava-accel"), ACCEPT, "test"))
     assert loop.cfg.observation == "centred"

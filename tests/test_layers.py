@@ -11,35 +11,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = {"evo_ued": ROOT / "evo_ued", "evo_ued.operators": ROOT / "operators", "evo_ued.fitness": ROOT / "fitness"}
 
-LAYERS = [
-    # 0: helpers without evo_ued imports
-    {"errors", "ppo_config", "plugins", "threads", "device", "palette", "gym_registration", "stats", "sweep_progress", "uiview", "data",
-     "student.fast.lstm_kernels", "provenance"},
-    # 1: the level
-    {"level"},
-    # 2: the environment and what is defined on levels and rollouts
-    {"envs", "envs.rewards", "envs.kernels", "envs.batched", "envs.minigrid_adapter", "envs.adversary", "heldout",
-     "rollout",
-     "individual", "render"},
-    # 3: variation, fitness, the population and selection
-    {"plugin_checks", "generators", "operators", "operators.mutation", "operators.editors", "fitness",
-     "fitness.scores", "population", "records", "selection"},
-    # 4: the student
-    {"student", "student.network", "student.reference", "student.collect", "student.ppo", "student.adversary",
-     "student.grid_delta",
-     "student.fast",
-     "student.fast.actor", "student.fast.lstm", "student.fast.act_kernels"},
-    # 5: configuration
-    {"config", "status", "show"},
-    # 6: the algorithm and its state
-    {"algorithm", "learner", "loop", "checkpoint", "evaluate", "paired", "algorithms"},
-    # 7: runs, tracking, sweeps, reports
-    {"store", "tracking", "locate", "preflight", "run", "run_args", "evaluation_cli", "report", "report_figures",
-     "sweep", "ui"},
-    # 8: the command line
-    {"cli", "report_cli"},
-]
-LAYER = {m: i for i, layer in enumerate(LAYERS) for m in layer}
+# The package's folders, lowest layer first (docs/ARCHITECTURE.md). The user's operators and fitness
+# packages sit beside the population side of the loop.
+FOLDERS = ["common", "levels", "envs", ("evolution", "operators", "fitness"), "config", "student", "algorithms",
+           "tracking", "experiments", "cli"]
+LAYER_OF_FOLDER = {f: i for i, group in enumerate(FOLDERS) for f in ((group,) if isinstance(group, str) else group)}
+# Package data and the package root (which re-exports Level and the version; everyone may read it).
+OUTSIDE = {"evo_ued", "data"}
+
+
+def layer(module: str) -> int | None:
+    return LAYER_OF_FOLDER.get(module.split(".")[0])
 
 
 def modules() -> dict[str, tuple[Path, bool]]:
@@ -75,26 +57,86 @@ def imports(name: str, path: Path, is_package: bool, known: set[str]) -> set[str
     return out
 
 
-def test_every_module_has_a_layer():
-    unplaced = sorted(set(modules()) - set(LAYER) - {"evo_ued"})
-    assert not unplaced, f"place these modules in a layer of tests/test_layers.py: {unplaced}"
+def test_every_module_lives_in_a_layer_folder():
+    strays = sorted(m for m in modules() if m not in OUTSIDE and layer(m) is None)
+    assert not strays, f"move these modules into a layer folder (tests/test_layers.py FOLDERS): {strays}"
+
+
+def graph() -> dict[str, set[str]]:
+    mods = modules()
+    known = set(mods)
+    return {name: imports(name, path, is_package, known) & known for name, (path, is_package) in mods.items()}
 
 
 def test_no_import_goes_up_a_layer():
-    mods = modules()
-    known = set(mods)
     upward = []
-    for name, (path, is_package) in sorted(mods.items()):
-        if name == "evo_ued":  # the package root re-exports Level and its version; everyone may read it
+    for name, deps in sorted(graph().items()):
+        if name in OUTSIDE:
             continue
-        for dep in sorted(imports(name, path, is_package, known)):
-            if dep in LAYER and LAYER[dep] > LAYER[name]:
-                upward.append(f"{name} (layer {LAYER[name]}) imports {dep} (layer {LAYER[dep]})")
+        for dep in sorted(deps - OUTSIDE):
+            if layer(dep) > layer(name):
+                upward.append(f"{name} (layer {layer(name)}) imports {dep} (layer {layer(dep)})")
     assert not upward, "imports up the layers:\n" + "\n".join(upward)
+
+
+def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(edges.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_circle_even_inside_a_layer():
+    assert not cycles(graph()), f"import circles: {cycles(graph())}"
+
+
+def test_the_circle_finder_sees_a_circle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_private_name_is_imported_from_another_module():
+    mods = modules()
+    found = []
+    for name, (path, _) in sorted(mods.items()):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("evo_ued"):
+                found += [f"{name} imports {a.name} from {node.module}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not found, "make these public where they are shared, or move them:\n" + "\n".join(found)
 
 
 def test_the_checker_sees_an_upward_import(tmp_path):
     bad = tmp_path / "level.py"
-    bad.write_text("def f():\n    from .loop import Loop\n    from . import config\n", encoding="utf-8")
-    found = imports("level", bad, False, set(LAYER))
-    assert {"loop", "config"} <= found and LAYER["loop"] > LAYER["level"]
+    bad.write_text("def f():\n    from evo_ued.algorithms.loop import Loop\n    from evo_ued import config\n",
+                   encoding="utf-8")
+    found = imports("levels.level", bad, False, set(modules()))
+    assert {"algorithms.loop", "config"} <= found and layer("algorithms.loop") > layer("levels.level")

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from evo_ued.envs import BatchedMaze
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 from evo_ued.student import PPOConfig, Student, collect_rollout, ppo_update
 from evo_ued.student.ppo import make_optimizer
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from evo_ued import checkpoint as ckpt
+from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.config import apply_overrides, preset_config
-from evo_ued.loop import Loop
+from evo_ued.algorithms.loop import Loop
 
 SMALL = dict(num_envs=4, num_steps=48, capacity=8, grid_size=7, max_steps=20, threads=1, act_threads=1,
              eval_interval=0, image_interval=0)
@@ -181,7 +181,7 @@ def test_published_parents_are_env_zeros_first_level():
 
 
 def test_per_level_yardsticks_by_hand():
-    from evo_ued.records import level_record
+    from evo_ued.evolution.records import level_record
     _, _, rollout, played = _replay_rollout("same")
     rec = level_record(rollout, played, np.zeros(len(played)))
     won = {int(lv) for lv, ok, ret in zip(rollout.ep_level, rollout.ep_complete, rollout.ep_return) if ok and ret > 0}

@@ -6,7 +6,7 @@ from deap import algorithms, base
 from hypothesis import given, settings, strategies as st
 
 from evo_ued import Level
-from evo_ued.individual import make_individual
+from evo_ued.levels.individual import make_individual
 from evo_ued.operators import (EDITORS, OPERATORS, add, add_cell, add_lava, edit, edit_original, edit_paper,
                                get_editor, get_operator, move_agent, move_goal, remove, remove_cell, remove_lava)
 

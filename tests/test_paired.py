@@ -5,9 +5,9 @@ import copy
 import numpy as np
 import pytest
 
-from evo_ued.level import Level
-from evo_ued.paired import episode_max_mean, minimax_return, paired_regret
-from evo_ued.rollout import Rollout
+from evo_ued.levels.level import Level
+from evo_ued.algorithms.paired import episode_max_mean, minimax_return, paired_regret
+from evo_ued.envs.rollout import Rollout
 
 LEVELS = [Level.empty(5, agent=(1, i + 1)) for i in range(3)]
 
@@ -62,7 +62,7 @@ SMALL = dict(num_envs=4, num_steps=32, grid_size=7, max_steps=20, threads=1, act
 
 def _loop(objective, n_blocks=6, **kw):
     from evo_ued.config import apply_overrides, preset_config
-    from evo_ued.paired import PairedLoop
+    from evo_ued.algorithms.paired import PairedLoop
 
     return PairedLoop(apply_overrides(preset_config("dr"), {**SMALL, **kw}, "test"), objective, n_blocks=n_blocks, z_dim=8)
 
@@ -112,7 +112,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     import torch
     from mlflow.tracking import MlflowClient
 
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     tiny = ["--preset", preset, "--updates", "3", "--num-envs", "4", "--num-steps", "16", "--grid-size", "7",
             "--max-steps", "12", "--adversary-blocks", "5", "--threads", "1", "--act-threads", "1", "--eval-interval",
@@ -151,8 +151,8 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     assert "adversary/reward" in run.data.metrics and "levels/new/walls" in run.data.metrics
     # What `evo-ued report` reads of a run without a population: its generated levels' complexity
     # curves (figure 2) and its last batch best first (figure 4).
-    from evo_ued import report as R
-    from evo_ued.report_cli import complexity, fittest_levels
+    from evo_ued.experiments import report as R
+    from evo_ued.cli.report import complexity, fittest_levels
 
     rec = R.record(client, run)
     assert rec.updates == 3

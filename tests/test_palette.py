@@ -1,8 +1,8 @@
 """A method has one colour: the UI's run colours and the report's figures read the same palette."""
 
-from evo_ued.palette import METHOD_COLOURS, seed_shades
-from evo_ued.report_figures import colours
-from evo_ued.uiview import run_color
+from evo_ued.common.palette import METHOD_COLOURS, seed_shades
+from evo_ued.experiments.report_figures import colours
+from evo_ued.tracking.uiview import run_color
 
 
 def test_ui_and_figures_give_a_method_the_same_colour():

@@ -3,9 +3,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from evo_ued import Level
-from evo_ued.individual import lineage, make_individual
-from evo_ued.population import Population
-from evo_ued.selection import sel_replay
+from evo_ued.levels.individual import lineage, make_individual
+from evo_ued.evolution.population import Population
+from evo_ued.evolution.selection import sel_replay
 
 
 def level(i: int, size: int = 15) -> Level:

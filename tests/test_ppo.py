@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from evo_ued.level import Level
-from evo_ued.rollout import Rollout, compute_gae
+from evo_ued.levels.level import Level
+from evo_ued.envs.rollout import Rollout, compute_gae
 from evo_ued.student import LSTMRecord, PPOConfig, Student, collect_rollout, lstm_masked, lstm_reference, ppo_update
 from evo_ued.student.fast.lstm_kernels import fast_sigmoid, fast_tanh
 from evo_ued.student.ppo import make_optimizer, normalize_advantages, ppo_losses
@@ -303,7 +303,7 @@ def test_learning_rate_annealing_hand_computed():
 def test_the_learner_sets_the_annealed_rate_before_each_update():
     from evo_ued.config import preset_config, apply_overrides
     from evo_ued.envs import BatchedMaze
-    from evo_ued.learner import Learner
+    from evo_ued.algorithms.learner import Learner
 
     cfg = apply_overrides(preset_config("dr"), {"num_envs": 2, "num_steps": 8, "threads": 1, "act_threads": 1,
                                                 "ppo": {"lr_anneal_updates": 4, "epochs": 1}}, "test")
@@ -320,7 +320,7 @@ def test_the_learner_sets_the_annealed_rate_before_each_update():
 def test_the_learner_bootstraps_cut_episodes_when_asked():
     from evo_ued.config import preset_config, apply_overrides
     from evo_ued.envs import BatchedMaze
-    from evo_ued.learner import Learner
+    from evo_ued.algorithms.learner import Learner
 
     advantages = []
     for boot in (False, True):

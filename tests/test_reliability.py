@@ -14,7 +14,7 @@ import torch
 from hypothesis import given, settings, strategies as st
 
 from evo_ued import Level, LevelError
-from evo_ued import checkpoint as ckpt
+from evo_ued.algorithms import checkpoint as ckpt
 
 SMALL = ["--num-envs", "4", "--num-steps", "48", "--capacity", "8", "--grid-size", "7", "--max-steps", "20",
          "--threads", "1", "--act-threads", "1", "--eval-interval", "0", "--image-interval", "0", "--checkpoint-interval", "1", "--seed", "2"]
@@ -86,7 +86,7 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
 
     # A changed config on resume names the keys; the budget may change.
     from evo_ued.cli import parse_run_args
-    from evo_ued.run import run
+    from evo_ued.experiments.run import run
 
     os.chdir(b)
     cfg, resume, _ = parse_run_args(["--resume", run_id, "--seed", "7", "--ppo.lr", "0.01",
@@ -173,7 +173,7 @@ def test_nan_fitness_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     from evo_ued.cli import parse_run_args
-    from evo_ued.run import run
+    from evo_ued.experiments.run import run
 
     cfg, _, _ = parse_run_args(["--preset", "dr", "--updates", "50", "--fitness", "nanfit:pvl_then_nan",
                                 "--tracking-uri", f"sqlite:///{tmp_path}/s.db", *SMALL])

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evo_ued import checkpoint as ckpt
-from evo_ued.locate import FALLBACK_ROOT, load_checkpoint
+from evo_ued.algorithms import checkpoint as ckpt
+from evo_ued.tracking.locate import FALLBACK_ROOT, load_checkpoint
 from evo_ued.config import apply_overrides, preset_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,7 +38,7 @@ def test_processes_opening_a_fresh_store_at_once_all_succeed(round_):
 
 
 def test_half_migrated_store_is_refused_with_the_way_out(tmp_path):
-    from evo_ued.store import StoreError, open_store
+    from evo_ued.tracking.store import StoreError, open_store
 
     db = tmp_path / "half.db"
     con = sqlite3.connect(db)
@@ -73,7 +73,7 @@ def same(rng, size=15, **kw):
     ({"generator": "rel14live:same"}, "generator 'rel14live:same' makes no new levels on a 7x7 grid"),
 ])
 def test_a_population_that_cannot_fill_stops_the_loop(tmp_path, monkeypatch, override, fragment):
-    from evo_ued.loop import STALL_CYCLES, LivelockError, Loop
+    from evo_ued.algorithms.loop import STALL_CYCLES, LivelockError, Loop
 
     (tmp_path / "rel14live.py").write_text(LIVELOCK)
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -168,7 +168,7 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     client, runs = _runs(uri)
     assert runs["early"].info.status == "RUNNING"  # killed before its first checkpoint
 
-    from evo_ued.tracking import Tracker
+    from evo_ued.tracking.tracker import Tracker
 
     alive = Tracker.start(uri, "alive")  # RUNNING, its process (this one) alive: never marked
     # Killed in cycle 6: checkpoint at 3, metrics of step 4 already in the store (a step is written

@@ -12,7 +12,7 @@ import time
 import pytest
 from conftest import cli_error
 
-from evo_ued.sweep import SweepSpec, create_parent
+from evo_ued.experiments.sweep import SweepSpec, create_parent
 
 # Proves it was imported: importing it touches a file beside it.
 EVIL = "from pathlib import Path\nPath(__file__).with_name('imported').touch()\ndef x(rollout, ctx):\n    return 0\n"
@@ -27,7 +27,7 @@ def crafted_sweep(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     store = f"sqlite:///{tmp_path}/store.db"
-    from evo_ued.store import client_for
+    from evo_ued.tracking.store import client_for
 
     client = client_for(store)
 
@@ -84,7 +84,7 @@ def sockets():
 
 
 def test_the_connect_timeout_is_10_s_unless_set(monkeypatch):
-    from evo_ued.tracking import connect_timeout
+    from evo_ued.tracking.uris import connect_timeout
 
     monkeypatch.delenv("EVO_UED_CONNECT_TIMEOUT", raising=False)
     assert connect_timeout() == 10.0
@@ -127,7 +127,7 @@ def test_bad_sqlite_and_database_uris_are_one_line(tmp_path, monkeypatch, capsys
 # -- bounds -------------------------------------------------------------------------------------------
 
 def test_cell_configs_equal_each_cell_built_alone(tmp_path):
-    from evo_ued.sweep import cell_config, cell_configs
+    from evo_ued.experiments.sweep import cell_config, cell_configs
 
     spec = SweepSpec(["accel", "dr"], [0, 7, 4294967295], ["--num-envs", "4", "--capacity", "8"],
                      checkpoint_root=str(tmp_path))
@@ -136,7 +136,7 @@ def test_cell_configs_equal_each_cell_built_alone(tmp_path):
 
 
 def test_a_grid_past_the_cap_is_refused_with_its_count_at_once():
-    from evo_ued.sweep import MAX_CELLS, SweepError, parse_seeds
+    from evo_ued.experiments.sweep import MAX_CELLS, SweepError, parse_seeds
 
     t0 = time.monotonic()
     with pytest.raises(SweepError, match="names at least 4,000,000,002 seeds; a sweep runs at most 10,000"):
@@ -159,7 +159,7 @@ def test_a_view_larger_than_the_grid_is_accepted_up_to_the_largest_level():
 # -- errors that say what happened --------------------------------------------------------------------
 
 def _failing_save(monkeypatch, exc):
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     def save(obj, fh):
         fh.write(b"partial")
@@ -172,7 +172,7 @@ def _failing_save(monkeypatch, exc):
                                  RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"),
                                  OSError(errno.ENOSPC, "No space left on device")])
 def test_a_full_disk_says_disk_full(tmp_path, monkeypatch, exc):
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     _failing_save(monkeypatch, exc)
     with pytest.raises(ckpt.CheckpointError) as info:
@@ -182,8 +182,8 @@ def test_a_full_disk_says_disk_full(tmp_path, monkeypatch, exc):
 
 
 def test_a_read_only_file_system_says_read_only(tmp_path, monkeypatch):
-    from evo_ued import checkpoint as ckpt
-    from evo_ued import errors
+    from evo_ued.algorithms import checkpoint as ckpt
+    from evo_ued.common import errors
 
     path = tmp_path / "ckpt-1.pt"
     _failing_save(monkeypatch, OSError(errno.EROFS, "Read-only file system"))

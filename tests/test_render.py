@@ -9,9 +9,9 @@ import pytest
 from PIL import Image
 
 from evo_ued import Level, LevelError
-from evo_ued.heldout import get, level_from_minigrid
-from evo_ued.render import render_grid, render_level, save_png, to_grid
-from evo_ued.show import show
+from evo_ued.levels.heldout import get, level_from_minigrid
+from evo_ued.levels.render import render_grid, render_level, save_png, to_grid
+from evo_ued.cli.show import show
 
 GREEN, WALL_GREY, BLACK, ORANGE, WHITE = (0, 255, 0), (100, 100, 100), (0, 0, 0), (255, 128, 0), (255, 255, 255)
 

@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import trim_mean
 
 from conftest import evo_cli
-from evo_ued.report_cli import FILES
+from evo_ued.cli.report import FILES
 
 # Final evaluations logged by hand into three of the four runs (varied numbers, so the statistics
 # are checked on spread-out values, not on a barely trained student's zeros); the fourth run, dr
@@ -154,8 +154,8 @@ def test_complexity_follows_the_levels_each_method_trains_on(report):
     # is never played), so its curve is levels/new/*, not population/*.
     from mlflow.tracking import MlflowClient
 
-    from evo_ued import report as R
-    from evo_ued.report_cli import complexity
+    from evo_ued.experiments import report as R
+    from evo_ued.cli.report import complexity
 
     _, uri, sweep_id = report
     client = MlflowClient(uri)

@@ -5,11 +5,11 @@ import pytest
 from deap import tools
 
 from evo_ued.config import ConfigError, apply_overrides, preset_config, validate
-from evo_ued.individual import make_individual
-from evo_ued.level import Level
-from evo_ued.plugin_checks import PluginError, checked_parents, checked_selection
-from evo_ued.population import Population
-from evo_ued.selection import PARENTS, SELECTIONS, sel_replay
+from evo_ued.levels.individual import make_individual
+from evo_ued.levels.level import Level
+from evo_ued.levels.plugin_checks import PluginError, checked_parents, checked_selection
+from evo_ued.evolution.population import Population
+from evo_ued.evolution.selection import PARENTS, SELECTIONS, sel_replay
 
 
 def _population(scores):

@@ -1,11 +1,11 @@
-"""evo_ued.stats on hand-computed cases."""
+"""evo_ued.experiments.stats on hand-computed cases."""
 
 import math
 
 import numpy as np
 import pytest
 
-from evo_ued.stats import iqm, iqm_ci, mean_stderr
+from evo_ued.experiments.stats import iqm, iqm_ci, mean_stderr
 
 
 def test_mean_stderr_hand_computed():

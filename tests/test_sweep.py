@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from conftest import TINY_RUN, cli_env, evo_cli, free_port, stop_group
-from evo_ued import sweep as S
+from evo_ued.experiments import sweep as S
 
 
 def test_parse_seeds_and_presets():
@@ -179,7 +179,7 @@ def test_sigkill_of_worker_and_driver_then_resume_equals_an_uninterrupted_sweep(
     from mlflow.entities import ViewType
     from mlflow.tracking import MlflowClient
 
-    from evo_ued import checkpoint as ckpt
+    from evo_ued.algorithms import checkpoint as ckpt
 
     (tmp_path / "ref").mkdir()
     (tmp_path / "cut").mkdir()
@@ -278,7 +278,7 @@ def test_progress_redraws_in_place_on_a_terminal(cluster_sweep):
 
     from mlflow.tracking import MlflowClient
 
-    from evo_ued.sweep_progress import SweepProgress
+    from evo_ued.experiments.sweep_progress import SweepProgress
 
     _, uri, sweep_id, _ = cluster_sweep
     client = MlflowClient(uri)
@@ -300,7 +300,7 @@ def test_a_busy_store_skips_a_progress_poll_instead_of_ending_the_sweep(tmp_path
     # the whole sweep (seen when a run was paused while writing). Locked for real here.
     import sqlite3
 
-    from evo_ued.store import client_for
+    from evo_ued.tracking.store import client_for
 
     uri = f"sqlite:///{tmp_path}/m.db"
     client = client_for(uri)
@@ -322,7 +322,7 @@ def test_overall_progress_has_an_eta_from_the_rate_since_the_first_poll(monkeypa
     import io
     from types import SimpleNamespace
 
-    from evo_ued import sweep_progress as P
+    from evo_ued.experiments import sweep_progress as P
 
     cells = [S.Cell("dr", 0), S.Cell("dr", 1)]
     clock = iter([0.0, 0.0, 100.0])   # the constructor, then one poll each

@@ -11,15 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evo_ued.tracking import (
-    DEFAULT_TRACKING_URI,
-    Tracker,
-    TrackingError,
-    default_artifact_location,
-    flatten_params,
-    resolve_tracking_uri,
-    standard_tags,
-)
+from evo_ued.tracking.params import flatten_params
+from evo_ued.tracking.tags import standard_tags
+from evo_ued.tracking.tracker import Tracker, TrackingError
+from evo_ued.tracking.uris import DEFAULT_TRACKING_URI, default_artifact_location, resolve_tracking_uri
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -112,7 +107,7 @@ def test_standard_tags_git_commit_is_the_package_source(tmp_path, monkeypatch):
     else:
         assert tags["git.commit"] == "unknown"
 
-    from evo_ued.provenance import source_revision
+    from evo_ued.tracking.provenance import source_revision
 
     # A package folder inside a repository that does not track it (a venv in a project): unknown.
     (tmp_path / "site" / "evo_ued").mkdir(parents=True)
@@ -325,7 +320,7 @@ def test_two_threads_write_concurrently(store):
 CHILD = r"""
 import sys, time
 from pathlib import Path
-from evo_ued.tracking import Tracker
+from evo_ued.tracking.tracker import Tracker
 uri, go, name = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
 from mlflow.tracking import MlflowClient
 MlflowClient(tracking_uri=uri).search_experiments()  # pay import + store setup first: writers overlap

@@ -1,4 +1,4 @@
-"""evo_ued.ui: a real `mlflow server` over a temporary SQLite store, started and fully stopped."""
+"""evo_ued.tracking.ui: a real `mlflow server` over a temporary SQLite store, started and fully stopped."""
 
 import json
 import os
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from evo_ued.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
+from evo_ued.tracking.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
 
 
 def _free_port() -> int:
@@ -102,7 +102,7 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
             assert exp["artifact_location"] == f"{(root / 'artifacts').as_uri()}/{exp_id}"
             assert _listen_addresses(port) == ["0100007F"]  # 127.0.0.1 only, not 0.0.0.0
             # A tracking server URI works like the local store.
-            from evo_ued.tracking import Tracker
+            from evo_ued.tracking.tracker import Tracker
 
             server = f"http://127.0.0.1:{port}"
             tr = Tracker.start(server, "via-server", params={"ppo": {"lr": 1e-4}}, tags={"algorithm": "ACCEL"})
@@ -122,7 +122,7 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
     assert _server_pids(port) == []
 
 
-SERVE = "import sys; from evo_ued.ui import serve_ui; sys.exit(serve_ui(sys.argv[1], port=int(sys.argv[2])))"
+SERVE = "import sys; from evo_ued.tracking.ui import serve_ui; sys.exit(serve_ui(sys.argv[1], port=int(sys.argv[2])))"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo_ued.level import Level
+from evo_ued.levels.level import Level
 
 NAME = re.compile(r"^(jaxued|evo)-([a-z]+)(?:-([a-z0-9_]+))?-s(\d+)\.(jsonl|csv)$")
 # JaxUED branch -> evo-ued level chapter.

@@ -18,10 +18,10 @@ import sys
 import time
 import tomllib
 
-from evo_ued import heldout
+from evo_ued.levels import heldout
 from evo_ued.config import apply_overrides, preset_config, validate
-from evo_ued.evaluate import evaluate
-from evo_ued.loop import Loop
+from evo_ued.student.evaluate import evaluate
+from evo_ued.algorithms.loop import Loop
 
 SHARED_MAZES = ["SixteenRooms", "Labyrinth", "Maze"]  # JaxUED's SixteenRooms, Labyrinth, StandardMaze
 

@@ -5,8 +5,8 @@ Importing this package registers the Gymnasium id ``EvoUED-Level-v0``:
 level file; ``view_size``, ``see_through_walls``, ``max_steps`` as keywords).
 """
 
-from .batched import OBSERVATIONS, REWARDS, BatchedMaze, centred_view_size
-from .minigrid_adapter import ENV_ID, LevelEnv, register_env, to_minigrid
+from evo_ued.envs.batched import OBSERVATIONS, REWARDS, BatchedMaze, centred_view_size
+from evo_ued.envs.minigrid_adapter import ENV_ID, LevelEnv, register_env, to_minigrid
 
 register_env()
 

@@ -24,9 +24,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..level import Level, LevelError, stack_levels
-from . import kernels as K
-from .rewards import REWARDS
+from evo_ued.levels.level import Level, LevelError, stack_levels
+from evo_ued.envs import kernels as K
+from evo_ued.envs.rewards import REWARDS
 
 OBSERVATIONS = ("view", "full", "centred")
 
@@ -63,7 +63,7 @@ class BatchedMaze:
             raise ValueError(f"reward {reward!r} unknown; allowed: {', '.join(REWARDS)}")
         for lv in levels:
             if not isinstance(lv, Level):
-                raise ValueError(f"levels must be evo_ued.level.Level objects, got {type(lv).__name__}")
+                raise ValueError(f"levels must be evo_ued.levels.level.Level objects, got {type(lv).__name__}")
         self.view_size = int(view_size)
         self.see_through_walls = bool(see_through_walls)
         self.max_steps = int(max_steps)

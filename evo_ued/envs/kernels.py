@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .rewards import LAVA_PAPER_STEP
+from evo_ued.envs.rewards import LAVA_PAPER_STEP
 
 # Cell codes stored in the padded grid; UNSEEN only appears in views.
 EMPTY, WALL, GOAL, LAVA, UNSEEN = 0, 1, 2, 3, 4

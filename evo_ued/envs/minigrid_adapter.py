@@ -10,8 +10,8 @@ from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Goal, Lava, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
-from ..gym_registration import ENV_ID, register_env  # noqa: F401 - re-exported
-from ..level import Level
+from evo_ued.envs.gym_registration import ENV_ID, register_env  # noqa: F401 - re-exported
+from evo_ued.levels.level import Level
 
 MISSION = "get to the green goal square"
 
@@ -28,14 +28,14 @@ class LevelEnv(MiniGridEnv):
     def __init__(self, level: Level | str | os.PathLike, view_size: int = 5, see_through_walls: bool | None = None,
                  max_steps: int | None = None, render_mode: str | None = None, **kwargs) -> None:
         if isinstance(level, (str, os.PathLike)):
-            from ..heldout import resolve_maze
+            from evo_ued.levels.heldout import resolve_maze
 
             maze = resolve_maze(os.fspath(level))
             level = maze.levels(1, 0)[0]
             max_steps = maze.max_steps if max_steps is None else max_steps
             see_through_walls = maze.see_through_walls if see_through_walls is None else see_through_walls
         if not isinstance(level, Level):
-            raise ValueError(f"level must be an evo_ued.level.Level, a held-out maze name or a level file, "
+            raise ValueError(f"level must be an evo_ued.levels.level.Level, a held-out maze name or a level file, "
                              f"got {type(level).__name__}")
         max_steps = 250 if max_steps is None else max_steps
         see_through_walls = True if see_through_walls is None else see_through_walls

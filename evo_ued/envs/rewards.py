@@ -7,7 +7,7 @@ lava and time-out steps included.
 
 from __future__ import annotations
 
-from ..level import Level
+from evo_ued.levels.level import Level
 
 REWARDS = ("minigrid", "lava_paper")
 LAVA_PAPER_STEP = -0.01

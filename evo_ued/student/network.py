@@ -20,8 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..envs.batched import OBSERVATIONS, centred_view_size
-from .fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
+from evo_ued.envs.batched import OBSERVATIONS, centred_view_size
+from evo_ued.student.fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
 
 BACKENDS = ("fast", "reference")
 HEAD_ACTIVATIONS = ("tanh", "relu")
@@ -144,7 +144,7 @@ class Student(nn.Module):
 
     @property
     def device(self) -> torch.device:
-        """Where the student computes; every tensor of its hot path is made here (evo_ued.device)."""
+        """Where the student computes; every tensor of its hot path is made here (evo_ued.common.device)."""
         return self.conv.weight.device
 
     def initial_state(self, batch: int) -> State:
@@ -217,7 +217,7 @@ class Student(nn.Module):
         used instead of recomputing the recurrent forward (the caller checks that they match)."""
         x = self.features(images, directions)
         if self.backend == "reference":
-            from .reference import lstm_episodes
+            from evo_ued.student.sequences import lstm_episodes
 
             h = lstm_episodes(self.lstm, x, starts)
         elif record is None:

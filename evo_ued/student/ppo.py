@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..ppo_config import PPOConfig  # re-exported: the settings live torch-free
-from ..rollout import Rollout
-from .fast.lstm import LSTMRecord
-from .network import Student, parameter_key
+from evo_ued.config.ppo import PPOConfig  # re-exported: the settings live torch-free
+from evo_ued.envs.rollout import Rollout
+from evo_ued.student.fast.lstm import LSTMRecord
+from evo_ued.student.network import Student, parameter_key
 
 
 def make_optimizer(student: Student, cfg: PPOConfig) -> torch.optim.Adam:
@@ -57,7 +57,7 @@ def ppo_update(student: Student, optimizer: torch.optim.Optimizer, rollout: Roll
     parameters."""
     cfg.validate()
     if rollout.advantages is None or rollout.returns is None:
-        raise ValueError("rollout has no advantages/returns: run evo_ued.rollout.compute_gae first")
+        raise ValueError("rollout has no advantages/returns: run evo_ued.envs.rollout.compute_gae first")
     N = rollout.num_envs
     if N % cfg.minibatches != 0:
         raise ValueError(f"minibatches {cfg.minibatches} must divide the number of envs {N}")

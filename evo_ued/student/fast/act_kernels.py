@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .lstm_kernels import _FAST, PARALLEL, cell_row, fast_tanh
+from evo_ued.student.fast.lstm_kernels import FASTMATH, PARALLEL, cell_row, fast_tanh
 
 _F = np.float32
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
+@njit(fastmath=FASTMATH, error_model="numpy", cache=True, parallel=PARALLEL)
 def gate_input(image, conv_w, conv_b, h, xh):
     """The gate product's input rows ``xh[n] = [relu(image[n] @ conv_w + conv_b), h[n]]``: the view
     conv as one dense matrix ``conv_w`` [P, C] on the raw pixels ``image`` [N, P] (any numeric dtype),
@@ -39,7 +39,7 @@ def gate_input(image, conv_w, conv_b, h, xh):
             row[C + j] = h[n, j]
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
+@njit(fastmath=FASTMATH, error_model="numpy", cache=True, parallel=PARALLEL)
 def cell_and_heads(gates, c_prev, c, tanh_c, h, w1, b1, w2, b2, relu, hidden, out):
     """The LSTM cell on ``gates`` [N, 4H] (pre-activations in, activations out; no reset: the caller
     zeroes finished envs' state), writing ``c``, ``tanh_c``, ``h`` [N, H], then both heads:

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import lstm_kernels as K
+from evo_ued.student.fast import lstm_kernels as K
 
 
 class _MaskedRecurrence(torch.autograd.Function):

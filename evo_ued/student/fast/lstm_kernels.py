@@ -55,12 +55,12 @@ def set_threads(n: int) -> None:
 
 # 'reassoc' and the others let LLVM vectorise; error_model='numpy' removes the per-division
 # ZeroDivisionError branch that otherwise keeps the loops scalar.
-_FAST = {"nnan", "ninf", "nsz", "arcp", "contract", "afn", "reassoc"}
+FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn", "reassoc"}
 _F = np.float32
 _CLAMP = _F(7.90531110763549805)  # the fit's range; tanh is within 2.4e-7 of +-1 beyond it
 
 
-@njit(fastmath=_FAST, error_model="numpy", inline="always", cache=True)
+@njit(fastmath=FASTMATH, error_model="numpy", inline="always", cache=True)
 def fast_tanh(x):
     x = -_CLAMP if x < -_CLAMP else x
     x = _CLAMP if x > _CLAMP else x
@@ -79,12 +79,12 @@ def fast_tanh(x):
     return p * x / q
 
 
-@njit(fastmath=_FAST, error_model="numpy", inline="always", cache=True)
+@njit(fastmath=FASTMATH, error_model="numpy", inline="always", cache=True)
 def fast_sigmoid(x):
     return _F(0.5) + _F(0.5) * fast_tanh(_F(0.5) * x)
 
 
-@njit(fastmath=_FAST, error_model="numpy", inline="always", cache=True)
+@njit(fastmath=FASTMATH, error_model="numpy", inline="always", cache=True)
 def cell_row(a, cp, k, cn, tn, hn):
     """One env's step, gate order i, f, g, o: the pre-activations ``a`` [4H] become the activations;
     writes the cell ``cn``, ``tn = tanh(cn)`` and ``hn`` [H] from the previous cell ``cp * k``."""
@@ -103,7 +103,7 @@ def cell_row(a, cp, k, cn, tn, hn):
         hn[j] = a[3 * H + j] * th
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
+@njit(fastmath=FASTMATH, error_model="numpy", cache=True, parallel=PARALLEL)
 def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next):
     """One step for all envs. ``gates`` [N, 4H] holds the pre-activations on entry and the
     activations on exit. ``c_prev`` [N, H] is the previous cell (unmasked), zeroed here where
@@ -120,7 +120,7 @@ def step_forward(gates, c_prev, keep, c, tanh_c, h, h_next, keep_next, has_next)
                 hx[j] = hn[j] * kk
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True, parallel=PARALLEL)
+@njit(fastmath=FASTMATH, error_model="numpy", cache=True, parallel=PARALLEL)
 def step_backward(dh_out, dh_rec, dc_carry, gates, c_prev, keep, tanh_c, keep_next, d_gates):
     """Gradient of one step. ``dh_out`` [N, H]: dLoss/dh_t from above; ``dh_rec`` [N, H]: the next
     step's gate gradient times W_hh (unmasked; ignored where ``keep_next`` is 0); ``dc_carry`` [N, H]:

@@ -1,0 +1,371 @@
+"""The generational loop of Algorithm 1: ACCEL, Robust PLR, PLR and DR are one loop switched by config.
+
+One *cycle*:
+- replay decision (none until the population is ``min_fill`` full, then with probability min(fill, p));
+- "new": generate a batch, roll it out with the gradient stopped (or train on it: PLR, DR), score, curate;
+- "replay": select a batch, roll out, PPO update, re-score the replayed levels; with editing (ACCEL),
+  choose parents, mutate clones, roll the children out with the gradient stopped, score, curate.
+
+Budgets count student gradient updates. The start direction is redrawn whenever a level is loaded,
+as in the original code.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+from deap import base, tools
+
+from evo_ued.algorithms.contract import CycleStats
+from evo_ued.algorithms.checkpoint import (capture_rng, halloffame_state, logbook_state, restore_halloffame, restore_logbook,
+                         restore_rng)
+from evo_ued.config import RunConfig, replay_needs, split_list
+from evo_ued.envs import BatchedMaze
+from evo_ued.fitness import FitnessContext, get_fitness
+from evo_ued.levels.generators import get_generator
+from evo_ued.levels.individual import clone_child, make_individual, set_fitness
+from evo_ued.levels.level import Level
+from evo_ued.operators import EDITORS, get_operator
+from evo_ued.levels.plugin_checks import (PluginError, check_scores, checked_fitness, checked_generator, checked_operator,
+                            checked_parents, checked_selection, is_user_plugin)
+from evo_ued.evolution.population import Population
+from evo_ued.evolution.records import flat_records, level_metrics, level_record, metrics, population_record, population_statistics
+from evo_ued.envs.rollout import Rollout
+from evo_ued.evolution.selection import get_parents, get_selection
+from evo_ued.algorithms.learner import Learner, seed_all
+from evo_ued.student import LSTMRecord
+from evo_ued.student.collect import Refill
+
+
+# Cycles without a student update in which the population did not grow, below min_fill, before the
+# loop gives up: a sound run grows the population every few cycles until replay starts.
+STALL_CYCLES = 50
+
+
+class LivelockError(RuntimeError):
+    """The loop can make no progress (no update and no population growth); one line naming the cause."""
+
+
+class Loop:
+    """The evolutionary UED loop; owns the student, the population and every random stream.
+
+    Every step of a cycle is a toolbox verb (DEAP's convention), so a researcher swaps one by
+    registering another function under its name: ``select`` (replay levels), ``individual`` (a new
+    generated level), ``play`` (a student rollout), ``evaluate`` (fitness), ``train`` (a PPO update),
+    ``select_parents``, ``clone``, ``mutate``, ``curate``.
+
+    ``cfg`` must be valid (:func:`evo_ued.config.validate`; :func:`evo_ued.experiments.run.run` checks it once)."""
+
+    def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
+        torch.set_num_threads(cfg.threads)
+        self.rng, self.torch_gen = seed_all(cfg.seed)
+        self.learner = Learner(cfg)
+        self.student, self.optimizer = self.learner.student, self.learner.optimizer
+        self.population = Population(capacity=cfg.capacity, beta=cfg.rank_temperature,
+                                     staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
+                                     replay_prob=cfg.replay_prob, schedule=cfg.replay_schedule)
+        self._stall = {"cycles": 0, "size": 0, "scored": False}
+        self.toolbox = self._toolbox()
+        self.updates = 0
+        self.cycles = 0
+        self.env_steps = 0
+        self.next_uid = 1
+        self.logbook = tools.Logbook()
+        self.halloffame = tools.HallOfFame(64)
+        self.stats = population_statistics()
+        first = [self.toolbox.generate() for _ in range(cfg.num_envs)]
+        self.env = BatchedMaze(first, view_size=cfg.view_size, max_steps=cfg.max_steps, seed=cfg.seed,
+                               observation=cfg.observation, reward=cfg.reward)
+
+    # ----------------------------------------------------------------- one cycle (Algorithm 1)
+    def cycle(self) -> CycleStats:
+        """One generation: replay (train on selected levels, then edit them: ACCEL) or new levels."""
+        t0, steps0, tb, cfg = time.perf_counter(), self.env_steps, self.toolbox, self.cfg
+        replay = cfg.replay_prob > 0 and self.population.replay_decision(self.rng)
+        trained = replay or cfg.train_on_new
+        acts = self._activations() if trained else None  # the acting pass's LSTM record, reused by PPO
+        record: dict[str, dict] = {}
+        if replay:
+            rollout, played = tb.play(tb.select(self.population, cfg.num_envs), replay=True, acts=acts)
+            scores, max_returns = tb.evaluate(rollout, played, replayed=True)
+            record["student"] = tb.train(rollout, acts)
+            self.population.rescore(played, scores, max_returns)
+            record["replay"] = level_record(rollout, played, scores)
+            nevals = len(played)
+            if cfg.edit_levels:
+                children, record["edited"] = self.edit(tb.select_parents(played, scores, rollout, cfg.num_envs))
+                nevals += len(children)
+        else:
+            rollout, played = tb.play([tb.individual() for _ in range(cfg.num_envs)], replay=False, acts=acts)
+            scores, max_returns = tb.evaluate(rollout, played, replayed=False)
+            if cfg.train_on_new:
+                record["student"] = tb.train(rollout, acts)
+            accepted = tb.curate(played, scores, max_returns)
+            record["new"] = level_record(rollout, played, scores, accepted)
+            nevals = len(played)
+        self.halloffame.update([ind for ind in played if ind.fitness.valid])
+        self.cycles += 1
+        self._check_progress(trained, scores)
+        dt = time.perf_counter() - t0
+        record["population"] = population_record(self.stats, self.population.members,
+                                                 self.population.staleness_mean())
+        self.logbook.record(gen=self.cycles, nevals=nevals, updates=self.updates,
+                            kind="replay" if replay else "new", **record)
+        out = metrics(record)
+        out.update({"perf/env_steps_per_s": (self.env_steps - steps0) / dt, "perf/cycle_seconds": dt,
+                    "perf/env_steps": float(self.env_steps), "loop/replay": float(replay),
+                    "loop/cycles": float(self.cycles)})
+        return CycleStats("replay" if replay else "new", trained, out)
+
+    def edit(self, parents: list[Level]) -> tuple[list[Level], dict[str, float]]:
+        """ACCEL's editing step: mutate clones of ``parents``, play the children with the gradient
+        stopped, score and curate them; returns the children and their ``edited`` record."""
+        tb = self.toolbox
+        rollout, children = tb.play([tb.mutate(tb.clone(p)) for p in parents], replay=False)
+        scores, max_returns = tb.evaluate(rollout, children, replayed=False)
+        accepted = tb.curate(children, scores, max_returns)
+        self.halloffame.update([c for c in children if c.fitness.valid])
+        return children, level_record(rollout, children, scores, accepted)
+
+    # ----------------------------------------------------------------- the toolbox
+    def _toolbox(self) -> base.Toolbox:
+        cfg = self.cfg
+        tb = base.Toolbox()
+        tb.register("generate", _plugin(get_generator, cfg.generator, checked_generator), self.rng, size=cfg.grid_size)
+        tb.register("individual", self._individual)
+        editor = EDITORS[cfg.editor]
+        if cfg.editor == "random_ops":
+            ops = [_plugin(get_operator, o, checked_operator) for o in split_list(cfg.operators)]
+            tb.register("edit_level", editor, rng=self.rng, operators=ops, num_edits=cfg.num_edits)
+        else:
+            tb.register("edit_level", editor, rng=self.rng, num_edits=cfg.num_edits)
+        tb.register("select", _plugin(get_selection, cfg.selection, checked_selection), rng=self.rng)
+        tb.register("select_parents", _plugin(get_parents, cfg.parents, checked_parents))
+        tb.register("clone", self._clone)
+        tb.register("mutate", self._mutate)
+        tb.register("play", self._play)
+        tb.register("fitness", _plugin(get_fitness, cfg.fitness, checked_fitness))
+        tb.register("evaluate", self._evaluate)
+        tb.register("train", self._train)
+        tb.register("curate", self._curate)
+        return tb
+
+    def _individual(self) -> Level:
+        """A generator level as a new individual (no parent), its level statistics cached."""
+        ind = make_individual(self.toolbox.generate(), self._take_uid(), born=self.updates)
+        ind.metrics = level_metrics(ind)
+        return ind
+
+    def _clone(self, parent: Level) -> Level:
+        return clone_child(parent, self._take_uid(), born=self.updates)
+
+    def _take_uid(self) -> int:
+        self.next_uid += 1
+        return self.next_uid - 1
+
+    def _mutate(self, child: Level) -> Level:
+        """Edit ``child`` in place with the configured editor; the result must be a valid level."""
+        self.toolbox.edit_level(child)
+        try:
+            child.validate()
+        except ValueError as exc:
+            raise PluginError(f"editor {self.cfg.editor!r} (operators {self.cfg.operators!r}) made an invalid "
+                              f"level: {exc}") from None
+        child.metrics = level_metrics(child)
+        return child
+
+    def _play_copy(self, level: Level) -> Level:
+        """A plain Level to load into the env, with the start direction redrawn (as the original)."""
+        return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
+
+    def _activations(self) -> LSTMRecord:
+        return self.learner.activations()
+
+    def _play(self, individuals: list[Level], replay: bool,
+              acts: LSTMRecord | None = None) -> tuple[Rollout, list[Level]]:
+        """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
+        episode draws a fresh replay level (``replay_refill`` draw); otherwise an env replays its level
+        until the rollout ends. ``acts`` (for a rollout trained on next) receives the
+        acting pass's LSTM activations for PPO's first step. Returns the rollout and, per rollout
+        level, its individual."""
+        pool = list(individuals)  # each level is tagged with its individual's position in the pool
+        self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
+        on_end: Callable | None = None
+        if replay and self.cfg.replay_refill == "draw":
+            def on_end(env_idx: np.ndarray) -> Refill:
+                picks = self.toolbox.select(self.population, len(env_idx))
+                tags = list(range(len(pool), len(pool) + len(picks)))
+                pool.extend(picks)
+                return Refill([self._play_copy(ind) for ind in picks], tags)
+        rollout = self.learner.rollout(self.env, self.torch_gen, on_end, acts)
+        self.env_steps += rollout.num_steps * rollout.num_envs
+        return rollout, [pool[t] for t in rollout.level_tags]
+
+    def _evaluate(self, rollout: Rollout, played: list[Level], replayed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Fitness per played level, written onto each scored individual, and the highest return seen
+        (stored levels: since they were stored; new and edited levels: in this rollout)."""
+        rows = rollout.complete_episodes()
+        ep_max = np.full(len(rollout.levels), -np.inf)
+        np.maximum.at(ep_max, rollout.ep_level[rows], rollout.ep_return[rows])
+        stored = self.population.max_returns_of(played) if replayed else np.full(len(played), -np.inf)
+        max_returns = np.maximum(stored, ep_max)
+        ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda,
+                             max_steps=self.cfg.max_steps, max_returns=max_returns,
+                             reward=self.cfg.reward)
+        scores = check_scores(self.toolbox.fitness(rollout, ctx), len(rollout.levels), self.cfg.fitness,
+                              self.updates)
+        for ind, s in zip(played, scores):
+            if np.isfinite(s):
+                set_fitness(ind, s)
+                ind.scored_at = self.updates
+        return scores, max_returns
+
+    def _train(self, rollout: Rollout, acts: LSTMRecord | None = None) -> dict[str, float]:
+        stats = self.learner.train(rollout, acts, self.updates + 1)
+        self.updates += 1
+        return stats
+
+    def _curate(self, individuals: list[Level], scores: np.ndarray, max_returns: np.ndarray) -> np.ndarray:
+        """Offer the scored individuals to the population; True where one was stored."""
+        ok = np.isfinite(scores)
+        accepted = np.zeros(len(individuals), dtype=bool)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            accepted[idx] = self.population.curate([individuals[i] for i in idx], scores[idx],
+                                                   max_returns[idx], now=self.updates)
+        return accepted
+
+    def _check_progress(self, trained: bool, scores: np.ndarray) -> None:
+        """Raise LivelockError when replay can never start: STALL_CYCLES cycles without an update in
+        which the population, below min_fill, did not grow (a generator with too few distinct levels,
+        or a fitness that scores nothing)."""
+        st, size = self._stall, len(self.population)
+        if trained or size > st["size"]:
+            st.update(cycles=0, size=size, scored=False)
+            return
+        st["cycles"] += 1
+        st["scored"] = st["scored"] or bool(np.isfinite(scores).any())
+        cfg = self.cfg
+        need = replay_needs(cfg)
+        if st["cycles"] < STALL_CYCLES or size >= need:
+            return
+        head = (f"no student update in {st['cycles']} cycles and the population is stuck at {size} levels, "
+                f"below the {need} replay needs (--min-fill {cfg.min_fill} x --capacity {cfg.capacity})")
+        if not st["scored"]:
+            raise LivelockError(f"{head}: fitness {cfg.fitness!r} scored no level (a score needs an episode that "
+                                f"completes within --num-steps {cfg.num_steps}; --max-steps is {cfg.max_steps}); "
+                                "fix --fitness, raise --num-steps or lower --max-steps")
+        raise LivelockError(f"{head}: generator {cfg.generator!r} makes no new levels on a {cfg.grid_size}x"
+                            f"{cfg.grid_size} grid; lower --capacity or --min-fill, raise --grid-size, or use another "
+                            "--generator")
+
+    def top_levels(self, k: int) -> list[Level]:
+        """The k highest-fitness levels in the population (ties: lower slot first)."""
+        return tools.selBest(self.population.members, k)
+
+    # ----------------------------------------------------------------- the algorithm contract
+    @classmethod
+    def display_name(cls, cfg: RunConfig) -> str:
+        """ACCEL (editing), DR (never replays), PLR (trains on new levels too) or PLR-robust."""
+        if cfg.edit_levels:
+            return "ACCEL"
+        if cfg.replay_prob == 0:
+            return "DR"
+        return "PLR" if cfg.train_on_new else "PLR-robust"
+
+    @classmethod
+    def dry_run(cls, cfg: RunConfig) -> None:
+        """Call the configured generator, editor, every operator, the fitness, the parent choice and the
+        replay selection on a 2-level batch, as the loop does (a tiny copy of the loop, no gradient
+        step), so a broken plugin fails now, by name."""
+        small = dataclasses.replace(cfg, num_envs=2, num_steps=min(cfg.num_steps, 32), capacity=max(2, cfg.num_envs),
+                                    train_on_new=False, threads=1, act_threads=1,
+                                    ppo=dataclasses.replace(cfg.ppo, minibatches=1))
+        loop = cls(small)
+        loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
+        if cfg.edit_levels:
+            parents = [loop.toolbox.individual() for _ in range(small.num_envs)]
+            if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
+                for spec in split_list(cfg.operators):
+                    checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
+            loop.edit(parents)
+            # Parent choice on what the loop would give it.
+            rollout, played = loop.toolbox.play(parents, replay=False)
+            scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
+            loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
+        if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
+            if not len(loop.population):  # a short rollout completes no episode, so nothing was stored yet
+                fresh = [loop.toolbox.individual() for _ in range(small.num_envs)]
+                loop.population.curate(fresh, np.arange(len(fresh), dtype=np.float64), now=0)
+            loop.toolbox.select(loop.population, small.num_envs)
+
+    def final_artifacts(self) -> dict[str, str]:
+        """The population as level files plus a lineage table, the hall of fame and the DEAP logbook."""
+        pop = self.population
+        buf = io.StringIO()
+        writer = csv.writer(buf)
+        writer.writerow(["slot", "uid", "parent", "generation", "born", "score", "staleness", "max_return",
+                         "last_scored", "walls", "shortest_path", "solvable", "lava"])
+        files: dict[str, str] = {}
+        for slot in np.flatnonzero(pop.filled):
+            ind = pop.individuals[slot]
+            writer.writerow([int(slot), ind.uid, "" if ind.parent is None else ind.parent, ind.generation, ind.born,
+                             f"{pop.scores[slot]:.6g}", int(pop.staleness[slot]), f"{pop.max_returns[slot]:.6g}",
+                             getattr(ind, "scored_at", ""), *ind.metrics])
+            files[f"population/levels/{ind.uid}.txt"] = ind.to_text()
+        files["population/lineage.csv"] = buf.getvalue()
+        # Blocks of level text (lineage and score as header lines) separated by blank lines.
+        blocks = []
+        for ind in self.halloffame:
+            lv = ind.copy()
+            lv.meta = {"uid": str(ind.uid), "parent": str(ind.parent), "generation": str(ind.generation),
+                       "fitness": f"{ind.fitness.values[0]:.6g}", "scored_at_update": str(getattr(ind, "scored_at", "?"))}
+            blocks.append(lv.to_text())
+        files["halloffame.txt"] = "\n".join(blocks)
+        files["logbook.json"] = json.dumps(logbook_state(self.logbook), default=float)
+        flat = tools.Logbook()
+        for row in flat_records(self.logbook):
+            flat.record(**row)
+        files["logbook.txt"] = str(flat)
+        return files
+
+    # ----------------------------------------------------------------- checkpoint state
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly (see :mod:`evo_ued.algorithms.checkpoint`)."""
+        return {
+            "student": self.student.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "population": self.population.state_dict(),
+            "rng": capture_rng(self.rng, self.torch_gen),
+            "counters": {"updates": self.updates, "cycles": self.cycles, "env_steps": self.env_steps,
+                         "next_uid": self.next_uid},
+            "logbook": logbook_state(self.logbook),
+            "halloffame": halloffame_state(self.halloffame),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.student.load_state_dict(state["student"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.population.load_state_dict(state["population"])
+        for ind in self.population.members:
+            ind.metrics = level_metrics(ind)
+        restore_rng(state["rng"], self.rng, self.torch_gen)
+        c = state["counters"]
+        self.updates, self.cycles, self.env_steps, self.next_uid = (
+            int(c["updates"]), int(c["cycles"]), int(c["env_steps"]), int(c["next_uid"]))
+        self.logbook = restore_logbook(state["logbook"])
+        restore_halloffame(self.halloffame, state["halloffame"])
+
+
+def _plugin(lookup: Callable, spec: str, wrap: Callable) -> Callable:
+    """The registered function for ``spec``; a user ``module:function`` comes wrapped in its contract check."""
+    fn = lookup(spec)
+    return wrap(fn, spec) if is_user_plugin(spec) else fn

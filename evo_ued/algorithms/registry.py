@@ -1,0 +1,34 @@
+"""Which algorithm a configuration runs: the built-ins by name, a user's ``module:Class`` like every
+other plugin. Everything above this layer (`run`, the dry run, sweeps, reports) builds and talks to
+an algorithm only through :mod:`evo_ued.algorithms.contract`'s contract."""
+
+from __future__ import annotations
+
+from evo_ued.algorithms.contract import Algorithm
+from evo_ued.config import RunConfig
+from evo_ued.algorithms.loop import Loop
+from evo_ued.algorithms.paired import PairedLoop
+from evo_ued.common.plugins import Registry
+
+ALGORITHMS = Registry("algorithm")
+# The population loop (ACCEL, Robust PLR, PLR, DR: one loop switched by config) and the learned
+# generators (PAIRED, Minimax: the loop of an adversary and its students).
+ALGORITHMS.register("population")(Loop)
+ALGORITHMS.register("learned_generator")(PairedLoop)
+
+
+def algorithm_class(cfg: RunConfig) -> type:
+    """The class ``cfg`` runs: ``auto`` is the population loop, or the learned generator when
+    ``cfg.adversary`` names one; otherwise ``cfg.algorithm`` (a name above or ``module:Class``)."""
+    if cfg.algorithm == "auto":
+        return ALGORITHMS.get("population" if cfg.adversary == "none" else "learned_generator")
+    return ALGORITHMS.get(cfg.algorithm)
+
+
+def make_algorithm(cfg: RunConfig) -> Algorithm:
+    return algorithm_class(cfg)(cfg)
+
+
+def algorithm_name(cfg: RunConfig) -> str:
+    """The method's name in tags, the UI and reports (ACCEL, PLR-robust, PLR, DR, PAIRED, Minimax, ...)."""
+    return algorithm_class(cfg).display_name(cfg)

@@ -1,0 +1,131 @@
+"""The `evo-ued` command: run, eval, ui, show, sweep, report.
+
+`evo-ued run` flags come from :mod:`evo_ued.experiments.run_args`. Every bad input is one line on stderr and exit
+status 2, before any work starts.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Sequence
+
+from evo_ued.experiments.run_args import Parser, parse_run_args  # noqa: F401 - parse_run_args is part of the CLI's API
+
+USAGE = """usage: evo-ued COMMAND [options]
+
+commands:
+  run    train a student with ACCEL / Robust PLR / PLR / DR, tracked in MLflow (evo-ued run --help)
+  eval   zero-shot evaluation of runs or checkpoints on the held-out mazes (evo-ued eval --help)
+  ui     MLflow's UI on the run store, bound to 127.0.0.1 (evo-ued ui --help)
+  show   render a level file or held-out maze to PNG and print its metrics (evo-ued show --help)
+  sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
+  report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
+"""
+
+
+def cmd_run(argv: Sequence[str]) -> int:
+    from evo_ued.common.errors import CheckpointError
+
+    cfg, resume, progress = parse_run_args(argv)  # before the heavy imports: `run --help` stays fast
+    from evo_ued.experiments.run import run
+
+    try:
+        result = run(cfg, resume=resume, progress=progress)
+    except CheckpointError:
+        raise  # a bad resume target: main() reports it as bad input
+    except RuntimeError as exc:
+        print(f"evo-ued run: {exc}", file=sys.stderr)
+        return 1
+    print(result.summary())
+    return 130 if result.status == "KILLED" else 0
+
+
+def cmd_eval(argv: Sequence[str]) -> int:
+    parser = Parser(prog="evo-ued eval", description="Zero-shot evaluation with the paper's protocol "
+                     "(sampled actions, solved = return > 0, each maze's own horizon); logged back into each run "
+                     "as eval/final/*. Several runs of a method give its mean, standard error and IQM with a bootstrap CI. "
+                     "A run id is looked up in --tracking-uri's store, from any directory.")
+    parser.add_argument("targets", nargs="+", metavar="RUN_ID|CHECKPOINT")
+    parser.add_argument("--mazes", default="all", help="all, comma-separated held-out names, or level files (default: all)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per maze (default: 100)")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
+    ns = parser.parse_args(argv)
+    from evo_ued.experiments.evaluation import run_eval
+
+    table, log_failure = run_eval(ns.targets, ns.mazes, ns.episodes, ns.seed, ns.tracking_uri, log=not ns.no_log)
+    print(table)
+    if log_failure:
+        print(f"evo-ued eval: {log_failure}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_ui(argv: Sequence[str]) -> int:
+    parser = Parser(prog="evo-ued ui", description="Start MLflow's UI on the run store (127.0.0.1); Ctrl-C stops it and its workers.")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--port", type=int, default=5000, help="port (default: 5000)")
+    ns = parser.parse_args(argv)
+    from evo_ued.tracking.ui import serve_ui
+
+    try:
+        return serve_ui(ns.tracking_uri, port=ns.port)
+    except RuntimeError as exc:  # the server exited or did not answer
+        print(f"evo-ued ui: {_one_line(exc)}", file=sys.stderr)
+        return 1
+
+
+def cmd_show(argv: Sequence[str]) -> int:
+    parser = Parser(prog="evo-ued show", description="Render a level to PNG and print its metrics.")
+    parser.add_argument("target", metavar="LEVEL_FILE|HELDOUT_NAME")
+    parser.add_argument("-o", "--out", default=None, help="output PNG (default: <name>.png)")
+    ns = parser.parse_args(argv)
+    from evo_ued.cli.show import show
+
+    print(show(ns.target, ns.out))
+    return 0
+
+
+def cmd_sweep(argv: Sequence[str]) -> int:
+    from evo_ued.experiments.sweep import main as sweep_main
+
+    return sweep_main(argv)
+
+
+def cmd_report(argv: Sequence[str]) -> int:
+    from evo_ued.cli.report import main as report_main
+
+    return report_main(argv)
+
+
+COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(USAGE, end="")
+        return 0
+    cmd = COMMANDS.get(argv[0])
+    if cmd is None:
+        print(f"evo-ued: error: unknown command '{argv[0]}'; allowed: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    from evo_ued.common.errors import CheckpointError
+
+    try:
+        return cmd(argv[1:])
+    except (ValueError, OSError, CheckpointError) as exc:
+        # Every bad input (values, names, files, stores, checkpoints) from any command: one line, status 2.
+        print(f"evo-ued {argv[0]}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if isinstance(exc, OSError) and exc.strerror:
+        text = f"{exc.filename + ': ' if exc.filename else ''}{exc.strerror}"
+    return text or type(exc).__name__
+

@@ -1,0 +1,188 @@
+"""`evo-ued report SWEEP_ID|EXPERIMENT|RUN_ID... -o DIR`: table, figures and report.md, from MLflow.
+
+Writes ``table.md``, ``table.csv``, ``fig1_solved_rate.png``, ``fig2_complexity.png``,
+``fig3_per_maze.png``, ``fig4_levels.png`` and ``report.md`` to DIR, and logs them as artifacts
+``report/`` of the sweep's parent run (when the runs come from a sweep).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from evo_ued.experiments import report as R
+from evo_ued.experiments import report_figures as F
+
+FILES = ("table.md", "table.csv", "fig1_solved_rate.png", "fig2_complexity.png", "fig3_per_maze.png",
+         "fig4_levels.png", "report.md")
+
+
+def _parser():
+    from evo_ued.experiments.run_args import Parser
+
+    p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
+        "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
+        "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95 % stratified bootstrap CIs, "
+        "the probability of improvement of the baseline over each method, and four figures. Runs without a "
+        "final evaluation are evaluated from their newest checkpoint (as evo-ued eval) and it is logged back."))
+    p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--mazes", default="all", help="all, or comma-separated held-out maze names (default: all)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per maze for a final evaluation (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation and bootstrap seed (default: 0)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replicates (default: 2000)")
+    p.add_argument("--baseline", default="ACCEL", help="method whose probability of improvement is reported (default: ACCEL)")
+    p.add_argument("--levels", type=int, default=8, help="fittest levels shown per method (default: 8)")
+    return p
+
+
+def main(argv: Sequence[str]) -> int:
+    from evo_ued.experiments.evaluation import maze_list
+    from evo_ued.levels.level import LevelError
+    from evo_ued.tracking.store import client_for
+    from evo_ued.tracking.uris import resolve_tracking_uri
+
+    import os
+
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
+    ns = _parser().parse_args(list(argv))
+    try:
+        if ns.episodes < 1 or ns.reps < 1 or ns.levels < 0:
+            raise ValueError("--episodes and --reps must be >= 1, --levels >= 0")
+        mazes = maze_list(ns.mazes)
+        uri = resolve_tracking_uri(ns.tracking_uri)
+        client = client_for(uri)
+        runs, parent = R.collect(client, ns.targets)
+    except (R.ReportError, LevelError, ValueError) as exc:
+        print(f"evo-ued report: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(ns.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        build(client, uri, runs, parent, mazes, ns, out, argv)
+    except R.ReportError as exc:
+        print(f"evo-ued report: error: {exc}", file=sys.stderr)
+        return 1
+    if parent is not None:
+        client.log_artifacts(parent.info.run_id, str(out), "report")
+    print(f"report of {len(runs)} runs in {out}/report.md" +
+          (f"; logged to sweep {parent.info.run_id} as artifacts report/" if parent is not None else ""))
+    return 0
+
+
+def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, out: Path,
+          argv: Sequence[str]) -> list[R.RunRecord]:
+    records = []
+    for i, run in enumerate(runs, 1):
+        rec = R.record(client, run)
+        t0 = time.perf_counter()
+        # A run without a final evaluation is evaluated here (minutes each): say what is happening.
+        print(f"[report] {i}/{len(runs)} {rec.method} s{rec.seed} ({rec.run_id[:8]}): final scores ...",
+              file=sys.stderr, flush=True, end="")
+        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed)
+        print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr, flush=True)
+        records.append(rec)
+    print("[report] tables and figures ...", file=sys.stderr, flush=True)
+    from evo_ued.student.evaluate import resolve_maze
+
+    mazes = [resolve_maze(m).name for m in mazes]
+    methods = R.method_order(records, ns.baseline)
+    rows = R.table(records, mazes, ns.baseline, reps=ns.reps, seed=ns.seed)
+    R.write_csv(rows, out / "table.csv")
+    md_table = R.markdown(rows, methods)
+    (out / "table.md").write_text(md_table, encoding="utf-8")
+
+    by_method = {m: [r for r in records if r.method == m] for m in methods}
+    F.learning_curves({m: [R.metric_curve(client, r.run_id, "eval/mean/solved_rate") for r in rs]
+                       for m, rs in by_method.items()}, out / "fig1_solved_rate.png", reps=ns.reps, seed=ns.seed)
+    F.complexity_curves({m: complexity(client, rs) for m, rs in by_method.items()}, out / "fig2_complexity.png")
+    scores = R.score_matrices(records, mazes)
+    F.per_maze_bars({m: scores[m] for m in methods}, mazes, out / "fig3_per_maze.png")
+    F.level_grid({m: fittest_levels(client, rs[0].run_id, ns.levels, out) for m, rs in by_method.items()},
+                 out / "fig4_levels.png")
+    (out / "report.md").write_text(report_md(records, parent, md_table, ns, argv), encoding="utf-8")
+    return records
+
+
+def complexity(client, records: Sequence[R.RunRecord]) -> dict[str, list[dict[int, float]]]:
+    """Per COMPLEXITY metric, each run's curve of the levels it trains on: its population's, or its
+    generated levels' for a run that never replays (DR, PAIRED, Minimax: DR's population is curated
+    but never played)."""
+    never = [float(client.get_run(r.run_id).data.params.get("replay_prob", "1")) == 0 for r in records]
+    return {pop: [R.metric_curve(client, r.run_id, new if n else pop) for r, n in zip(records, never)]
+            for pop, new, _ in F.COMPLEXITY}
+
+
+def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, float]]:
+    """The k highest-scored levels of the run's final population (its lineage table + level files);
+    for a learned generator, of its last generated batch, scored by the adversary's reward."""
+    import tempfile
+
+    from evo_ued.levels.level import Level
+
+    with tempfile.TemporaryDirectory(dir=tmp) as d:
+        try:
+            text = Path(client.download_artifacts(run_id, "population/lineage.csv", d)).read_text(encoding="utf-8")
+        except Exception:
+            return generated_levels(client, run_id, k, d)
+        rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
+        rows.sort(key=lambda r: -float(r["score"]))
+        out = []
+        for r in rows[:k]:
+            level = Level.from_file(client.download_artifacts(run_id, f"population/levels/{r['uid']}.txt", d))
+            out.append((level, float(r["score"])))
+    return out
+
+
+def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any, float]]:
+    """The first k levels of a PAIRED / Minimax run's ``generated_levels.txt`` (written best first);
+    none for a run without one (unfinished, or a population run that never finished)."""
+    from evo_ued.levels.level import Level
+
+    try:
+        text = Path(client.download_artifacts(run_id, "generated_levels.txt", folder)).read_text(encoding="utf-8")
+    except Exception:
+        return []
+    levels = [Level.from_text(block) for block in text.split("\n\n") if block.strip()]
+    return [(lv, float(lv.meta.get("score", "nan"))) for lv in levels[:k]]
+
+
+def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, argv: Sequence[str]) -> str:
+    from evo_ued.experiments.sweep import machine_description
+
+    tags = parent.data.tags if parent is not None else {}
+    lines = ["# evo-ued report", ""]
+    if parent is not None:
+        lines += [f"Sweep `{parent.info.run_id}` (experiment id {parent.info.experiment_id}), status "
+                  f"{parent.info.status}.", "", "Sweep command:", "", "```", tags.get("sweep.command", "?"), "```", ""]
+    lines += ["Report command:", "", "```", "evo-ued report " + " ".join(shlex.quote(a) for a in argv), "```", "",
+              f"Training machine: {tags.get('sweep.machine', 'unknown (not a sweep)')}  ",
+              f"Report machine: {machine_description()}  ",
+              f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, Python {platform.python_version()}.", "",
+              "## Runs", "", "| method | preset | seed | run | status | updates |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r.method} | {r.preset} | {r.seed} | `{r.run_id}` | {r.status} | {r.updates} |" for r in records]
+    lines += ["", "## Zero-shot transfer", "",
+              f"Solved rate per held-out maze, {ns.episodes} episodes per maze for evaluations made by this report "
+              "(the runs' own `eval/final/*` otherwise): mean ± standard error over seeds. IQM and optimality gap "
+              f"(over runs x mazes) and P({ns.baseline} > method) come from rliable with 95% stratified bootstrap "
+              f"CIs ({ns.reps} replicates, seed {ns.seed}); with few seeds these CIs are coarse.", "", md_table,
+              "![held-out solved rate during training](fig1_solved_rate.png)", "",
+              "Figure 1: held-out mean solved rate (the training-time `eval/mean/solved_rate`, its own maze list "
+              "and episode count) vs student updates; mean and 95% bootstrap CI over seeds.", "",
+              "![per-maze solved rate](fig3_per_maze.png)", "",
+              "Figure 3: final solved rate per held-out maze, mean ± standard error over seeds (the paper's Figure 6).", "",
+              "## Complexity of the training levels", "", "![complexity](fig2_complexity.png)", "",
+              "Figure 2: population mean walls, mean shortest path and fraction solvable vs updates (for a method "
+              "that never replays, DR, PAIRED and Minimax, its generated training levels), mean ± standard error over seeds "
+              "(the paper's Figure 5a).", "", "![fittest levels](fig4_levels.png)", "",
+              "Figure 4: the fittest levels of each method's final population (first seed), by score; for a learned "
+              "generator (PAIRED, Minimax), its last generated batch by the adversary's reward.", ""]
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Helpers every layer may use: errors, plugin loading, threads, devices, the palette."""

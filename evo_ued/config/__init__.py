@@ -1,0 +1,409 @@
+"""The one run configuration: flags, --help, logged params and checkpoints all come from `RunConfig`.
+
+Presets set the paper's Table 6 settings; a TOML file and then command-line flags override them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any, Literal, get_args, get_type_hints
+
+from evo_ued.common.device import backend_for, resolve as resolve_device
+from evo_ued.common.plugins import split_list
+from evo_ued.config.ppo import PPOConfig
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message is one line naming the key and what is allowed."""
+
+
+@dataclass
+class RunConfig:
+    """An ACCEL / Robust PLR / PLR / DR training run. Defaults are ACCEL with the paper's settings."""
+
+    preset: str = "accel"
+    """Algorithm preset: accel, plr-robust, plr, dr, the learned generators paired and minimax, the lava setting's lava-accel, lava-plr, lava-dr, lava-dr-uniform (the paper's Table 6 settings), or jaxued-accel, jaxued-plr, jaxued-dr (JaxUED's maze examples' settings, docs/parity.md); flags override them."""
+    updates: int = 20000
+    """Budget in student gradient updates (one update = one PPO update of 5 epochs; the paper's 20k)."""
+    seed: int = 0
+    """Seed of every random stream (levels, editing, sampling, network init)."""
+    num_envs: int = 32
+    """Parallel environments, i.e. levels per batch."""
+    num_steps: int = 256
+    """Rollout length per environment (steps)."""
+    generator: str = "empty"
+    """Level generator for new levels: empty, dr (0-59 random blocks), jaxued (JaxUED's: 25 wall placements with replacement, then agent and goal on free cells), or module:function."""
+    operators: str = "add,remove,move_goal"
+    """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops, which giving --operators without --editor selects."""
+    editor: str = "paper"
+    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators), original (the original code's random cells set to wall/floor/goal) or flip (JaxUED's and minimax's: each edit a no-op, a wall flip or a goal move, 1/3 each)."""
+    num_edits: int = 5
+    """Edits applied to make one child."""
+    edit_levels: bool = True
+    """Mutate replayed levels into children after each replay update (ACCEL); off for PLR and DR."""
+    parents: str = "easy"
+    """Parent choice for editing: easy (the 4 replayed levels with the highest return minus score, tiled; the paper's definition), original (the original code's: the 4 with the lowest return minus L1 value loss), published (every public version of the original code before 2023-09: all children edit env 0's first replay level), batch (every replayed level), or module:function."""
+    selection: str = "rank_staleness"
+    """Replay selection: rank_staleness (Robust PLR's rank prioritisation mixed with staleness, the default) or module:function (fn(population, k, rng) -> k stored individuals)."""
+    fitness: str = "pvl"
+    """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
+    algorithm: str = "auto"
+    """The algorithm that runs the cycles: auto (the population loop of ACCEL, PLR and DR, or with --adversary the learned generator's loop), population, learned_generator, or module:Class (a user algorithm meeting evo_ued/algorithms/contract.py's contract; examples/my_algorithm.py)."""
+    adversary: Literal["none", "paired", "minimax"] = "none"
+    """A learned generator instead of the population loop: paired (an adversary trained on the regret between an antagonist and the student) or minimax (an adversary trained on minus the student's return); none for ACCEL / PLR / DR."""
+    adversary_blocks: int = 50
+    """Walls a learned generator places at most (after the goal and the agent; 50 on 15x15 as the original)."""
+    replay_prob: float = 0.8
+    """Replay probability p: once the population is min_fill full, replay with probability min(fill, p); 0 never replays (DR)."""
+    replay_schedule: Literal["proportionate", "constant"] = "proportionate"
+    """Replay probability once the population is min_fill full: proportionate (min(fill, replay_prob), Robust PLR's and the original code's; the default) or constant (replay_prob, JaxUED's)."""
+    replay_refill: Literal["draw", "same"] = "draw"
+    """What an env does when an episode ends in a replay rollout: draw (a fresh replay level, as the original code; the default) or same (replay the same level until the rollout ends, as JaxUED)."""
+    train_on_new: bool = False
+    """Apply a PPO update on rollouts of newly generated levels (PLR, DR); off for Robust PLR and ACCEL."""
+    capacity: int = 4000
+    """Population (level buffer) capacity K."""
+    min_fill: float = 0.5
+    """Fill fraction of the population below which no replay happens (the paper's Table 6 'rho 0.5')."""
+    rank_temperature: float = 0.3
+    """Rank prioritisation temperature beta: h_i = rank_i^(-1/beta)."""
+    staleness_coef: float = 0.3
+    """Staleness mix: P = (1 - c) * P_score + c * P_staleness (0.3 as in the original code)."""
+    grid_size: int = 15
+    """Training grid size, outer wall included."""
+    view_size: int = 5
+    """Egocentric view size of the student (5 in the paper's code, 7 in the paper's text)."""
+    max_steps: int = 250
+    """Episode horizon on training levels."""
+    observation: Literal["view", "full", "centred"] = "view"
+    """Student observation: view (egocentric view_size x view_size, the mazes), full (the whole grid as MiniGrid's FullyObsWrapper) or centred (the whole grid centred on the agent and turned to its heading, the lava setting)."""
+    reward: Literal["minigrid", "lava_paper"] = "minigrid"
+    """Reward: minigrid (1 - 0.9 t/T at the goal) or lava_paper (+1 at the goal, -0.01 per step; the paper's lava setting)."""
+    device: str = "auto"
+    """Where the student, its optimizer, PPO, held-out evaluation and the fitness inputs compute: auto (CUDA when torch sees a GPU, else the CPU), cpu, cuda or cuda:N. The environment stays on the CPU; CUDA and CPU results agree statistically, not bit for bit."""
+    head_activation: Literal["tanh", "relu"] = "tanh"
+    """Activation of the student's 32-unit actor and critic layers: tanh (the paper's code) or relu (JaxUED's)."""
+    student_init: Literal["original", "jaxued"] = "original"
+    """The student's initialisation: original (the paper's code: Xavier conv, orthogonal LSTM, head gains sqrt 2) or jaxued (flax's defaults as JaxUED's maze network: LeCun-normal conv and LSTM input, orthogonal recurrent per gate, head gains 2)."""
+    backend: Literal["auto", "fast", "reference"] = "auto"
+    """How the student is computed: auto (fast on the CPU, reference on CUDA), fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; CPU only) or reference (nn.LSTM steps for acting and one cuDNN-style LSTM call over a rollout's episodes for PPO: the device path). Equal to float round-off."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO settings."""
+    threads: int = 2
+    """Torch CPU threads for the PPO update (set deliberately: 2 cores on a laptop)."""
+    act_threads: int = 2
+    """Torch CPU threads while acting (rollouts, evaluation); use 1 on a machine busy with other work, where a second thread waits on a descheduled one every step."""
+    eval_interval: int = 250
+    """Evaluate on held-out mazes every this many updates (0: never during training)."""
+    eval_mazes: str = "SixteenRooms,Maze,Labyrinth"
+    """Held-out mazes evaluated during training (comma-separated names, or all: the whole suite of the run's setting; for the 14 mazes that is about 20x the default's evaluation time, e.g. 67 s instead of 3 s at 10 episodes for an untrained student, ~10% of a paper-settings run at eval_interval 250)."""
+    eval_episodes: int = 10
+    """Episodes per held-out maze during training."""
+    image_interval: int = 1000
+    """Log an image grid of the highest-fitness levels every this many updates (0: never)."""
+    image_count: int = 16
+    """Levels in each logged image grid."""
+    checkpoint_interval: int = 100
+    """Write a checkpoint every this many updates (and at a clean stop)."""
+    keep_checkpoints: int = 3
+    """How many recent checkpoints to keep on disk."""
+    status_every: int = 60
+    """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
+    tracking_uri: str | None = None
+    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
+    experiment: str | None = None
+    """MLflow experiment name (default: evo-ued, one experiment for every preset so that all runs of a study compare at once)."""
+    run_name: str | None = None
+    """MLflow run name (default: <preset>-s<seed>)."""
+    checkpoint_dir: str | None = None
+    """Folder for checkpoints, one subfolder per run id (default: beside the tracking store, <store folder>/checkpoints)."""
+
+
+# Keys that may differ when a run is resumed: budgets, intervals and where things are written.
+RESUMABLE_KEYS = frozenset({
+    "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
+    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
+    "checkpoint_dir", "status_every", "device", "backend",
+})
+# Not the experiment: an MLflow run cannot move to another one.
+
+# The whole grid as the student's input, centred on the agent and turned to its heading: the absolute
+# full grid (observation="full") learns empty rooms only to ~0.6 solved; docs/lava.md has the runs.
+_LAVA: dict[str, Any] = dict(grid_size=9, observation="centred", reward="lava_paper", max_steps=100,
+                             eval_mazes="LavaEmpty,Lava10Tiles,Lava20Tiles,LavaCrossingS9N1")
+
+_JAXUED: dict[str, Any] = dict(ppo={"gae_lambda": 0.98, "entropy_coef": 1e-3})
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # ACCEL, Table 6: empty-room generator, replay p 0.8, 5 edits, easy parents, PVL.
+    "accel": dict(generator="empty", edit_levels=True, replay_prob=0.8, train_on_new=False),
+    # Robust PLR (PLR-perp): DR generator, p 0.5, no gradient on new levels, no editing.
+    "plr-robust": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=False),
+    # PLR: as Robust PLR but trains on new levels too.
+    "plr": dict(generator="dr", edit_levels=False, replay_prob=0.5, train_on_new=True),
+    # DR: trains on every generated batch, never replays.
+    "dr": dict(generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+    # Learned generators (Dennis et al. 2020, the paper's Table 3 baselines): no population; the original
+    # sets the student's entropy bonus to 0 for PAIRED and 0.01 for Minimax.
+    "paired": dict(adversary="paired", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
+    "minimax": dict(adversary="minimax", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True,
+                    ppo={"entropy_coef": 0.01}),
+    # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), global view.
+    "lava-accel": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
+                       operators="add_lava,remove_lava", parents="batch", capacity=10000, **_LAVA),
+    "lava-plr": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.9, train_on_new=False,
+                     capacity=10000, **_LAVA),
+    "lava-dr": dict(generator="lava_binomial", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
+    "lava-dr-uniform": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
+    # JaxUED's maze examples (maze_plr.py, maze_dr.py at their defaults; docs/parity.md): its generator and
+    # mutator, MaxMC, every replayed level a parent, each level replayed for the whole rollout, a
+    # constant replay probability once the buffer is half full, GAE lambda 0.98, an entropy bonus of 1e-3.
+    "jaxued-accel": dict(generator="jaxued", editor="flip", fitness="maxmc", parents="batch", replay_refill="same",
+                         replay_schedule="constant", edit_levels=True, replay_prob=0.8, train_on_new=False, **_JAXUED),
+    "jaxued-plr": dict(generator="jaxued", fitness="maxmc", replay_refill="same", replay_schedule="constant",
+                       edit_levels=False,
+                       replay_prob=0.8, train_on_new=False, **_JAXUED),
+    "jaxued-dr": dict(generator="jaxued", edit_levels=False, replay_prob=0.0, train_on_new=True, **_JAXUED),
+}
+
+
+_OPTIONAL = frozenset(f.name for f in dataclasses.fields(RunConfig) if "None" in str(f.type))
+
+
+def field_names(cls: type = RunConfig) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def choices(cls: type) -> dict[str, tuple[str, ...]]:
+    """The fields of a config dataclass typed ``Literal[...]`` and their allowed values (the one list
+    that validation, --help and the CLI's choices read)."""
+    return {name: get_args(t) for name, t in get_type_hints(cls).items()
+            if getattr(t, "__origin__", None) is Literal}
+
+
+def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunConfig:
+    """Return a copy of ``cfg`` with ``values`` set; unknown keys and wrong types are ConfigError."""
+    changes: dict[str, Any] = {}
+    if "operators" in values and "editor" not in values:
+        # Naming operators asks for the editor that draws them (`evo-ued run --operators add,remove`).
+        changes["editor"] = "random_ops"
+    for key, value in values.items():
+        if key not in field_names():
+            raise ConfigError(f"{source}: unknown config key '{key}'; allowed: {', '.join(field_names())}")
+        if key == "ppo":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{source}: 'ppo' must be a table of PPO settings")
+            unknown = set(value) - set(field_names(PPOConfig))
+            if unknown:
+                raise ConfigError(f"{source}: unknown config key 'ppo.{sorted(unknown)[0]}'; allowed: "
+                                  + ", ".join(f"ppo.{n}" for n in field_names(PPOConfig)))
+            value = dataclasses.replace(cfg.ppo, **{k: _coerce(f"ppo.{k}", getattr(cfg.ppo, k), v, source)
+                                                    for k, v in value.items()})
+        elif value is None and key in _OPTIONAL:
+            pass
+        else:
+            value = _coerce(key, getattr(cfg, key), value, source)
+        changes[key] = value
+    return dataclasses.replace(cfg, **changes)
+
+
+def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if isinstance(current, int) and not isinstance(current, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        return float(value)
+    if current is None or isinstance(current, str):
+        if isinstance(value, (list, tuple)) and key in ("operators", "eval_mazes"):
+            value = ",".join(map(str, value))
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    return value
+
+
+def preset_config(name: str) -> RunConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}'; allowed: {', '.join(PRESETS)}")
+    return apply_overrides(RunConfig(preset=name), PRESETS[name], f"preset {name}")
+
+
+def load_toml(path: str) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:  # a binary file: tomllib's codec message alone names no file
+        raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: byte {exc.start} is {exc.object[exc.start]:#04x})") from None
+
+
+# Generators whose levels differ only in goal, agent and start direction: i^2 (i^2 - 1) 4 levels on an
+# i x i interior. Replay needs min_fill x capacity distinct levels, so a small grid can never start it.
+_ROOM_GENERATORS = frozenset({"empty", "lava_empty"})
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but torch and random agree on this range
+MAX_UPDATES = 10_000_000  # 500 times the paper's budget; a larger number is a typo, not a plan
+# Sizes that allocate per unit (environments, rollout steps, stored levels, edits, episodes, images,
+# threads); any other count or interval stays below 2**31 so numpy and torch index it safely.
+MAXIMA = {"updates": MAX_UPDATES, "num_envs": 4096, "num_steps": 100_000, "capacity": 10_000_000,
+          "num_edits": 10_000, "eval_episodes": 100_000, "image_count": 1024, "threads": 1024,
+          "act_threads": 1024, "keep_checkpoints": 100_000, "ppo.epochs": 1000, "ppo.minibatches": 4096}
+MAX_INT = 2**31 - 1
+
+
+def replay_needs(cfg: RunConfig) -> int:
+    """Distinct levels the population must hold before the first replay."""
+    return max(1, math.ceil(cfg.min_fill * cfg.capacity - 1e-9))
+
+
+def validate(cfg: RunConfig) -> RunConfig:
+    """Check every value before any work starts; resolves names through the registries.
+
+    The one complete check of a configuration: :func:`evo_ued.experiments.run.run` calls it once, before the
+    MLflow run is created. ConfigError (one line naming the key and what is allowed)."""
+    from evo_ued.fitness import get_fitness
+    from evo_ued.levels.generators import get_generator
+    from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE
+    from evo_ued.operators import EDITORS, get_operator
+    from evo_ued.evolution.selection import get_parents, get_selection
+    from evo_ued.levels import heldout
+
+    if cfg.preset not in PRESETS:
+        raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
+    positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
+                "act_threads", "num_edits", "image_count", "keep_checkpoints", "adversary_blocks")
+    for key in positive:
+        if getattr(cfg, key) < 1:
+            raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every"):
+        if getattr(cfg, key) < 0:
+            raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
+    for key in ("replay_prob", "min_fill", "staleness_coef", "rank_temperature"):
+        if not math.isfinite(getattr(cfg, key)):
+            raise ConfigError(f"'{key}' must be a finite number, got {getattr(cfg, key)}")
+    for key in ("replay_prob", "min_fill", "staleness_coef"):
+        v = getattr(cfg, key)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(f"'{key}' must be in [0, 1], got {v}")
+    if cfg.rank_temperature <= 0:
+        raise ConfigError(f"'rank_temperature' must be > 0, got {cfg.rank_temperature}")
+    if cfg.view_size % 2 == 0 or cfg.view_size < 3:
+        raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
+    # A view larger than the training grid is allowed: the same student is evaluated on held-out mazes
+    # up to 101x101, and cells beyond a level read as wall. Past 2 * MAX_SIZE - 1 a view sees all of
+    # the largest level from any cell, so more is only cost.
+    if cfg.view_size > 2 * MAX_SIZE - 1:
+        raise ConfigError(f"'view_size' must be <= {2 * MAX_SIZE - 1} (a view that large sees all of the largest "
+                          f"level, {MAX_SIZE}x{MAX_SIZE}, from any cell), got {cfg.view_size}")
+    if not 4 <= cfg.grid_size <= MAX_SIZE:
+        raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
+    if cfg.max_steps > MAX_EPISODE_STEPS:
+        raise ConfigError(f"'max_steps' must be <= {MAX_EPISODE_STEPS}, got {cfg.max_steps}")
+    _check_maxima(cfg)  # after the keys with bounds of their own, which say more
+    if cfg.capacity < cfg.num_envs:
+        raise ConfigError(f"'capacity' ({cfg.capacity}) must be >= 'num_envs' ({cfg.num_envs}): the population "
+                          "holds at least one batch of levels")
+    if cfg.eval_interval > 0 and cfg.eval_episodes < 1:
+        raise ConfigError("'eval_episodes' must be >= 1 while 'eval_interval' > 0 (0 turns evaluation off)")
+    if cfg.replay_prob == 0 and not cfg.train_on_new:
+        raise ConfigError("'replay_prob' 0 with 'train_on_new' off never trains the student; "
+                          "use --train-on-new (DR) or a replay_prob > 0")
+    try:
+        backend_for(cfg.backend, resolve_device(cfg.device))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    for key, allowed in choices(RunConfig).items():
+        if getattr(cfg, key) not in allowed:
+            raise ConfigError(f"unknown {key} '{getattr(cfg, key)}'; allowed: {', '.join(allowed)}")
+    get_parents(cfg.parents)
+    get_selection(cfg.selection)
+    if cfg.editor not in EDITORS:
+        raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}")
+    ops = split_list(cfg.operators)
+    if cfg.edit_levels and cfg.editor == "random_ops" and not ops:
+        raise ConfigError("'operators' is empty; give at least one, e.g. add,remove,move_goal")
+    for op in ops:
+        get_operator(op)
+    get_fitness(cfg.fitness)
+    get_generator(cfg.generator)
+    mazes = heldout.eval_mazes(cfg.eval_mazes, cfg.observation)
+    if cfg.eval_interval > 0 and not mazes:
+        raise ConfigError("'eval_mazes' is empty while 'eval_interval' > 0; give held-out names (e.g. "
+                          "SixteenRooms,Maze) or all, or --eval-interval 0 to turn evaluation off")
+    for name in mazes:
+        heldout.get(name)
+    try:
+        cfg.ppo.validate()
+    except ValueError as exc:
+        raise ConfigError(str(exc).replace("'", "'ppo.", 1)) from None
+    if cfg.num_envs % cfg.ppo.minibatches:
+        raise ConfigError(f"'ppo.minibatches' ({cfg.ppo.minibatches}) must divide 'num_envs' ({cfg.num_envs})")
+    inner = cfg.grid_size - 2
+    if cfg.replay_prob > 0 and cfg.generator in _ROOM_GENERATORS and replay_needs(cfg) > inner**2 * (inner**2 - 1) * 4:
+        raise ConfigError(f"replay needs {replay_needs(cfg)} distinct levels (--min-fill {cfg.min_fill} x --capacity "
+                          f"{cfg.capacity}) but generator '{cfg.generator}' makes only {inner**2 * (inner**2 - 1) * 4} "
+                          f"on a {cfg.grid_size}x{cfg.grid_size} grid; lower --capacity or --min-fill, or raise --grid-size")
+    return cfg
+
+
+def _check_maxima(cfg: RunConfig) -> None:
+    values = {**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)},
+              **{f"ppo.{f.name}": getattr(cfg.ppo, f.name) for f in dataclasses.fields(cfg.ppo)}}
+    for key, value in values.items():
+        if isinstance(value, int) and not isinstance(value, bool) and key != "seed":
+            top = MAXIMA.get(key, MAX_INT)
+            if value > top:
+                raise ConfigError(f"'{key}' must be <= {top:,}, got {value:,}")
+
+
+def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
+    """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
+    specs = [("fitness", cfg.fitness), ("generator", cfg.generator), ("selection", cfg.selection),
+             ("parents", cfg.parents), ("algorithm", cfg.algorithm)]
+    specs += [("operators", op) for op in split_list(cfg.operators)]
+    return [(k, v) for k, v in specs if ":" in v]
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(values: dict[str, Any]) -> RunConfig:
+    values = dict(values)
+    ppo = values.pop("ppo", {})
+    return apply_overrides(RunConfig(), {**values, "ppo": ppo}, "checkpoint config")
+
+
+def changes(a: RunConfig, b: RunConfig) -> dict[str, Any]:
+    """Dotted keys whose values differ, with ``b``'s values."""
+    da, db = _flatten(to_dict(a)), _flatten(to_dict(b))
+    return {k: db.get(k) for k in sorted(da) if da[k] != db.get(k)}
+
+
+def diff(a: RunConfig, b: RunConfig) -> list[str]:
+    """Dotted keys whose values differ."""
+    return list(changes(a, b))
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out

@@ -1,0 +1,1 @@
+"""Experiments: a run end to end, its preflight and progress, sweeps, evaluation and reports."""

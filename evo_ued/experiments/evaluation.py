@@ -1,0 +1,137 @@
+"""`evo-ued eval`: evaluate runs or checkpoints, log `eval/final/*` back into each run, print a table."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from evo_ued.levels import heldout
+from evo_ued.algorithms.registry import algorithm_name
+from evo_ued.config import from_dict
+from evo_ued.student.evaluate import MazeResult, evaluate, resolve_maze, results_metrics
+from evo_ued.algorithms.learner import make_student
+from evo_ued.tracking.locate import load_checkpoint, store_uri
+from evo_ued.experiments.stats import iqm_ci, mean_stderr
+from evo_ued.common.threads import torch_threads
+from evo_ued.tracking.uris import check_tracking_uri
+from evo_ued.student import Student
+
+
+def maze_list(spec: str, setting: str = "maze") -> list[str]:
+    """``all`` is the whole suite of the run's setting (mazes, or the lava sets for full-view students)."""
+    mazes = heldout.eval_mazes(spec, "view" if setting == "maze" else "full")
+    if not mazes:
+        raise ValueError(f"--mazes {spec!r} names no maze; give all, held-out names (e.g. SixteenRooms,Maze) "
+                         "or level files")
+    if spec.strip().lower() == "all":
+        return mazes
+    for m in mazes:
+        resolve_maze(m)  # fail before any work on a bad name or file
+    return mazes
+
+
+def load_student(state: dict) -> Student:
+    """The checkpoint's student on this machine's device (``auto``), wherever it was trained."""
+    cfg = dataclasses.replace(from_dict(state["config"]), device="auto", backend="auto")
+    student = make_student(cfg)
+    student.load_state_dict(state["loop"]["student"])
+    student.eval()
+    return student
+
+
+EVAL_DIR = Path("runs") / "eval"
+
+
+def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, tracking_uri: str | None,
+             log: bool = True) -> tuple[str, str | None]:
+    """(the results table, None or why logging back failed). Results are never lost: when a log-back
+    fails, the table is also written to a file under runs/eval/ and the message names it."""
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
+    if log:  # a dead server or a missing driver before the evaluation, not after it
+        check_tracking_uri(store_uri(tracking_uri))
+    loaded = []
+    for t in targets:
+        path, state = load_checkpoint(t, tracking_uri)
+        loaded.append((t, path, state))
+    by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
+    lines = []
+    failures: list[str] = []
+    for target, path, state in loaded:
+        cfg = from_dict(state["config"])
+        mazes = maze_list(mazes_spec, "maze" if cfg.observation == "view" else "lava")
+        with torch_threads(cfg.act_threads):
+            results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
+        method = algorithm_name(cfg)
+        by_method[method].append(results)
+        updates = int(state["loop"]["counters"]["updates"])
+        if log and state.get("run_id"):
+            try:
+                log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
+            except Exception as exc:  # noqa: BLE001 - any store failure; the results must survive it
+                failures.append(f"run {state['run_id']}: {' '.join(str(exc).split())[:300]}")
+        lines.append(f"{method} run {state.get('run_id', '?')} ({path}, {updates} updates)")
+        lines.append(f"  {'maze':<22} {'solved':>7} {'return':>7}")
+        for r in results:
+            lines.append(f"  {r.name:<22} {r.solved_rate:>7.2f} {r.mean_return:>7.3f}")
+        lines.append(f"  {'mean':<22} {np.mean([r.solved_rate for r in results]):>7.2f} "
+                     f"{np.mean([r.mean_return for r in results]):>7.3f}")
+    # Statistics over runs only where a method has several: one run has no standard error.
+    several = {method: runs for method, runs in by_method.items() if len(runs) > 1}
+    if several:
+        lines.append("")
+        lines.append("per method: solved rate mean ± standard error over runs; IQM over runs x mazes [95% bootstrap CI]")
+        for method, runs in several.items():
+            solved = np.array([[r.solved_rate for r in res] for res in runs])  # [runs, mazes]
+            lines.append(f"{method} ({len(runs)} runs)")
+            for j, name in enumerate(r.name for r in runs[0]):
+                m, se = mean_stderr(solved[:, j])
+                lines.append(f"  {name:<22} {m:.2f} ± {se:.2f}")
+            m, se = mean_stderr(solved.mean(axis=1))
+            iqm, lo, hi = iqm_ci(solved, seed=seed)
+            lines.append(f"  {'mean':<22} {m:.2f} ± {se:.2f}   IQM {iqm:.2f} [{lo:.2f}, {hi:.2f}]")
+    table = "\n".join(lines)
+    if not failures:
+        return table, None
+    return table, f"could not log the results back ({'; '.join(failures)}); the table is saved in {_save(table)}"
+
+
+def _save(table: str) -> Path:
+    """The table in a new file under runs/eval/ (a temp folder if that is not writable)."""
+    import tempfile
+    import time
+
+    name = f"eval-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+    for folder in (EVAL_DIR, Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / name).write_text(table + "\n", encoding="utf-8")
+            return folder / name
+        except OSError:
+            continue
+    raise OSError(f"cannot save the evaluation table: neither {EVAL_DIR} nor the temp folder is writable")
+
+
+def log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], step: int) -> None:
+    import time
+
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.tracking.store import open_store
+    from evo_ued.tracking.uris import resolve_tracking_uri, sqlite_path
+
+    uri = resolve_tracking_uri(tracking_uri, create=False)
+    path = sqlite_path(uri)
+    if path is not None and not Path(path).is_file():
+        raise ValueError(f"tracking store {path} does not exist (give the run's store with --tracking-uri)")
+    open_store(uri)
+    client = MlflowClient(uri)
+    client.get_run(run_id)  # 'not found' is said before any write
+    now = int(time.time() * 1000)
+    client.log_batch(run_id, metrics=[Metric(k, float(v), now, step) for k, v in metrics.items()])

@@ -1,0 +1,217 @@
+"""The paper's evaluation of a sweep, from the MLflow store alone: runs, final scores, the table.
+
+- Runs: a sweep's child runs, an experiment's runs, or run ids (:func:`collect`).
+- Final scores: each run's `eval/final/<maze>/solved_rate` (what `evo-ued eval` logs); a run that has
+  none at its last update is evaluated here from its newest checkpoint and the result logged back.
+- Table: per method and held-out maze the solved rate's mean and standard error over seeds (as the
+  paper's Table 3), the mean over mazes, and rliable's IQM and optimality gap with 95% stratified
+  bootstrap CIs and its probability of improvement of the baseline (ACCEL) over each other method.
+  rliable draws with numpy's global RNG whatever `random_state` says, so it is seeded globally.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from evo_ued.experiments.stats import mean_stderr
+from evo_ued.experiments.sweep import SWEEP_TAG
+
+FINAL = "eval/final"
+
+
+class ReportError(ValueError):
+    """Nothing to report on, or a target that is neither a sweep, an experiment nor a run."""
+
+
+@dataclass
+class RunRecord:
+    run_id: str
+    method: str
+    preset: str
+    seed: int
+    status: str
+    updates: int
+    final: dict[str, float] = field(default_factory=dict)  # maze -> solved rate at `updates`
+
+
+@dataclass
+class Row:
+    """One statistic of one method: CSV row and Markdown cell (`se` or a CI, never both)."""
+
+    method: str
+    row: str
+    value: float
+    n_runs: int
+    se: float = math.nan
+    ci_low: float = math.nan
+    ci_high: float = math.nan
+
+
+# ------------------------------------------------------------------------------------- runs
+def collect(client, targets: Sequence[str]) -> tuple[list[Any], Any | None]:
+    """(runs, sweep parent run or None) for SWEEP_ID | EXPERIMENT | RUN_ID..."""
+    from mlflow.exceptions import MlflowException
+
+    runs: list[Any] = []
+    parent = None
+    for t in targets:
+        try:
+            run = client.get_run(t)
+        except MlflowException:
+            run = None
+        if run is not None and run.data.tags.get(SWEEP_TAG) == "true":
+            parent = parent or run
+            runs += client.search_runs([run.info.experiment_id], f"tags.mlflow.parentRunId = '{t}'", max_results=5000)
+        elif run is not None:
+            runs.append(run)
+        else:
+            exp = client.get_experiment_by_name(t)
+            if exp is None:
+                raise ReportError(f"'{t}' is neither a run id nor an experiment in this store (see --tracking-uri)")
+            found = client.search_runs([exp.experiment_id], max_results=5000)
+            sweeps = [r for r in found if r.data.tags.get(SWEEP_TAG) == "true"]
+            parent = parent or (sweeps[0] if len(sweeps) == 1 else None)
+            runs += [r for r in found if r.data.tags.get(SWEEP_TAG) != "true"]
+    unique = {r.info.run_id: r for r in runs}
+    if not unique:
+        raise ReportError(f"no training runs found for {' '.join(targets)}")
+    return sorted(unique.values(), key=lambda r: (r.data.tags.get("algorithm", ""), int(r.data.params.get("seed", 0)))), parent
+
+
+def record(client, run: Any) -> RunRecord:
+    p, m = run.data.params, run.data.metrics
+    if "perf/updates" in m:
+        updates = int(m["perf/updates"])
+    else:  # a run from before perf/updates was logged: the step of its last cycle
+        updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
+    return RunRecord(run.info.run_id, run.data.tags.get("algorithm", p.get("preset", "?")), p.get("preset", "?"),
+                     int(p.get("seed", 0)), run.info.status, updates)
+
+
+def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
+                 seed: int) -> dict[str, float]:
+    """maze -> solved rate of the run's final student: logged ones if they are of its last update,
+    else evaluated from its newest checkpoint (as `evo-ued eval`) and logged back into the run."""
+    from evo_ued.student.evaluate import resolve_maze
+
+    # A maze is a held-out name or a level file; its metrics are keyed by the maze's name.
+    hist = {resolve_maze(k).name: client.get_metric_history(rec.run_id, f"{FINAL}/{resolve_maze(k).name}/solved_rate")
+            for k in mazes}
+    if all(h and max(x.step for x in h) >= rec.updates for h in hist.values()):
+        return {k: max(h, key=lambda x: (x.step, x.timestamp)).value for k, h in hist.items()}
+    from evo_ued.config import from_dict
+    from evo_ued.common.errors import CheckpointError
+    from evo_ued.student.evaluate import evaluate, results_metrics
+    from evo_ued.experiments.evaluation import log_back, load_student
+    from evo_ued.tracking.locate import load_checkpoint
+    from evo_ued.common.threads import torch_threads
+
+    try:
+        _, state = load_checkpoint(rec.run_id, tracking_uri)
+    except CheckpointError as exc:
+        raise ReportError(f"run {rec.run_id} has no final evaluation and no checkpoint to evaluate ({exc})") from None
+    cfg = from_dict(state["config"])
+    with torch_threads(cfg.act_threads):
+        results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
+    rec.updates = int(state["loop"]["counters"]["updates"])
+    log_back(tracking_uri, rec.run_id, results_metrics(results, prefix=FINAL), rec.updates)
+    return {r.name: r.solved_rate for r in results}
+
+
+def metric_curve(client, run_id: str, key: str) -> dict[int, float]:
+    """step -> value of the last value logged at each step (a resumed run may log a step twice)."""
+    out: dict[int, tuple[int, float]] = {}
+    for x in client.get_metric_history(run_id, key):
+        if x.step not in out or x.timestamp >= out[x.step][0]:
+            out[x.step] = (x.timestamp, x.value)
+    return {s: v for s, (_, v) in sorted(out.items())}
+
+
+# ------------------------------------------------------------------------------------ table
+def method_order(records: Sequence[RunRecord], baseline: str) -> list[str]:
+    methods = sorted({r.method for r in records})
+    return sorted(methods, key=lambda m: (m != baseline, m))
+
+
+def score_matrices(records: Sequence[RunRecord], mazes: Sequence[str]) -> dict[str, np.ndarray]:
+    """method -> solved rates [runs, mazes] (rliable's score_dict; solved rates are already in [0, 1])."""
+    out: dict[str, list[list[float]]] = {}
+    for r in records:
+        out.setdefault(r.method, []).append([r.final[m] for m in mazes])
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+def _aggregates(x: np.ndarray) -> np.ndarray:
+    from rliable import metrics
+
+    return np.array([metrics.aggregate_iqm(x), metrics.aggregate_optimality_gap(x)])
+
+
+def table(records: Sequence[RunRecord], mazes: Sequence[str], baseline: str = "ACCEL", reps: int = 2000,
+          seed: int = 0) -> list[Row]:
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = score_matrices(records, mazes)
+    methods = method_order(records, baseline)
+    rows: list[Row] = []
+    for m in methods:
+        s = scores[m]
+        for j, maze in enumerate(mazes):
+            mean, se = mean_stderr(s[:, j])
+            rows.append(Row(m, maze, mean, len(s), se=se))
+        mean, se = mean_stderr(s.mean(axis=1))
+        rows.append(Row(m, "mean", mean, len(s), se=se))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # arch's FutureWarning about random_state, which rliable ignores anyway
+        np.random.seed(seed)
+        point, ci = rly.get_interval_estimates(scores, _aggregates, reps=reps, confidence_interval_size=0.95)
+        for m in methods:
+            for k, name in enumerate(("IQM", "optimality gap")):
+                rows.append(Row(m, name, float(point[m][k]), len(scores[m]), ci_low=float(ci[m][0, k]),
+                                ci_high=float(ci[m][1, k])))
+        if baseline in scores:
+            for m in methods:
+                if m == baseline:
+                    continue
+                np.random.seed(seed)
+                key = f"{baseline},{m}"
+                p, c = rly.get_interval_estimates({key: (scores[baseline], scores[m])},
+                                                  metrics.probability_of_improvement, reps=reps)
+                rows.append(Row(m, f"P({baseline} > method)", float(p[key]), len(scores[m]),
+                                ci_low=float(c[key][0, 0]), ci_high=float(c[key][1, 0])))
+    return rows
+
+
+def write_csv(rows: Sequence[Row], path: Path) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "row", "value", "se", "ci_low", "ci_high", "n_runs"])
+        for r in rows:
+            w.writerow([r.method, r.row, *(f"{v:.6g}" if math.isfinite(v) else "" for v in (r.value, r.se, r.ci_low, r.ci_high)),
+                        r.n_runs])
+
+
+def markdown(rows: Sequence[Row], methods: Sequence[str]) -> str:
+    """The paper's layout: a row per maze (then mean, IQM, optimality gap, P(improvement)), a column per method."""
+    cells: dict[tuple[str, str], str] = {}
+    order: list[str] = []
+    for r in rows:
+        if r.row not in order:
+            order.append(r.row)
+        cells[(r.row, r.method)] = (f"{r.value:.2f} ± {r.se:.2f}" if math.isfinite(r.se)
+                                    else f"{r.value:.2f} [{r.ci_low:.2f}, {r.ci_high:.2f}]")
+    n = {r.method: r.n_runs for r in rows}
+    head = "| | " + " | ".join(f"{m} (n={n[m]})" for m in methods) + " |"
+    lines = [head, "|---" * (len(methods) + 1) + "|"]
+    for name in order:
+        bold = f"**{name}**" if name in ("mean", "IQM", "optimality gap") or name.startswith("P(") else name
+        lines.append(f"| {bold} | " + " | ".join(cells.get((name, m), "") for m in methods) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,268 @@
+"""`evo_ued.experiments.run(config)`: a whole tracked training run (the CLI's `evo-ued run` wraps it).
+
+Tracking: params = the resolved config (experiment, run name, store and checkpoint folder filled in),
+tags = algorithm / preset / operators / fitness / generator / versions / git commit of the package
+source, metrics once per student update at ``step`` = student gradient updates (cycles that do not
+update, e.g. the warm-up that fills the population, are merged into the next update's point: the
+last value of each metric; every cycle is in the DEAP logbook), held-out evaluation every
+``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates,
+checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at the end the population
+(level files + lineage table) and the DEAP logbook.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+from evo_ued.algorithms import checkpoint as ckpt
+from evo_ued.algorithms.contract import Algorithm
+from evo_ued.algorithms.registry import algorithm_name, make_algorithm
+from evo_ued.config import RunConfig, changes, from_dict, to_dict
+from evo_ued.common.errors import write_failure
+from evo_ued.student.evaluate import evaluate, results_metrics
+from evo_ued.levels.heldout import eval_mazes
+from evo_ued.algorithms.loop import LivelockError
+from evo_ued.levels.plugin_checks import PluginError
+from evo_ued.experiments.preflight import prepare
+from evo_ued.experiments.status import Status, banner, status_mode, summary
+from evo_ued.common.threads import torch_threads
+from evo_ued.tracking.tags import standard_tags
+from evo_ued.tracking.tracker import Tracker, TrackingError
+from evo_ued.tracking.uiview import ensure_saved_view, run_color
+
+
+@dataclass
+class RunResult:
+    student: Any
+    population: Any
+    logbook: Any
+    run_id: str
+    updates: int
+    status: str
+    checkpoint: Path | None
+    wall_s: float = float("nan")
+    held_out: tuple[int, float] | None = None   # (update, mean solved rate) of the last training-time evaluation
+    experiment_id: str = ""
+    tracking_uri: str = ""
+
+    def summary(self) -> str:
+        return summary(self.run_id, self.status, self.updates, self.wall_s, self.held_out, self.checkpoint,
+                       self.tracking_uri, self.experiment_id)
+
+
+def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
+        extra_tags: dict[str, str] | None = None) -> RunResult:
+    """Train as configured; returns the student, the population and the DEAP logbook.
+
+    Everything is checked (:func:`evo_ued.experiments.preflight.prepare`) before the MLflow run is created: a bad
+    value, plugin, store or resume target is a one-line ValueError / CheckpointError with nothing written.
+    A failure after the start marks the run FAILED and is a one-line RuntimeError.
+    ``progress``: True a bar, False status lines (every ``cfg.status_every`` s), None (default) a bar
+    on a terminal with a width, else lines. ``extra_tags`` join the run's tags (`evo-ued sweep` passes
+    ``mlflow.parentRunId``, preset and seed)."""
+    plan = prepare(cfg, resume)
+    cfg, state = plan.cfg, plan.state
+    run_id = state["run_id"] if state is not None else None
+    ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
+    loop = make_algorithm(cfg)
+    if state is not None:
+        try:
+            loop.load_state_dict(state["loop"])
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as exc:  # a well-formed but foreign file
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise ckpt.CheckpointError(f"the checkpoint of run {run_id} does not hold a complete evo-ued state "
+                                       f"({type(exc).__name__}: {first})") from None
+
+    # The operators tag names what edits: only random_ops draws from --operators; the other editors are their own.
+    ops = cfg.operators if cfg.edit_levels and cfg.editor == "random_ops" else ""
+    tags = standard_tags(algorithm_name(cfg), ops, cfg.fitness, cfg.generator)
+    tags["editor"] = cfg.editor if cfg.edit_levels else ""
+    tags["preset"] = cfg.preset
+    tags.update(extra_tags or {})
+    params = to_dict(cfg)
+    if state is not None:
+        # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
+        params = state["config"]
+        tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
+    else:
+        tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
+    tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
+                            params=params, tags=tags, resume_run_id=run_id)
+    run_id = tracker.run_id
+    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
+    if state is None:
+        tracker.log_dict(to_dict(cfg), "config.json")
+    folder = Path(cfg.checkpoint_dir) / run_id
+    steps = _StepMetrics(tracker, state.get("metrics_pending") if state is not None else None)
+    print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None),
+          file=sys.stderr, flush=True)
+    bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every)
+    last_ckpt: Path | None = None
+    status = "FINISHED"
+    marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
+    due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
+    t_start, u_start = time.perf_counter(), loop.updates
+    held_out: tuple[int, float] | None = None
+
+    def write_checkpoint() -> Path:
+        tracker.flush()  # metrics up to the checkpoint are durable before it is
+        payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict(),
+                   "metrics_pending": steps.pending()}
+        path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
+        removed = ckpt.rotate(folder, cfg.keep_checkpoints)
+        tracker.log_artifact(str(path), "checkpoints")
+        tracker.delete_artifacts([f"checkpoints/{p.name}" for p in removed])  # the copies rotate too
+        return path
+
+    stop = _StopRequest()
+    aborted = False
+    try:
+        with stop.installed():
+            while loop.updates < cfg.updates and not stop.requested:
+                before = loop.updates
+                stats = loop.cycle()
+                m = stats.metrics
+                m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
+                if loop.updates > u_start:
+                    m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
+                # A cycle without an update joins the next update's point (no pile-up at step 0).
+                steps.add(m, loop.updates if loop.updates > before else loop.updates + 1)
+                bar.update(loop.updates, m)
+                if loop.updates == before:
+                    continue
+                if due["eval"] and loop.updates >= due["eval"]:
+                    with torch_threads(cfg.act_threads):
+                        res = evaluate(loop.student, eval_mazes(cfg.eval_mazes, cfg.observation), cfg.eval_episodes,
+                                       seed=cfg.seed + loop.updates, reward=cfg.reward)
+                    em = results_metrics(res)
+                    held_out = (loop.updates, em["eval/mean/solved_rate"])
+                    steps.add(em, loop.updates)
+                    bar.update(loop.updates, em, eval_step=loop.updates)
+                    due["eval"] = _next_mark(loop.updates, marks["eval"])
+                if due["image"] and loop.updates >= due["image"]:
+                    _log_top_levels(tracker, loop, cfg.image_count)
+                    due["image"] = _next_mark(loop.updates, marks["image"])
+                if due["ckpt"] and loop.updates >= due["ckpt"]:
+                    last_ckpt = write_checkpoint()
+                    due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
+    except KeyboardInterrupt:
+        aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
+    except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
+        bar.close()
+        # An OSError here is a write beside the checkpoint (rotation, artifact copies): say what it means.
+        msg = write_failure(exc) if isinstance(exc, OSError) else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        with contextlib.suppress(Exception):  # the store itself may be what failed
+            steps.write(upto=loop.updates)
+            tracker.set_tags({"evo_ued.failure": msg[:5000]})
+        tracker.finish("FAILED")
+        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}") from None
+    except BaseException:
+        bar.close()
+        tracker.finish("FAILED")
+        raise
+    bar.close()
+    if stop.requested or aborted:
+        status = "KILLED"
+    try:
+        # Cycles after the last update at a stop stay unlogged (kept in the logbook): one point per update.
+        if not aborted:
+            last_ckpt = write_checkpoint()
+            _log_final(tracker, loop)
+        steps.write(upto=loop.updates)
+    finally:
+        tracker.finish(status)
+    if status == "KILLED":
+        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
+              f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
+    return RunResult(loop.student, loop.population, loop.logbook, run_id,
+                     loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
+                     tracker.experiment_id, cfg.tracking_uri)
+
+
+class _StepMetrics:
+    """Metrics written once per (key, step): the cycles assigned to one step (an update's own cycle and
+    the cycles without an update before it) are merged, the last value of a key winning, and written
+    when the step moves on. The open step travels in checkpoints, so a resumed run neither loses nor
+    repeats it; with :attr:`Tracker.logged_steps` the replayed cycles after a kill -9 write nothing twice."""
+
+    def __init__(self, tracker: Tracker, pending: dict[str, Any] | None = None) -> None:
+        self.tracker = tracker
+        self.step = int(pending["step"]) if pending else -1
+        self.values: dict[str, float] = dict(pending["values"]) if pending else {}
+
+    def add(self, metrics: dict[str, float], step: int) -> None:
+        if step != self.step:
+            self.write()
+            self.step = step
+        self.values.update(metrics)
+
+    def write(self, upto: int | None = None) -> None:
+        """Write the open step, unless it is past ``upto`` (cycles after the last update at a stop stay
+        in the checkpoint for a resume, not in the run's curves)."""
+        if self.values and (upto is None or self.step <= upto):
+            self.tracker.log_metrics(self.values, step=self.step)
+            self.values = {}
+
+    def pending(self) -> dict[str, Any]:
+        return {"step": self.step, "values": dict(self.values)}
+
+
+class _StopRequest:
+    """First Ctrl-C (or SIGTERM): finish the current cycle, checkpoint, mark the run KILLED.
+    A second Ctrl-C aborts at once, keeping the last good checkpoint."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this cycle (Ctrl-C again to abort without a final checkpoint)", file=sys.stderr)
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
+def _next_mark(updates: int, interval: int) -> int:
+    return 0 if interval <= 0 else (updates // interval + 1) * interval
+
+
+def _log_top_levels(tracker: Tracker, loop: Algorithm, k: int) -> None:
+    from evo_ued.levels.render import render_grid
+
+    top = loop.top_levels(k)
+    if top:
+        labels = [f"{ind.fitness.values[0]:.3f}" if ind.fitness.valid else "" for ind in top]
+        grid = render_grid(top, labels=labels)
+        tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
+        # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
+        tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
+
+
+def _log_final(tracker: Tracker, algo: Algorithm) -> None:
+    """The files the algorithm stores at the end (its ``final_artifacts``), in one copy of their tree."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, text in algo.final_artifacts().items():
+            path = Path(tmp, name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text, encoding="utf-8")
+        tracker.log_artifact(tmp)

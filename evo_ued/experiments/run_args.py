@@ -1,0 +1,134 @@
+"""`evo-ued run`'s arguments: flags generated from :class:`evo_ued.config.RunConfig` (the field
+docstrings are the --help text), so the config dataclass is the single source of truth for flags,
+help, logged params and checkpoints. Precedence: preset < --config FILE.toml < flags. Shared by the
+CLI and `evo-ued sweep` (which passes every run flag through)."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import sys
+import textwrap
+from typing import Any, Sequence
+
+from evo_ued import config as C
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors that name what is allowed."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        if message.startswith("unrecognized arguments"):
+            message += f"; see '{self.prog} --help' for the allowed options"
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings (a string literal right after a field) of a dataclass."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for prev, node in zip(body, body[1:]):
+        if (isinstance(prev, ast.AnnAssign) and isinstance(prev.target, ast.Name)
+                and isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str)):
+            docs[prev.target.id] = " ".join(node.value.value.split())
+    return docs
+
+
+def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefix: str = "") -> None:
+    docs = field_docs(cls)
+    allowed = C.choices(cls)
+    for f in dataclasses.fields(cls):
+        if f.name == "ppo":
+            group = parser.add_argument_group("PPO settings")
+            _add_fields(group, type(defaults.ppo), defaults.ppo, prefix="ppo.")
+            continue
+        flag = "--" + prefix + f.name.replace("_", "-")
+        dest = (prefix + f.name).replace(".", "__")
+        default = getattr(defaults, f.name)
+        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
+        if isinstance(default, bool):
+            parser.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        elif isinstance(default, int):
+            parser.add_argument(flag, dest=dest, type=int, default=None, metavar="N", help=help_text)
+        elif isinstance(default, float):
+            parser.add_argument(flag, dest=dest, type=float, default=None, metavar="X", help=help_text)
+        elif f.name in allowed:
+            parser.add_argument(flag, dest=dest, choices=allowed[f.name], default=None, help=help_text)
+        else:
+            parser.add_argument(flag, dest=dest, type=str, default=None, metavar="TEXT", help=help_text)
+
+
+def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool | None]:
+    """(config, resume checkpoint path, progress) from `evo-ued run` arguments."""
+    pre = Parser(add_help=False, prog="evo-ued run")
+    pre.add_argument("--preset")
+    pre.add_argument("--config")
+    pre.add_argument("--resume")
+    pre.add_argument("--tracking-uri")
+    known, _ = pre.parse_known_args(argv)
+    file_values = C.load_toml(known.config) if known.config else {}
+    resume_path = None
+    if known.resume:
+        # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
+        # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
+        from evo_ued.tracking.locate import load_checkpoint
+
+        path, state = load_checkpoint(known.resume, known.tracking_uri)
+        resume_path = str(path)
+        base = C.from_dict(state["config"])
+        if known.preset:
+            base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
+    else:
+        preset = known.preset or file_values.get("preset", "accel")
+        base = C.preset_config(str(preset))
+    if file_values:
+        base = C.apply_overrides(base, file_values, known.config)
+
+    parser = Parser(prog="evo-ued run", description=(
+        "Train a student by evolving levels (ACCEL; PLR and DR are presets). "
+        "Precedence: --preset, then --config FILE.toml (keys = the option names with underscores, "
+        "PPO settings in a [ppo] table), then flags."))
+    parser.add_argument("--config", metavar="FILE.toml", help="TOML file of config values (flags override it)")
+    parser.add_argument("--resume", metavar="RUN_ID|CHECKPOINT",
+                        help="continue a run from its newest checkpoint (or a checkpoint file), in the same MLflow run; "
+                             "a run id is looked up in --tracking-uri's store, from any directory")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="progress bar (default: when stderr is a terminal with a width; otherwise, and with "
+                             "--no-progress, a status line every --status-every seconds)")
+    parser.add_argument("--trust-plugins", action="store_true",
+                        help="with --resume: import the module:function plugins the checkpoint's config names")
+    _add_fields(parser, C.RunConfig, base)
+    ns = parser.parse_args(argv)
+    flags: dict[str, Any] = {}
+    ppo: dict[str, Any] = {}
+    for key, value in vars(ns).items():
+        if value is None or key in ("config", "resume", "progress", "trust_plugins"):
+            continue
+        if key.startswith("ppo__"):
+            ppo[key[5:]] = value
+        else:
+            flags[key] = value
+    if ppo:
+        flags["ppo"] = ppo
+    cfg = C.apply_overrides(base, flags, "flags")
+    if resume_path is not None and not ns.trust_plugins:
+        refuse_stored_plugins(base, {**file_values, **flags}, "the checkpoint's config", "a checkpoint")
+    return cfg, resume_path, ns.progress
+
+
+def refuse_stored_plugins(saved: C.RunConfig, given: dict[str, Any] | None, source: str, what: str) -> None:
+    """A config read from a checkpoint or a store is data that anyone with write access to it controls:
+    a ``module:function`` plugin it names is imported (run) only when the user names it again in
+    ``given`` (the command line's values; None where the command cannot name plugins) or passes
+    --trust-plugins. ``source`` and ``what`` say where the config came from in the one-line ConfigError."""
+    for key, spec in C.plugin_specs(saved):
+        value = (given or {}).get(key, "")
+        if spec not in (C.split_list(value) if isinstance(value, str) else value):
+            flag = "--" + key.replace("_", "-")
+            way = "pass --trust-plugins" if given is None else f"give {flag} {spec} on the command line (or --trust-plugins)"
+            raise C.ConfigError(f"{source} names the plugin {key}={spec!r}; {what} is not trusted to import code: {way}")

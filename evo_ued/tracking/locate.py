@@ -1,0 +1,117 @@
+"""Where a run's files live, and how a run id alone finds its checkpoint from any directory.
+
+Checkpoints sit beside the tracking store by default (``<store folder>/checkpoints/<run id>`` for an
+sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-dir``. A run id is
+looked up in ``./runs/checkpoints`` (the default store's folder), then in the store: the folder the
+run logged as its ``checkpoint_dir`` param, the default folder beside the store, and last the run's
+``checkpoints/`` artifacts (downloaded beside the store).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from evo_ued.common.errors import CheckpointError
+
+if TYPE_CHECKING:
+    from evo_ued.config import RunConfig
+
+_RUN_ID = re.compile(r"^[0-9a-f]{32}$")
+_CKPT = re.compile(r"^ckpt-(\d+)\.pt$")
+FALLBACK_ROOT = Path("runs") / "checkpoints"
+DEFAULT_EXPERIMENT = "evo-ued"
+
+
+def store_uri(cli_value: str | None = None) -> str:
+    """The tracking URI a command means (flag, else $MLFLOW_TRACKING_URI, else the default), creating nothing."""
+    from evo_ued.tracking.uris import DEFAULT_TRACKING_URI
+
+    return (cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI).strip()
+
+
+def absolute_uri(uri: str) -> str:
+    """An sqlite URI with its database path made absolute (other URIs unchanged): runs record where they went."""
+    from evo_ued.tracking.uris import sqlite_path
+
+    path = sqlite_path(uri)
+    if path is None or Path(path).is_absolute():
+        return uri
+    query = uri.split("?", 1)[1] if "?" in uri else ""
+    return "sqlite:///" + str(Path(path).resolve()) + (f"?{query}" if query else "")
+
+
+def resolve_locations(cfg: "RunConfig") -> "RunConfig":
+    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None."""
+    import dataclasses
+
+    from evo_ued.tracking.uris import resolve_tracking_uri
+
+    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
+    folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
+    return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
+                               run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}", checkpoint_dir=str(folder))
+
+
+def default_checkpoint_root(tracking_uri: str) -> Path:
+    """``<store folder>/checkpoints`` for an sqlite store, else ``./runs/checkpoints`` (absolute)."""
+    from evo_ued.tracking.uris import sqlite_path
+
+    path = sqlite_path(tracking_uri)
+    root = Path(path).parent / "checkpoints" if path is not None else FALLBACK_ROOT
+    return root.resolve()
+
+
+def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, dict[str, Any]]:
+    """A checkpoint file, or the newest *readable* checkpoint of the MLflow run ``spec`` in the store
+    ``tracking_uri`` (newer unreadable files are skipped with a warning): (path, state)."""
+    from evo_ued.algorithms import checkpoint as ckpt
+
+    p = Path(spec)
+    if p.is_file():
+        return p, ckpt.load(p)
+    if not _RUN_ID.match(spec):
+        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
+    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
+
+    local = FALLBACK_ROOT / spec  # the default store's folder, and where earlier versions wrote them
+    if local.is_dir() and ckpt.checkpoints(local):
+        return ckpt.load_newest(local)
+
+    uri = check_tracking_uri(store_uri(tracking_uri))
+    db = sqlite_path(uri)
+    if db is not None and not Path(db).is_file():
+        raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
+                              "(give --tracking-uri)")
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri)
+    try:
+        run = client.get_run(spec)
+    except MlflowException:
+        raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)") from None
+    folders = [default_checkpoint_root(uri) / spec]
+    logged = run.data.params.get("checkpoint_dir")
+    if logged and logged != "None":
+        folders.insert(0, Path(logged) / spec)
+    for folder in folders:
+        if folder.is_dir() and ckpt.checkpoints(folder):
+            return ckpt.load_newest(folder)
+    # Not on this machine's disk: the checkpoint the run logged as an artifact.
+    names = [(int(m.group(1)), a.path) for a in client.list_artifacts(spec, "checkpoints")
+             if (m := _CKPT.match(Path(a.path).name))]
+    if not names:
+        raise CheckpointError(f"no checkpoint for run '{spec}': none in {', '.join(map(str, folders))} "
+                              "and none logged as an artifact")
+    import tempfile
+
+    dest = default_checkpoint_root(uri) / spec
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=dest) as tmp:
+        got = Path(client.download_artifacts(spec, max(names)[1], tmp))
+        target = dest / got.name
+        os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
+    return target, ckpt.load(target)
