@@ -1,7 +1,7 @@
 """Concurrent first use of a fresh sqlite MLflow store: N processes open it at the same instant.
 
 Each child imports everything first, reports ready, then waits for one shared "go" file, so that all
-of them reach the store's creation and migration together (the race of issue 14). The parent counts
+of them reach the store's creation and migration together (where creation and migration can race). The parent counts
 children that crashed and checks that the store is usable afterwards.
 
     python bench/concurrent_store.py --procs 10 --rounds 2

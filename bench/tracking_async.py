@@ -1,7 +1,7 @@
 """evo-ued's metric writer against MLflow's own asynchronous logging, on one sqlite store.
 
-Issue 16 asked whether ``evo_ued.tracking.tracker.Tracker``'s background writer could be replaced by
-``MlflowClient.log_batch(..., synchronous=False)``. Both are driven the way a run drives them:
+Could ``evo_ued.tracking.tracker.Tracker``'s background writer be replaced by
+``MlflowClient.log_batch(..., synchronous=False)``? Both are driven the way a run drives them:
 ``--cycles`` cycles of ``--metrics`` values each, one call per cycle, optionally ``--gap`` seconds
 of simulated training between calls, then everything drained. Printed per side (median of
 ``--repeats``): the training thread's cost per cycle (the call itself) and the time to drain at the

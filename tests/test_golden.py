@@ -1,8 +1,8 @@
 """Golden runs: a fixed small run per preset must give bit-identical metrics, population and
 checkpoint state to the recording in ``tests/golden/loop.json``.
 
-The recording was made from main before the loop's architecture step (issue 16), so a refactor that
-claims "behaviour unchanged" is checked against what the code did before it. Floats are compared
+The recording is older than the code's present architecture, so a refactor that claims "behaviour
+unchanged" is checked against what the code did before it. Floats are compared
 exactly (JSON keeps Python's round-tripping repr); arrays and tensors through SHA-256 of their bytes.
 Float results depend on the CPU's vector unit and the torch/numpy builds, so the comparison runs only
 where the recording's platform matches; elsewhere it is skipped with the reason.

@@ -296,8 +296,8 @@ def test_progress_redraws_in_place_on_a_terminal(cluster_sweep):
 
 
 def test_a_busy_store_skips_a_progress_poll_instead_of_ending_the_sweep(tmp_path):
-    # A run holding sqlite's write lock past the timeout used to raise in the driver's poll and end
-    # the whole sweep (seen when a run was paused while writing). Locked for real here.
+    # A run can hold sqlite's write lock past the timeout (a run paused while writing); the driver's
+    # poll must skip, not end the whole sweep. Locked for real here.
     import sqlite3
 
     from evo_ued.tracking.store import client_for

@@ -1,8 +1,8 @@
 """User plugins (``module:function`` operators, generators, fitness, selection, parents) checked at every call.
 
-A user function with a wrong signature, a wrong return value or an invalid level used to fail deep
-inside training with a traceback that did not name it. The loop wraps each user plugin so that any
-such problem is a one-line :class:`PluginError` naming the plugin; :func:`evo_ued.experiments.preflight.dry_run`
+Unchecked, a user function with a wrong signature, a wrong return value or an invalid level would fail
+deep inside training with a traceback that does not name it. The loop wraps each user plugin so that
+any such problem is a one-line :class:`PluginError` naming the plugin; :func:`evo_ued.experiments.preflight.dry_run`
 calls them all on a small level and rollout before training starts. Built-in functions are tested and
 not wrapped (they run in the hot path).
 """

@@ -76,7 +76,7 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
     from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
 
-    local = FALLBACK_ROOT / spec  # the default store's folder, and where earlier versions wrote them
+    local = FALLBACK_ROOT / spec  # the default store's folder
     if local.is_dir() and ckpt.checkpoints(local):
         return ckpt.load_newest(local)
 
