@@ -50,6 +50,29 @@ def test_each_algorithm_runs_and_counts_updates(preset):
         len(kinds) + (sum(k == "replay" for k in kinds) if preset == "accel" else 0))
     assert 0 < len(loop.population) <= 8
     assert len(loop.logbook) == 10
+    # The levels the student trained on, whatever the method: replayed, or new (DR, PLR's new cycles).
+    for st in stats:
+        m = st.metrics
+        if not st.trained:
+            assert not any(k.startswith("levels/train/") for k in m)
+            continue
+        chapter = "replay" if st.kind == "replay" else "new"
+        for k in ("walls", "shortest_path", "solvable"):
+            np.testing.assert_equal(m[f"levels/train/{k}"], m[f"levels/{chapter}/{k}"])  # NaN: none solvable
+
+
+def test_dr_progress_shows_the_walls_of_its_generated_levels():
+    from evo_ued.experiments.status import Status
+    from evo_ued.tracking.uiview import CURVES, TABLE_COLUMNS
+
+    loop = small("dr", grid_size=15, num_envs=16, num_steps=16, max_steps=250)
+    m = loop.cycle().metrics
+    generated = np.mean([lv.num_walls() for lv in loop.env.levels])  # the 16 levels it just trained on
+    assert m["levels/train/walls"] == pytest.approx(generated) and 10 < generated < 45
+    status = Status(total=1, initial=0, mode="lines", every=0)
+    status.update(1, m)
+    assert f"walls {generated:.1f}" in status.line()
+    assert "levels/train/walls" in CURVES and ("metrics", "levels/train/walls") in TABLE_COLUMNS
 
 
 def test_accel_children_lineage_and_parents():

@@ -27,7 +27,7 @@ from evo_ued.levels.level import Level
 from evo_ued.algorithms.contract import CycleStats
 from evo_ued.config import RunConfig
 from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.evolution.records import finite_mean, level_metrics
+from evo_ued.evolution.records import finite_mean, level_metrics, training_levels
 from evo_ued.envs.rollout import Rollout
 from evo_ued.student.adversary import AdversaryNetwork, adversary_ppo_update, collect_adversary_rollout
 
@@ -148,6 +148,7 @@ class PairedLoop:
                     "levels/new/shortest_path": finite_mean(m[:, 1]),
                     "levels/new/solvable": float(m[:, 2].mean()),
                     "levels/new/score": float(reward.mean())})
+        out.update(training_levels(out, "new"))
         self.updates += 1
         self.cycles += 1
         out["loop/cycles"] = float(self.cycles)

@@ -29,6 +29,10 @@ LEVEL_CHAPTERS = ("new", "replay", "edited")
 # How the student did on a chapter's levels (logged under student/<chapter>_<key>): per episode
 # (return, solved) and per level (levels_solved, first_solved).
 STUDENT_KEYS = ("return", "solved", "levels_solved", "first_solved")
+# What every method's training levels are summarised by, under levels/train/ (the progress line, the UI
+# view and the report read these whatever the method: replayed levels for ACCEL and PLR, generated
+# ones for DR, PAIRED and Minimax).
+TRAINING_KEYS = ("walls", "shortest_path", "solvable")
 
 
 class LevelMetrics(NamedTuple):
@@ -137,6 +141,12 @@ def flat_records(logbook: tools.Logbook) -> list[dict]:
             for r in cycle_records(logbook)]
 
 
+def training_levels(metrics: dict[str, float], chapter: str) -> dict[str, float]:
+    """The ``levels/<chapter>/`` statistics of the levels the student trained on, as ``levels/train/``."""
+    return {f"levels/train/{k}": metrics[f"levels/{chapter}/{k}"] for k in TRAINING_KEYS
+            if f"levels/{chapter}/{k}" in metrics}
+
+
 def metrics(record: dict) -> dict[str, float]:
     """A cycle's record as MLflow metric names."""
     out: dict[str, float] = {}
@@ -146,6 +156,8 @@ def metrics(record: dict) -> dict[str, float]:
             out[name] = float(v)
     for k, v in record.get("student", {}).items():
         out[f"student/{k}"] = float(v)
+    if "student" in record:
+        out.update(training_levels(out, "replay" if "replay" in record else "new"))
     for k, v in record.get("population", {}).items():
         if isinstance(v, dict):
             for stat, x in v.items():

@@ -3,7 +3,7 @@
 A terminal gets a tqdm bar whose postfix carries the same fields as a status line. Without a terminal
 (output piped, nohup) or on a terminal that reports 0 columns (where tqdm draws nothing), a status
 line goes to stderr every ``every`` seconds: updates, s/update, ETA, student return, the latest
-held-out solved rate, and the population's mean walls and shortest path.
+held-out solved rate, and the mean walls and shortest path of the levels the student trains on.
 """
 
 from __future__ import annotations
@@ -118,8 +118,8 @@ class Status:
         return {
             "return": _num(m, "student/replay_return", "student/new_return"),
             "held-out solved": solved if self.eval_step is None else f"{solved} (@{self.eval_step})",
-            "walls": _num(m, "population/walls_mean", "levels/new/walls", fmt=".1f"),
-            "path": _num(m, "population/shortest_path_mean", "levels/new/shortest_path", fmt=".1f"),
+            "walls": _num(m, "levels/train/walls", fmt=".1f"),
+            "path": _num(m, "levels/train/shortest_path", fmt=".1f"),
         }
 
     def line(self) -> str:

@@ -32,15 +32,15 @@ CURVES: tuple[str, ...] = (
     "eval/mean/return",
     "student/replay_return",          # the student's return on replayed levels (ACCEL, PLR)
     "student/new_return",             # ... on new levels (DR trains on these)
-    "population/walls_mean",
-    "population/shortest_path_mean",
+    "levels/train/walls",             # the levels the student trains on: replayed (ACCEL, PLR), generated (DR)
+    "levels/train/shortest_path",
 )
 
 # Runs table columns, as (kind, name): MLflow's column ids are kind.`name`.
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("attributes", "Duration"), ("tags", "algorithm"), ("tags", "preset"), ("params", "seed"),
     ("params", "updates"), ("metrics", "eval/mean/solved_rate"), ("metrics", "eval/final/mean/solved_rate"),
-    ("metrics", "population/walls_mean"), ("metrics", "population/shortest_path_mean"),
+    ("metrics", "levels/train/walls"), ("metrics", "levels/train/shortest_path"),
 )
 
 def run_color(algorithm: str, seed: int) -> str:
