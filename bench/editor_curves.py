@@ -38,14 +38,15 @@ PARENTS: dict[str, list[str]] = {
 }
 STUDIES = {"editors": EDITORS, "parents": PARENTS}
 
-# (metric, column title) in table order; replayed levels are what the student trains on (Figure 5).
+# (metric, column title, y-axis label with its unit) in table order; replayed levels are what the
+# student trains on (Figure 5).
 COLUMNS = [
-    ("levels/replay/walls", "replayed walls"),
-    ("levels/replay/shortest_path", "replayed shortest path"),
-    ("levels/edited/walls", "children walls"),
-    ("levels/edited/accepted", "children accepted"),
-    ("student/replay_solved", "replay solved"),
-    ("population/walls_mean", "population walls"),
+    ("levels/replay/walls", "replayed walls", "interior walls (cells)"),
+    ("levels/replay/shortest_path", "replayed shortest path", "shortest path (moves)"),
+    ("levels/edited/walls", "children walls", "interior walls (cells)"),
+    ("levels/edited/accepted", "children accepted", "accepted children (fraction)"),
+    ("student/replay_solved", "replay solved", "solved rate (fraction of episodes)"),
+    ("population/walls_mean", "population walls", "interior walls (cells)"),
 ]
 
 
@@ -99,37 +100,45 @@ def report(out: Path, bin_size: int, figure: Path | None, study: dict[str, list[
     if len(edges) < 2:
         edges = np.array([0.0, float(top) + 1])
     print(f"updates reached: {reached}; table up to {int(edges[-1])} (the least any run reached)\n")
-    print("| editor | updates | " + " | ".join(t for _, t in COLUMNS) + " |")
+    print("| editor | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
     print("|---|---|" + "---|" * len(COLUMNS))
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for n in names:
-        curves[n] = {k: read_series(out / n / "mlflow.db", k) for k, _ in COLUMNS}
+        curves[n] = {k: read_series(out / n / "mlflow.db", k) for k, _, _ in COLUMNS}
         for i in range(len(edges) - 1):
-            cells = [binned(*curves[n][k], edges[i:i + 2])[0] for k, _ in COLUMNS]
+            cells = [binned(*curves[n][k], edges[i:i + 2])[0] for k, _, _ in COLUMNS]
             print(f"| {n} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
     if figure is not None:
         plot(curves, edges, figure)
 
 
-def plot(curves: dict, edges: np.ndarray, figure: Path) -> None:
+def plot(curves: dict, edges: np.ndarray, figure: Path):
+    """The curves, a panel per column, each run in its fixed colour (evo_ued.palette.STUDY_COLOURS);
+    written as ``figure`` (PNG at 300 dpi) and beside it as PDF. Returns the matplotlib Figure."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    from evo_ued.palette import study_colour
 
     fine = np.arange(0, edges[-1] + 1, 25.0)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
-    for ax, (key, title) in zip(axes.flat, COLUMNS):
-        for i, (name, series) in enumerate(curves.items()):
+    for ax, (key, title, ylabel) in zip(axes.flat, COLUMNS):
+        for name, series in curves.items():
             y = binned(*series[key], fine)
-            ax.plot(fine[:-1] + 12.5, y, label=name, color=f"C{i}", lw=1.6)
-        ax.set_title(title)
-        ax.set_xlabel("student updates")
+            ax.plot(fine[:-1] + 12.5, y, label=name, color=study_colour(name), lw=1.6)
+        ax.set(title=title, xlabel="student updates (PPO updates)", ylabel=ylabel)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes.flat[0].legend()
-    fig.suptitle("ACCEL by " + " / ".join(curves) + " (paper settings; means over 25-update bins)")
+    fig.suptitle("ACCEL by " + " / ".join(curves) + " (paper settings, one seed; means over 25-update bins)")
     figure.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(figure, dpi=110)
-    print(f"\nwrote {figure}")
+    fig.savefig(figure, dpi=300)
+    fig.savefig(figure.with_suffix(".pdf"), metadata={"CreationDate": None})
+    plt.close(fig)
+    print(f"\nwrote {figure} and {figure.with_suffix('.pdf')}")
+    return fig
 
 
 def main() -> None:

@@ -16,9 +16,28 @@ METHOD_COLOURS = {
 }
 OTHER = "#777777"
 
+# The editor studies of bench/editor_curves.py (docs/editors.md): all ACCEL, so the run names get their
+# own fixed colours from the same set, the default editor/parent choice in ACCEL's vermilion. A name in
+# both studies ("original") keeps one colour.
+STUDY_COLOURS = {
+    "paper": "#D55E00",       # the default editor
+    "random_ops": "#0072B2",
+    "cell_ops": "#009E73",
+    "original": "#E69F00",
+    "easy": "#D55E00",        # the default parent choice
+    "published": "#CC79A7",
+    "batch": "#56B4E9",
+    "batch-flip": "#000000",
+}
+
 
 def method_colour(method: str) -> str:
     return METHOD_COLOURS.get(method, OTHER)
+
+
+def study_colour(name: str) -> str:
+    """A study run's fixed colour (``OTHER`` for a name outside ``STUDY_COLOURS``)."""
+    return STUDY_COLOURS.get(name, OTHER)
 
 
 def _mix(colour: str, towards: str, amount: float) -> str:

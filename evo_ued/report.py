@@ -7,6 +7,9 @@
   paper's Table 3), the mean over mazes, and rliable's IQM and optimality gap with 95% stratified
   bootstrap CIs and its probability of improvement of the baseline (ACCEL) over each other method.
   rliable draws with numpy's global RNG whatever `random_state` says, so it is seeded globally.
+- Against the paper (`--paper`): :func:`paper_rows` puts the paper's published mean ± s.e.
+  (:mod:`evo_ued.paper_numbers`: Table 3 for mazes, Table 2 for lava sets) beside ours, with ours
+  minus the paper's, for each method the paper has a column for.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from . import paper_numbers as P
 from .stats import mean_stderr
 from .sweep import SWEEP_TAG
 
@@ -39,6 +43,7 @@ class RunRecord:
     status: str
     updates: int
     final: dict[str, float] = field(default_factory=dict)  # maze -> solved rate at `updates`
+    generator: str = ""  # which paper column a method matches depends on its levels' generator
 
 
 @dataclass
@@ -92,7 +97,8 @@ def record(client, run: Any) -> RunRecord:
     else:  # a run from before perf/updates was logged: the step of its last cycle
         updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
     return RunRecord(run.info.run_id, run.data.tags.get("algorithm", p.get("preset", "?")), p.get("preset", "?"),
-                     int(p.get("seed", 0)), run.info.status, updates)
+                     int(p.get("seed", 0)), run.info.status, updates,
+                     generator=run.data.tags.get("generator", p.get("generator", "")))
 
 
 def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
@@ -190,13 +196,27 @@ def table(records: Sequence[RunRecord], mazes: Sequence[str], baseline: str = "A
     return rows
 
 
-def write_csv(rows: Sequence[Row], path: Path) -> None:
+def _num(v: float) -> str:
+    return f"{v:.6g}" if math.isfinite(v) else ""
+
+
+def write_csv(rows: Sequence[Row], path: Path, paper: Sequence[PaperRow] | None = None) -> None:
+    """The table; with ``paper`` (``--paper``), the paper's number, its source and ours minus it on
+    each row it has one for, and the paper-comparable mean row."""
+    cols = ["method", "row", "value", "se", "ci_low", "ci_high", "n_runs"]
+    extra = ["paper_table", "paper_column", "paper_value", "paper_se", "ours_minus_paper"]
+    by = {(p.method, p.row): p for p in paper or []}
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["method", "row", "value", "se", "ci_low", "ci_high", "n_runs"])
-        for r in rows:
-            w.writerow([r.method, r.row, *(f"{v:.6g}" if math.isfinite(v) else "" for v in (r.value, r.se, r.ci_low, r.ci_high)),
-                        r.n_runs])
+        w.writerow(cols + (extra if paper is not None else []))
+        extra_rows = [Row(p.method, p.row, p.ours, p.n_runs, se=p.ours_se) for p in paper or []
+                      if p.row == PAPER_MEAN]
+        for r in [*rows, *extra_rows]:
+            line = [r.method, r.row, *(_num(v) for v in (r.value, r.se, r.ci_low, r.ci_high)), r.n_runs]
+            if paper is not None:
+                p = by.get((r.method, r.row))
+                line += ([p.table, p.column, _num(p.paper), _num(p.paper_se), _num(p.diff)] if p else [""] * 5)
+            w.writerow(line)
 
 
 def markdown(rows: Sequence[Row], methods: Sequence[str]) -> str:
@@ -215,3 +235,88 @@ def markdown(rows: Sequence[Row], methods: Sequence[str]) -> str:
         bold = f"**{name}**" if name in ("mean", "IQM", "optimality gap") or name.startswith("P(") else name
         lines.append(f"| {bold} | " + " | ".join(cells.get((name, m), "") for m in methods) + " |")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------- the paper
+PAPER_MEAN = "mean over the paper's mazes"
+
+
+@dataclass
+class PaperRow:
+    """Ours (mean ± s.e. over seeds) beside the paper's published mean ± s.e. for one method and row."""
+
+    method: str
+    row: str
+    ours: float
+    ours_se: float
+    n_runs: int
+    table: str  # "Table 3" or "Table 2"
+    column: str  # the paper's column, e.g. "DR uniform"
+    paper: float
+    paper_se: float
+
+    @property
+    def diff(self) -> float:
+        return self.ours - self.paper
+
+
+def paper_columns(records: Sequence[RunRecord], setting: str) -> dict[str, str | None]:
+    """method -> the paper's column for ``setting``, None where the paper has none or the method's
+    runs used several generators (no single column fits them)."""
+    gens: dict[str, set[str]] = {}
+    for r in records:
+        gens.setdefault(r.method, set()).add(r.generator)
+    return {m: P.column(setting, m, next(iter(g))) if len(g) == 1 else None for m, g in gens.items()}
+
+
+def paper_rows(records: Sequence[RunRecord], mazes: Sequence[str], rows: Sequence[Row]) -> list[PaperRow]:
+    """The paper's number beside each of ours it has one for (a maze row of the table's mean ± s.e.),
+    plus, when every maze of Table 3 was evaluated, our mean over exactly those mazes against its Mean."""
+    cols = {s: paper_columns(records, s) for s in P.SETTINGS}
+    out: list[PaperRow] = []
+    for r in rows:
+        if r.row not in mazes:
+            continue
+        setting = P.setting_of(r.row)
+        col = cols[setting].get(r.method)
+        pub = P.published(setting, col, r.row) if col else None
+        if pub is not None:
+            out.append(PaperRow(r.method, r.row, r.value, r.se, r.n_runs, P.SETTINGS[setting][0], col, *pub))
+    if set(P.TABLE3_MAZES) <= set(mazes):
+        scores = score_matrices(records, mazes)
+        idx = [list(mazes).index(m) for m in P.TABLE3_MAZES]
+        for m, col in cols["maze"].items():
+            if col is None:
+                continue
+            mean, se = mean_stderr(scores[m][:, idx].mean(axis=1))
+            out.append(PaperRow(m, PAPER_MEAN, mean, se, len(scores[m]), "Table 3", col,
+                                *P.published("maze", col, P.MEAN)))
+    return out
+
+
+def paper_markdown(paper: Sequence[PaperRow], records: Sequence[RunRecord], methods: Sequence[str]) -> str:
+    """Ours, the paper's and ours minus the paper's, a row per maze, three columns per method."""
+    shown = [m for m in methods if any(p.method == m for p in paper)]
+    missing = [m for m in methods if m not in shown]
+    src = sorted({f"{p.method} = {p.table} {p.column}"
+                  + (f" ({P.DESCRIPTIONS[(p.table, p.column)]})" if (p.table, p.column) in P.DESCRIPTIONS else "")
+                  for p in paper})
+    notes = [f"Paper columns: {'; '.join(src)}." if src else "The paper has no column for these runs."]
+    if missing:
+        gens = {m: sorted({r.generator for r in records if r.method == m}) for m in missing}
+        named = ", ".join(f"{m} (generator {'/'.join(g)})" for m, g in gens.items())
+        notes.append(f"No paper column for {named}.")
+    if not shown:
+        return " ".join(notes) + "\n"
+    cells = {(p.row, p.method): p for p in paper}
+    order = list(dict.fromkeys(p.row for p in paper))
+    lines = ["| | " + " | ".join(f"{m} ours | {m} paper | {m} ours − paper" for m in shown) + " |",
+             "|---" * (3 * len(shown) + 1) + "|"]
+    for row in order:
+        out = []
+        for m in shown:
+            p = cells.get((row, m))
+            out += (["", "", ""] if p is None else
+                    [f"{p.ours:.2f} ± {p.ours_se:.2f}", f"{p.paper:.2f} ± {p.paper_se:.2f}", f"{p.diff:+.2f}"])
+        lines.append(f"| {f'**{row}**' if row == PAPER_MEAN else row} | " + " | ".join(out) + " |")
+    return "\n".join(lines) + "\n\n" + " ".join(notes) + "\n"

@@ -1,8 +1,9 @@
 """`evo-ued report SWEEP_ID|EXPERIMENT|RUN_ID... -o DIR`: table, figures and report.md, from MLflow.
 
-Writes ``table.md``, ``table.csv``, ``fig1_solved_rate.png``, ``fig2_complexity.png``,
-``fig3_per_maze.png``, ``fig4_levels.png`` and ``report.md`` to DIR, and logs them as artifacts
-``report/`` of the sweep's parent run (when the runs come from a sweep).
+Writes ``table.md``, ``table.csv``, the four figures ``fig1_solved_rate``, ``fig2_complexity``,
+``fig3_per_maze``, ``fig4_levels`` each as ``.pdf`` and ``.png``, and ``report.md`` to DIR, and logs them
+as artifacts ``report/`` of the sweep's parent run (when the runs come from a sweep). ``--paper``
+adds the paper's published numbers to the table (and prints that comparison) and to figure 3.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from typing import Any, Sequence
 
 from . import report as R
 from . import report_figures as F
+from .stats import MIN_CI_RUNS
 
-FILES = ("table.md", "table.csv", "fig1_solved_rate.png", "fig2_complexity.png", "fig3_per_maze.png",
-         "fig4_levels.png", "report.md")
+FIGURES = ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze", "fig4_levels")
+FILES = ("table.md", "table.csv", *(f"{f}.{ext}" for f in FIGURES for ext in ("pdf", "png")), "report.md")
 
 
 def _parser():
@@ -28,9 +30,11 @@ def _parser():
 
     p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
-        "maze (mean ± s.e. over seeds), rliable's IQM and optimality gap with 95 % stratified bootstrap CIs, "
-        "the probability of improvement of the baseline over each method, and four figures. Runs without a "
-        "final evaluation are evaluated from their newest checkpoint (as evo-ued eval) and it is logged back."))
+        "maze (mean ± s.e. over seeds, as the paper's Table 3), rliable's IQM and optimality gap with 95% "
+        "stratified bootstrap CIs, the probability of improvement of the baseline over each method, and four "
+        "figures (PDF and 300-dpi PNG; mean over seeds with a 95% bootstrap CI from 3 seeds on, each seed "
+        "below). Runs without a final evaluation are evaluated from their newest checkpoint (as evo-ued eval) "
+        "and it is logged back."))
     p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
@@ -40,6 +44,9 @@ def _parser():
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replicates (default: 2000)")
     p.add_argument("--baseline", default="ACCEL", help="method whose probability of improvement is reported (default: ACCEL)")
     p.add_argument("--levels", type=int, default=8, help="fittest levels shown per method (default: 8)")
+    p.add_argument("--paper", action="store_true",
+                   help="put the ACCEL paper's published solved rates (Table 3 for mazes, Table 2 for lava sets) "
+                        "beside ours in the table, with ours minus the paper's, and as markers in figure 3")
     return p
 
 
@@ -67,7 +74,7 @@ def main(argv: Sequence[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     try:
         build(client, uri, runs, parent, mazes, ns, out, argv)
-    except R.ReportError as exc:
+    except (R.ReportError, OSError) as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)
         return 1
     if parent is not None:
@@ -78,7 +85,8 @@ def main(argv: Sequence[str]) -> int:
 
 
 def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], ns, out: Path,
-          argv: Sequence[str]) -> list[R.RunRecord]:
+          argv: Sequence[str]) -> tuple[list[R.RunRecord], dict[str, Any]]:
+    """Evaluate what needs it, write every file of FILES; (records, figure name -> saved Figure)."""
     records = []
     for i, run in enumerate(runs, 1):
         rec = R.record(client, run)
@@ -96,29 +104,68 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
     mazes = [resolve_maze(m).name for m in mazes]
     methods = R.method_order(records, ns.baseline)
     rows = R.table(records, mazes, ns.baseline, reps=ns.reps, seed=ns.seed)
-    R.write_csv(rows, out / "table.csv")
+    paper = R.paper_rows(records, mazes, rows) if getattr(ns, "paper", False) else None
+    R.write_csv(rows, out / "table.csv", paper)
     md_table = R.markdown(rows, methods)
+    if paper is not None:
+        versus = R.paper_markdown(paper, records, methods)
+        print("Ours (mean ± s.e. over seeds) against the paper's published numbers:\n\n" + versus, flush=True)
+        learned = [m for m in ("PAIRED", "Minimax") if m in methods]
+        md_table += ("\n**Against the paper** (`--paper`): ours, the paper's mean ± s.e. (5 seeds, 20k updates"
+                     + (f"; {' and '.join(learned)} 30k" if learned else "") + ") and ours minus the paper's.\n\n"
+                     + versus)
     (out / "table.md").write_text(md_table, encoding="utf-8")
-
-    by_method = {m: [r for r in records if r.method == m] for m in methods}
-    F.learning_curves({m: [R.metric_curve(client, r.run_id, "eval/mean/solved_rate") for r in rs]
-                       for m, rs in by_method.items()}, out / "fig1_solved_rate.png", reps=ns.reps, seed=ns.seed)
-    F.complexity_curves({m: complexity(client, rs) for m, rs in by_method.items()}, out / "fig2_complexity.png")
-    scores = R.score_matrices(records, mazes)
-    F.per_maze_bars({m: scores[m] for m in methods}, mazes, out / "fig3_per_maze.png")
-    F.level_grid({m: fittest_levels(client, rs[0].run_id, ns.levels, out) for m, rs in by_method.items()},
-                 out / "fig4_levels.png")
+    figures = draw(client, records, methods, mazes, paper, ns, out)
     (out / "report.md").write_text(report_md(records, parent, md_table, ns, argv), encoding="utf-8")
-    return records
+    return records, figures
+
+
+def draw(client, records: Sequence[R.RunRecord], methods: Sequence[str], mazes: Sequence[str],
+         paper: Sequence[R.PaperRow] | None, ns, out: Path) -> dict[str, Any]:
+    """The four figures (each as PDF and PNG); figure name -> the saved matplotlib Figure."""
+    by_method = {m: [r for r in records if r.method == m] for m in methods}
+    runs = {r.run_id: client.get_run(r.run_id) for r in records}
+    never = {m for m, rs in by_method.items() if all(never_replays(runs[r.run_id]) for r in rs)}
+    learned = {m for m, rs in by_method.items() if all(is_learned_generator(runs[r.run_id]) for r in rs)}
+    figs = {}
+    figs["fig1_solved_rate"] = F.learning_curves(
+        {m: [R.metric_curve(client, r.run_id, "eval/mean/solved_rate") for r in rs] for m, rs in by_method.items()},
+        out / "fig1_solved_rate", reps=ns.reps, seed=ns.seed)
+    figs["fig2_complexity"] = F.complexity_curves({m: complexity(client, rs) for m, rs in by_method.items()},
+                                                  out / "fig2_complexity", generated=never, reps=ns.reps, seed=ns.seed)
+    scores = R.score_matrices(records, mazes)
+    marks: dict[str, dict[str, float]] = {}
+    for p in paper or []:
+        if p.row in mazes:
+            marks.setdefault(p.method, {})[p.row] = p.paper
+    tables = " and ".join(sorted({p.table for p in paper or [] if p.row in mazes}))
+    figs["fig3_per_maze"] = F.per_maze_bars({m: scores[m] for m in methods}, mazes, out / "fig3_per_maze",
+                                            paper=marks, paper_label=f"paper's {tables} mean (5 seeds)",
+                                            reps=ns.reps, seed=ns.seed)
+    score_of = {m: "adversary" if m in learned else runs[rs[0].run_id].data.tags.get("fitness", "score")
+                for m, rs in by_method.items()}
+    figs["fig4_levels"] = F.level_grid({m: fittest_levels(client, rs[0].run_id, ns.levels, out)
+                                        for m, rs in by_method.items()}, out / "fig4_levels",
+                                       scores=score_of, generated=learned)
+    return figs
+
+
+def never_replays(run: Any) -> bool:
+    """DR, PAIRED and Minimax train on generated levels only (a replay probability of 0)."""
+    return float(run.data.params.get("replay_prob", "1")) == 0
+
+
+def is_learned_generator(run: Any) -> bool:
+    return run.data.params.get("adversary", "none") not in ("none", "")
 
 
 def complexity(client, records: Sequence[R.RunRecord]) -> dict[str, list[dict[int, float]]]:
     """Per COMPLEXITY metric, each run's curve of the levels it trains on: its population's, or its
     generated levels' for a run that never replays (DR, PAIRED, Minimax: DR's population is curated
     but never played)."""
-    never = [float(client.get_run(r.run_id).data.params.get("replay_prob", "1")) == 0 for r in records]
+    never = [never_replays(client.get_run(r.run_id)) for r in records]
     return {pop: [R.metric_curve(client, r.run_id, new if n else pop) for r, n in zip(records, never)]
-            for pop, new, _ in F.COMPLEXITY}
+            for pop, new, *_ in F.COMPLEXITY}
 
 
 def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, float]]:
@@ -169,20 +216,28 @@ def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, ar
               f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, Python {platform.python_version()}.", "",
               "## Runs", "", "| method | preset | seed | run | status | updates |", "|---|---|---|---|---|---|"]
     lines += [f"| {r.method} | {r.preset} | {r.seed} | `{r.run_id}` | {r.status} | {r.updates} |" for r in records]
+    spread = (f"the mean over seeds with a 95% percentile bootstrap CI of that mean ({ns.reps} replicates, seeds "
+              f"resampled) where a method has at least {MIN_CI_RUNS} seeds, else each seed's own values; n is on "
+              "every figure")
     lines += ["", "## Zero-shot transfer", "",
               f"Solved rate per held-out maze, {ns.episodes} episodes per maze for evaluations made by this report "
-              "(the runs' own `eval/final/*` otherwise): mean ± standard error over seeds. IQM and optimality gap "
+              "(the runs' own `eval/final/*` otherwise): mean ± standard error over seeds, as the paper's Table 3 "
+              "(so that `--paper` compares like with like). IQM and optimality gap "
               f"(over runs x mazes) and P({ns.baseline} > method) come from rliable with 95% stratified bootstrap "
               f"CIs ({ns.reps} replicates, seed {ns.seed}); with few seeds these CIs are coarse.", "", md_table,
+              f"Every figure is here as PDF (vector) and PNG (300 dpi). Their one spread measure: {spread}.", "",
               "![held-out solved rate during training](fig1_solved_rate.png)", "",
-              "Figure 1: held-out mean solved rate (the training-time `eval/mean/solved_rate`, its own maze list "
-              "and episode count) vs student updates; mean and 95% bootstrap CI over seeds.", "",
+              "Figure 1 ([PDF](fig1_solved_rate.pdf)): held-out mean solved rate (the training-time "
+              "`eval/mean/solved_rate`, its own maze list and episode count) vs student updates.", "",
               "![per-maze solved rate](fig3_per_maze.png)", "",
-              "Figure 3: final solved rate per held-out maze, mean ± standard error over seeds (the paper's Figure 6).", "",
+              "Figure 3 ([PDF](fig3_per_maze.pdf)): final solved rate per held-out maze (the paper's Figure 6)"
+              + ("; diamonds: the paper's published means." if getattr(ns, "paper", False) else "."), "",
               "## Complexity of the training levels", "", "![complexity](fig2_complexity.png)", "",
-              "Figure 2: population mean walls, mean shortest path and fraction solvable vs updates (for a method "
-              "that never replays, DR, PAIRED and Minimax, its generated training levels), mean ± standard error over seeds "
-              "(the paper's Figure 5a).", "", "![fittest levels](fig4_levels.png)", "",
-              "Figure 4: the fittest levels of each method's final population (first seed), by score; for a learned "
-              "generator (PAIRED, Minimax), its last generated batch by the adversary's reward.", ""]
+              "Figure 2 ([PDF](fig2_complexity.pdf)): mean walls, mean shortest path and fraction solvable of the "
+              "levels each method trains on vs updates: its population for a method that replays, its generated "
+              "levels for one that never does (the paper's Figure 5a).", "",
+              "![fittest levels](fig4_levels.png)", "",
+              "Figure 4 ([PDF](fig4_levels.pdf)): the fittest levels of each method's final population (first "
+              "seed), by the score named on each tile; for a learned generator, its last generated batch by the "
+              "adversary's reward.", ""]
     return "\n".join(lines)

@@ -5,6 +5,8 @@
 - `iqm_ci`: IQM with a percentile confidence interval from rliable's stratified bootstrap: runs are
   resampled with replacement independently within each task. Own numpy implementation: the
   `rliable` package would pull arch, statsmodels and seaborn for these few lines.
+- `mean_ci`: the mean over runs of each column with a percentile bootstrap CI (runs resampled), the
+  report figures' one uncertainty measure; `MIN_CI_RUNS` is the fewest runs it is drawn for.
 """
 
 from __future__ import annotations
@@ -16,6 +18,9 @@ from scipy.stats import trim_mean
 
 # Bootstrap replicates computed per block, to bound memory at ~ block * runs * tasks floats.
 _BLOCK = 1000
+# With 2 runs a bootstrap has 3 distinct replicates of the mean: its "CI" is the runs' range, not an
+# interval estimate. Below this many runs the figures show each run instead.
+MIN_CI_RUNS = 3
 
 
 def _finite_1d(values: Iterable[float] | np.ndarray, what: str) -> np.ndarray:
@@ -70,3 +75,29 @@ def iqm_ci(
     alpha = 1.0 - confidence
     lo, hi = np.percentile(boot, [100 * alpha / 2, 100 * (1 - alpha / 2)])
     return iqm(s), float(lo), float(hi)
+
+
+def mean_ci(
+    values: np.ndarray, reps: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean, lo, hi) per column of ``values`` ``[runs, points]``: the mean over runs and the
+    (1 -/+ confidence)/2 percentiles of the means of ``reps`` resamples of the runs (with replacement,
+    the same draw for every column, since a run's points are one curve)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 2 or v.shape[0] < 1:
+        raise ValueError(f"values must be a [runs, points] array with runs >= 1, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("values must be finite")
+    if int(reps) != reps or reps < 1:
+        raise ValueError(f"reps must be a positive integer, got {reps}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    rng = np.random.default_rng(seed)
+    boot = np.empty((int(reps), v.shape[1]))
+    for start in range(0, int(reps), _BLOCK):
+        n = min(_BLOCK, int(reps) - start)
+        idx = rng.integers(0, v.shape[0], size=(n, v.shape[0]))
+        boot[start : start + n] = v[idx].mean(axis=1)
+    alpha = 1.0 - confidence
+    lo, hi = np.percentile(boot, [100 * alpha / 2, 100 * (1 - alpha / 2)], axis=0)
+    return v.mean(axis=0), lo, hi

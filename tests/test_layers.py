@@ -14,7 +14,7 @@ SOURCES = {"evo_ued": ROOT / "evo_ued", "evo_ued.operators": ROOT / "operators",
 LAYERS = [
     # 0: helpers without evo_ued imports
     {"errors", "ppo_config", "plugins", "threads", "device", "palette", "gym_registration", "stats", "sweep_progress", "uiview", "data",
-     "student.fast.lstm_kernels", "provenance"},
+     "student.fast.lstm_kernels", "provenance", "paper_numbers"},
     # 1: the level
     {"level"},
     # 2: the environment and what is defined on levels and rollouts

@@ -1,5 +1,6 @@
 """`evo-ued report` on a real tiny sweep: every file, a table equal to a computation by hand from the
-stored metrics, figures of the expected size, and everything logged to the sweep's parent run."""
+stored metrics, publication figures (PDF and 300-dpi PNG, labelled axes, a legend each, n on them),
+the paper's numbers under `--paper`, and everything logged to the sweep's parent run."""
 
 import csv
 import re
@@ -32,9 +33,10 @@ def report(cluster_sweep, tmp_path_factory):
                                                      for m, v in zip(MAZES, values)])
     out = tmp_path_factory.mktemp("report")
     proc = evo_cli(["report", sweep_id, "-o", str(out / "rep"), "--tracking-uri", uri, "--mazes", ",".join(MAZES),
-                    "--episodes", "10", "--reps", "300", "--levels", "4"], cwd=tmp)
+                    "--episodes", "10", "--reps", "300", "--levels", "4", "--paper"], cwd=tmp)
     assert proc.returncode == 0, proc.stderr[-4000:]
     (out / "stderr.txt").write_text(proc.stderr)
+    (out / "stdout.txt").write_text(proc.stdout)
     return out / "rep", uri, sweep_id
 
 
@@ -70,7 +72,7 @@ def test_report_writes_every_file_and_logs_them_to_the_sweep(report):
     assert set(FILES) <= logged
     md = (out / "report.md").read_text()
     assert "evo-ued sweep --presets accel,dr" in md and (out / "table.md").read_text() in md
-    for name in FILES[2:6]:
+    for name in FILES[2:-1]:  # each figure's PNG is shown and its PDF linked
         assert f"({name})" in md
     assert len(re.findall(r"\| (ACCEL|DR) \| (accel|dr) \| [01] \| `[0-9a-f]{32}` \| FINISHED \| 3 \|", md)) == 4
 
@@ -81,7 +83,7 @@ def test_table_equals_a_computation_by_hand(report):
     assert set(scores) == {"ACCEL", "DR"} and all(s.shape == (2, 2) for s in scores.values())
     assert scores["ACCEL"].tolist() == [[0.9, 0.6], [0.7, 0.8]] and scores["DR"][0].tolist() == [0.2, 0.5]
     rows = {(r["method"], r["row"]): r for r in csv.DictReader(open(out / "table.csv"))}
-    assert len(rows) == 2 * 5 + 1
+    assert len(rows) == 2 * 5 + 1  # 2 of Table 3's 12 mazes: no row of the mean over the paper's mazes
 
     def val(method, row, col="value"):
         return float(rows[(method, row)][col])
@@ -125,21 +127,196 @@ def test_a_run_without_a_final_evaluation_is_evaluated_from_its_checkpoint(repor
                 assert hist[0].value in [k / 10 for k in range(11)]  # 10 episodes
 
 
-def test_figures_are_nonempty_images_of_the_expected_size(report):
+def test_figures_are_pdf_and_300_dpi_png_of_the_expected_size(report):
     from PIL import Image
 
     out, _, _ = report
-    expected = {"fig1_solved_rate.png": (800, 450), "fig2_complexity.png": (1500, 420),
-                "fig3_per_maze.png": (900, 480), "fig4_levels.png": (160 * 4 + 40, 190 * 2)}
+    # Inches x 300 dpi: fig3 is 9 in wide for 2 mazes, fig4 7.5 in for 4 levels a row, 1.9 in a method.
+    expected = {"fig1_solved_rate": (2400, 1350), "fig2_complexity": (4500, 1320),
+                "fig3_per_maze": (2700, 1440), "fig4_levels": (2250, 1500)}
     for name, size in expected.items():
-        img = Image.open(out / name)
+        img = Image.open(out / f"{name}.png")
         assert img.format == "PNG" and img.size == size, (name, img.size)
+        assert all(d >= 299.5 for d in img.info["dpi"]), (name, img.info.get("dpi"))
         px = np.asarray(img.convert("RGB"))
         assert px.std() > 10 and len(np.unique(px.reshape(-1, 3), axis=0)) > 20, name  # drawn, not blank
+        pdf = (out / f"{name}.pdf").read_bytes()
+        assert pdf.startswith(b"%PDF-") and b"/CreationDate" not in pdf, name
+        if name != "fig4_levels":  # curves and bars are vector: no raster image in the PDF
+            assert b"/Subtype /Image" not in pdf, name
     # Each method keeps its colour: ACCEL's vermilion is in every curve and bar figure.
-    for name in ("fig1_solved_rate.png", "fig2_complexity.png", "fig3_per_maze.png"):
-        px = np.asarray(Image.open(out / name).convert("RGB")).reshape(-1, 3)
+    for name in ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze"):
+        px = np.asarray(Image.open(out / f"{name}.png").convert("RGB")).reshape(-1, 3)
         assert (np.abs(px.astype(int) - (0xD5, 0x5E, 0x00)).sum(axis=1) < 10).any(), name
+
+
+@pytest.fixture(scope="module")
+def built(report, tmp_path_factory):
+    """The same report built in-process without --paper: the saved Figure objects, to read back."""
+    from argparse import Namespace
+
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued import report as R
+    from evo_ued.report_cli import build
+
+    _, uri, sweep_id = report
+    client = MlflowClient(uri)
+    runs, parent = R.collect(client, [sweep_id])
+    out = tmp_path_factory.mktemp("built")
+    ns = Namespace(episodes=10, seed=0, reps=300, baseline="ACCEL", levels=4, paper=False)
+    _, figs = build(client, uri, runs, parent, list(MAZES), ns, out, ["report", sweep_id])
+    return out, figs
+
+
+def _legend_texts(fig):
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend()] + list(fig.legends)
+    return [t.get_text() for lg in legends for t in lg.get_texts()]
+
+
+def test_every_figure_has_labelled_axes_with_units_and_a_legend(built):
+    out, figs = built
+    assert sorted(figs) == ["fig1_solved_rate", "fig2_complexity", "fig3_per_maze", "fig4_levels"]
+    for name in ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze"):
+        for ax in figs[name].axes:
+            # a unit in parentheses on both axes: "student updates (PPO updates)", "... (fraction of episodes)"
+            assert re.search(r"\(.+\)$", ax.get_xlabel()) or ax.get_xlabel() == "held-out maze", (name, ax.get_xlabel())
+            assert re.search(r"\(.+\)$", ax.get_ylabel()), (name, ax.get_ylabel())
+    f1, f2, f3 = (figs[k].axes for k in ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze"))
+    assert (f1[0].get_xlabel(), f1[0].get_ylabel()) == ("student updates (PPO updates)",
+                                                        "held-out mean solved rate (fraction of episodes)")
+    assert [a.get_ylabel() for a in f2] == ["interior walls (cells)", "shortest path to the goal (moves)",
+                                            "solvable levels (fraction)"]
+    assert f3[0].get_ylabel() == "final solved rate (fraction of episodes)"
+    for name, fig in figs.items():
+        texts = _legend_texts(fig)
+        assert {"ACCEL", "DR"} <= {t.split(" (")[0] for t in texts}, (name, texts)
+        assert (out / f"{name}.pdf").exists() and (out / f"{name}.png").exists()
+
+
+def test_figures_write_n_and_claim_no_ci_from_two_seeds(built):
+    _, figs = built
+    for name in ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze"):
+        fig = figs[name]
+        texts = _legend_texts(fig)
+        assert "ACCEL (n=2 seeds)" in texts and "DR (n=2 seeds)" in texts and "each seed" in texts, (name, texts)
+        titles = " ".join([fig._suptitle.get_text() if fig._suptitle else ""] + [a.get_title() for a in fig.axes])
+        assert "fewer than 3 seeds: no CI" in titles and "bootstrap CI of" not in titles, (name, titles)
+        assert not any("CI" in t for t in texts), (name, texts)
+    # Update ticks are whole numbers (a 3-update run once showed 1.5, 2.5).
+    for name in ("fig1_solved_rate", "fig2_complexity"):
+        for ax in figs[name].axes:
+            lo, hi = ax.get_xlim()
+            ticks = [t for t in ax.get_xticks() if lo <= t <= hi]
+            assert len(ticks) >= 2 and all(float(t).is_integer() for t in ticks), (name, ticks)
+
+
+def test_level_tiles_say_their_score_and_the_title_names_only_what_ran(built):
+    _, figs = built
+    fig = figs["fig4_levels"]
+    tiles = [a.get_title() for a in fig.axes if a.get_title()]
+    assert tiles and all(re.fullmatch(r"PVL -?\d+\.\d{3}", t) for t in tiles), tiles  # accel and dr rank by PVL
+    title = fig._suptitle.get_text()
+    assert "PVL = positive value loss" in title
+    assert "PAIRED" not in title and "Minimax" not in title, title
+
+
+def test_paper_numbers_beside_ours_only_under_paper(report, built):
+    out, uri, sweep_id = report
+    scores = _stored_scores(uri, sweep_id)
+    # The paper's Table 3 (Parker-Holder et al. 2022), typed here independently of evo_ued.paper_numbers.
+    paper = {("ACCEL", "SixteenRooms"): (1.0, 0.0), ("ACCEL", "Maze"): (0.52, 0.26),
+             ("DR", "SixteenRooms"): (0.87, 0.06), ("DR", "Maze"): (0.43, 0.23)}
+    rows = {(r["method"], r["row"]): r for r in csv.DictReader(open(out / "table.csv"))}
+    for (method, maze), (mean, se) in paper.items():
+        r = rows[(method, maze)]
+        ours = scores[method][:, MAZES.index(maze)].mean()
+        assert (r["paper_table"], r["paper_column"]) == ("Table 3", method)
+        assert float(r["paper_value"]) == pytest.approx(mean) and float(r["paper_se"]) == pytest.approx(se)
+        assert float(r["ours_minus_paper"]) == pytest.approx(ours - mean, abs=1e-6)
+    assert rows[("ACCEL", "IQM")]["paper_value"] == ""  # the paper has no IQM
+    md = (out / "table.md").read_text()
+    a = scores["ACCEL"][:, 1]
+    line = next(l for l in md.splitlines() if l.startswith("| Maze |") and "0.52 ± 0.26" in l)
+    assert line.split(" | ")[1:4] == [f"{a.mean():.2f} ± {a.std(ddof=1) / np.sqrt(2):.2f}", "0.52 ± 0.26",
+                                      f"{a.mean() - 0.52:+.2f}"]
+    assert "ACCEL = Table 3 ACCEL (from empty rooms)" in md and "DR = Table 3 DR (0-60 blocks)" in md
+    assert "PAIRED" not in md and "Minimax" not in md  # neither ran
+    assert line in (out.parent / "stdout.txt").read_text()  # printed too
+    # Without --paper: no paper columns, no comparison.
+    plain, figs = built
+    with open(plain / "table.csv") as fh:
+        assert "paper_value" not in next(csv.reader(fh))
+    assert "paper" not in (plain / "table.md").read_text()
+    assert not any("paper" in t for t in _legend_texts(figs["fig3_per_maze"]))
+
+
+def test_paper_markers_in_figure_3(tmp_path):
+    from evo_ued import report_figures as F
+
+    s = {"ACCEL": np.array([[0.1, 0.2], [0.3, 0.0]]), "DR": np.array([[0.2, 0.1], [0.0, 0.1]])}
+    fig = F.per_maze_bars(s, MAZES, tmp_path / "f3", paper={"ACCEL": {"SixteenRooms": 1.0, "Maze": 0.52}},
+                          paper_label="paper's Table 3 mean (5 seeds)")
+    ax = fig.axes[0]
+    assert "paper's Table 3 mean (5 seeds)" in _legend_texts(fig)
+    marks = [c for c in ax.collections if c.get_label() == "paper's Table 3 mean (5 seeds)"]
+    assert len(marks) == 1 and sorted(marks[0].get_offsets()[:, 1].tolist()) == [0.52, 1.0]
+    assert ax.get_ylim()[1] >= 1.0  # the markers are on the axis
+
+
+def _records(method, generator, finals):
+    from evo_ued import report as R
+
+    return [R.RunRecord(f"{method}{i}", method, "x", i, "FINISHED", 10, dict(f), generator=generator)
+            for i, f in enumerate(finals)]
+
+
+def test_paper_rows_mean_over_table3_mazes_lava_columns_and_no_column():
+    from evo_ued import heldout
+    from evo_ued import report as R
+
+    mazes = heldout.names()  # all 14: Table 3's 12 plus PerfectMazeLarge and PerfectMazeXL
+    rng = np.random.default_rng(0)
+    recs = _records("ACCEL", "empty", [{m: float(rng.uniform()) for m in mazes} for _ in range(2)])
+    recs += _records("PLR", "dr", [{m: 0.5 for m in mazes} for _ in range(2)])
+    rows = R.table(recs, mazes, reps=20)
+    paper = R.paper_rows(recs, mazes, rows)
+    assert {p.method for p in paper} == {"ACCEL"}  # Table 3 has no non-robust PLR
+    mean = next(p for p in paper if p.row == R.PAPER_MEAN)
+    twelve = [m for m in mazes if m not in ("PerfectMazeLarge", "PerfectMazeXL")]
+    per_run = [np.mean([r.final[m] for m in twelve]) for r in recs[:2]]
+    assert (mean.paper, mean.paper_se) == (0.88, 0.04) and mean.ours == pytest.approx(np.mean(per_run))
+    assert not any(p.row in ("PerfectMazeLarge", "PerfectMazeXL") for p in paper)
+    md = R.paper_markdown(paper, recs, ["ACCEL", "PLR"])
+    assert "No paper column for PLR (generator dr)." in md
+    row = f"| **{R.PAPER_MEAN}** | {mean.ours:.2f} ± {mean.ours_se:.2f} | 0.88 ± 0.04 | {mean.ours - 0.88:+.2f} |"
+    assert row in md
+    # Lava runs read Table 2, the column chosen by the generator.
+    lava = heldout.names("lava")
+    recs = _records("DR", "lava_uniform", [{m: 0.5 for m in lava}] * 2)
+    recs += _records("PLR-robust", "lava_binomial", [{m: 0.25 for m in lava}] * 2)
+    paper = {(p.method, p.row): p for p in R.paper_rows(recs, lava, R.table(recs, lava, reps=20))}
+    assert (paper[("DR", "LavaEmpty")].column, paper[("DR", "LavaEmpty")].paper) == ("DR uniform", 0.89)
+    plr = paper[("PLR-robust", "Lava10Tiles")]
+    assert (plr.column, plr.paper, plr.table) == ("PLR binomial", 0.35, "Table 2")
+    assert paper[("DR", "Lava20Tiles")].diff == pytest.approx(0.5 - 0.23)
+
+
+def test_solved_rate_axis_shows_small_rates():
+    from evo_ued.report_figures import solved_ylim
+
+    # 0.04 on a 0-1 axis is a flat line; the axis ends near the data instead, and at 1 once it is large.
+    assert 0.045 < solved_ylim([0.0, 0.04])[1] <= 0.1
+    assert solved_ylim([0.3])[1] == pytest.approx(0.35 * 1.02)
+    assert solved_ylim([0.7])[1] == pytest.approx(1.02)
+    assert solved_ylim([])[1] == pytest.approx(1.02)
+
+
+def test_help_says_percent_once():
+    from evo_ued.report_cli import _parser
+
+    text = _parser().format_help()
+    assert "95%" in text and "%%" not in text and "--paper" in text
 
 
 def test_report_bad_target_is_one_line(cluster_sweep, tmp_path):

@@ -85,3 +85,20 @@ def test_iqm_ci_rejects_bad_input():
         iqm_ci(np.ones((2, 2)), reps=0)
     with pytest.raises(ValueError, match="finite"):
         iqm_ci(np.array([[1.0, np.inf]]))
+
+
+def test_mean_ci_resamples_whole_runs():
+    from evo_ued.stats import mean_ci
+
+    # Two runs, two points: a replicate is runs (0,0), (0,1), (1,0) or (1,1), the same draw for both
+    # points, so the 95% interval spans each point's two values and the mean is the plain mean.
+    v = np.array([[0.0, 10.0], [1.0, 20.0]])
+    mean, lo, hi = mean_ci(v, reps=4000, seed=2)
+    assert mean.tolist() == [0.5, 15.0] and lo.tolist() == [0.0, 10.0] and hi.tolist() == [1.0, 20.0]
+    # A 40% interval: both percentiles fall on the middle replicate (P(low) = 1/4 < 0.3).
+    _, lo, hi = mean_ci(v, reps=4000, seed=2, confidence=0.4)
+    assert lo.tolist() == hi.tolist() == [0.5, 15.0]
+    same = np.tile([0.2, 0.4], (5, 1))
+    assert all(x.tolist() == pytest.approx([0.2, 0.4]) for x in mean_ci(same))
+    with pytest.raises(ValueError, match="runs, points"):
+        mean_ci(np.zeros(3))
