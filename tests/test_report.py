@@ -264,6 +264,20 @@ def test_paper_markers_in_figure_3(tmp_path):
     assert ax.get_ylim()[1] >= 1.0  # the markers are on the axis
 
 
+def test_level_grid_names_a_learned_generator_and_its_score_when_it_ran(tmp_path):
+    from evo_ued import report_figures as F
+    from evo_ued.level import Level
+
+    lv = Level.from_text("#####\n#A..#\n#...#\n#..G#\n#####")
+    fig = F.level_grid({"ACCEL": [(lv, 0.5)], "PAIRED": [(lv, 1.25)]}, tmp_path / "f4",
+                       scores={"ACCEL": "maxmc", "PAIRED": "adversary"}, generated={"PAIRED"})
+    assert [a.get_title() for a in fig.axes if a.get_title()] == ["MaxMC 0.500", "adv. reward 1.250"]
+    title = fig._suptitle.get_text().replace("\n", " ")
+    assert "PAIRED: the last generated" in title and "Minimax" not in title
+    assert "adv. reward = the adversary's reward" in title and "MaxMC = maximum Monte Carlo regret" in title
+    assert _legend_texts(fig) == ["ACCEL", "PAIRED"]
+
+
 def _records(method, generator, finals):
     from evo_ued import report as R
 
