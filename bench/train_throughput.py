@@ -165,10 +165,10 @@ def fill_fast(loop: loop_mod.Loop, seed: int) -> float:
         need = pop.capacity - len(pop)
         inds = []
         for _ in range(need):
-            ind = loop.toolbox.individual()
+            ind = loop.individual()
             if edit:
                 for _ in range(int(rng.integers(0, 11))):
-                    ind = loop.toolbox.mutate(loop.toolbox.clone(ind))
+                    ind = loop.mutate(loop.clone(ind))
             inds.append(ind)
         pop.curate(inds, rng.uniform(0.0, 0.05, need), rng.uniform(0.0, 1.0, need), now=loop.updates)
     return time.perf_counter() - t0

@@ -41,17 +41,16 @@ class SamplingForLearnability(Loop):
     @classmethod
     def dry_run(cls, cfg: RunConfig) -> None:
         """The generator is the only plugin this algorithm calls: try it."""
-        cls(cfg).toolbox.individual()
+        cls(cfg).individual()
 
     def cycle(self) -> CycleStats:
-        tb, cfg = self.toolbox, self.cfg
+        cfg = self.cfg
         record: dict[str, dict] = {}
         if self.updates - self.refreshed_at >= self.REFRESH:
             record["new"] = self._refresh()
         batch = [self.buffer[i] for i in self.rng.integers(len(self.buffer), size=cfg.num_envs)]
-        acts = self._activations()
-        rollout, played = tb.play(batch, replay=False, acts=acts)
-        record["student"] = tb.train(rollout, acts)
+        rollout, played = self.play(batch, replay=False, for_training=True)
+        record["student"] = self.train(rollout)
         record["replay"] = level_record(rollout, played, self._scores(rollout))
         self.cycles += 1
         out = metrics(record)
@@ -68,8 +67,7 @@ class SamplingForLearnability(Loop):
         scored: list[tuple[float, Level]] = []
         last = {}
         for _ in range(self.ROUNDS):
-            rollout, played = self.toolbox.play([self.toolbox.individual() for _ in range(self.cfg.num_envs)],
-                                                replay=False)
+            rollout, played = self.play([self.individual() for _ in range(self.cfg.num_envs)], replay=False)
             scores = self._scores(rollout)
             scored += list(zip(scores.tolist(), played))
             last = level_record(rollout, played, scores)

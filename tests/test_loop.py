@@ -76,7 +76,7 @@ def test_easy_parents_are_highest_return_minus_score():
     loop = small("accel")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop.toolbox.play(batch, replay=True)
+    rollout, owners = loop.play(batch, replay=True)
     scores = np.linspace(0.1, 0.9, len(owners))
     ret = rollout.level_returns()
     parents = loop.toolbox.select_parents(owners, scores, rollout, loop.cfg.num_envs)
@@ -92,7 +92,7 @@ def test_original_parents_are_lowest_return_minus_l1():
     loop = small("accel", parents="original")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop.toolbox.play(batch, replay=True)
+    rollout, owners = loop.play(batch, replay=True)
     parents = loop.toolbox.select_parents(owners, np.zeros(len(owners)), rollout, loop.cfg.num_envs)
     # By hand: per complete episode, mean |advantage| over its steps; per level, the mean of those.
     per_level = {}
@@ -156,7 +156,7 @@ def _replay_rollout(refill: str):
     loop = small("accel", replay_refill=refill)
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    return loop, batch, *loop.toolbox.play(batch, replay=True)
+    return loop, batch, *loop.play(batch, replay=True)
 
 
 def test_replay_refill_same_replays_each_level_for_the_whole_rollout():

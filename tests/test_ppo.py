@@ -312,7 +312,7 @@ def test_the_learner_sets_the_annealed_rate_before_each_update():
     gen = torch.Generator().manual_seed(0)
     seen = []
     for update in (1, 2, 4):
-        learner.train(learner.rollout(env, gen), None, update)
+        learner.train(learner.rollout(env, gen, for_training=True), update)
         seen.append(learner.optimizer.param_groups[0]["lr"])
     assert seen == pytest.approx([1e-4, 0.75e-4, 0.25e-4])
 

@@ -46,33 +46,40 @@ def make_student(cfg: RunConfig) -> Student:
 
 
 class Learner:
-    """A student and its Adam optimizer, with the config's PPO settings and rollout shape."""
+    """A student and its Adam optimizer, with the config's PPO settings and rollout shape.
+
+    A rollout collected ``for_training`` keeps the acting pass's LSTM activations, and the PPO update
+    on that rollout takes its first recurrent forward from them (the fast backend's saving); the
+    caller sees only rollouts."""
 
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
         self.student = make_student(cfg)
         self.optimizer = make_optimizer(self.student, cfg.ppo)
-
-    def activations(self) -> LSTMRecord:
-        """An empty record for the acting pass's LSTM activations, which PPO's first step reuses."""
-        return LSTMRecord.empty(self.cfg.num_steps, self.cfg.num_envs, self.student.hidden)
+        self._acting: tuple[Rollout, LSTMRecord] | None = None
 
     def rollout(self, env, generator: torch.Generator, on_episode_end: Callable | None = None,
-                record: LSTMRecord | None = None) -> Rollout:
-        """``num_steps`` steps of the student in every env of ``env``, no gradient, GAE filled in."""
+                for_training: bool = False) -> Rollout:
+        """``num_steps`` steps of the student in every env of ``env``, no gradient, GAE filled in;
+        ``for_training``: the next :meth:`train` is on this rollout."""
         cfg = self.cfg
+        record = LSTMRecord.empty(cfg.num_steps, cfg.num_envs, self.student.hidden) if for_training else None
         with torch_threads(cfg.act_threads):
-            return collect_rollout(env, self.student, cfg.num_steps, on_episode_end=on_episode_end,
-                                   generator=generator, bootstrap=cfg.ppo.bootstrap_cut, gamma=cfg.ppo.gamma,
-                                   lam=cfg.ppo.gae_lambda, record=record)
+            rollout = collect_rollout(env, self.student, cfg.num_steps, on_episode_end=on_episode_end,
+                                      generator=generator, bootstrap=cfg.ppo.bootstrap_cut, gamma=cfg.ppo.gamma,
+                                      lam=cfg.ppo.gae_lambda, record=record)
+        self._acting = (rollout, record) if record is not None else None
+        return rollout
 
-    def train(self, rollout: Rollout, record: LSTMRecord | None, update: int) -> dict[str, float]:
+    def train(self, rollout: Rollout, update: int) -> dict[str, float]:
         """One PPO update on ``rollout``, the run's ``update``-th (from 1; it sets an annealed learning
         rate); FloatingPointError naming the statistic and ``update`` when a loss or the gradient norm
         is not finite."""
         if self.cfg.ppo.lr_anneal_updates:
             for group in self.optimizer.param_groups:
                 group["lr"] = self.cfg.ppo.lr_at(update - 1)
+        record = self._acting[1] if self._acting is not None and self._acting[0] is rollout else None
+        self._acting = None
         stats = ppo_update(self.student, self.optimizer, rollout, self.cfg.ppo, record=record)
         for k, v in stats.items():
             if not np.isfinite(v):

@@ -40,7 +40,6 @@ from evo_ued.evolution.records import flat_records, level_metrics, level_record,
 from evo_ued.envs.rollout import Rollout
 from evo_ued.evolution.selection import get_parents, get_selection
 from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.student import LSTMRecord
 from evo_ued.student.collect import Refill
 
 
@@ -56,10 +55,12 @@ class LivelockError(RuntimeError):
 class Loop:
     """The evolutionary UED loop; owns the student, the population and every random stream.
 
-    Every step of a cycle is a toolbox verb (DEAP's convention), so a researcher swaps one by
-    registering another function under its name: ``select`` (replay levels), ``individual`` (a new
-    generated level), ``play`` (a student rollout), ``evaluate`` (fitness), ``train`` (a PPO update),
-    ``select_parents``, ``clone``, ``mutate``, ``curate``.
+    The parts a researcher swaps are the toolbox's verbs (DEAP's convention), each the configured
+    plugin: ``generate`` (a new level), ``edit_level`` (the editor), ``select`` (replay levels),
+    ``select_parents`` and ``fitness``; register another function under a verb's name to swap it.
+    The loop's own steps are methods: ``individual`` (a new generated level with its lineage),
+    ``play`` (a student rollout), ``evaluate`` (fitness onto the individuals), ``train`` (a PPO
+    update), ``clone``, ``mutate`` and ``curate``; a subclass overrides them.
 
     ``cfg`` must be valid (:func:`evo_ued.config.validate`; :func:`evo_ued.experiments.run.run` checks it once)."""
 
@@ -91,12 +92,11 @@ class Loop:
         t0, steps0, tb, cfg = time.perf_counter(), self.env_steps, self.toolbox, self.cfg
         replay = cfg.replay_prob > 0 and self.population.replay_decision(self.rng)
         trained = replay or cfg.train_on_new
-        acts = self._activations() if trained else None  # the acting pass's LSTM record, reused by PPO
         record: dict[str, dict] = {}
         if replay:
-            rollout, played = tb.play(tb.select(self.population, cfg.num_envs), replay=True, acts=acts)
-            scores, max_returns = tb.evaluate(rollout, played, replayed=True)
-            record["student"] = tb.train(rollout, acts)
+            rollout, played = self.play(tb.select(self.population, cfg.num_envs), replay=True, for_training=True)
+            scores, max_returns = self.evaluate(rollout, played, replayed=True)
+            record["student"] = self.train(rollout)
             self.population.rescore(played, scores, max_returns)
             record["replay"] = level_record(rollout, played, scores)
             nevals = len(played)
@@ -104,11 +104,12 @@ class Loop:
                 children, record["edited"] = self.edit(tb.select_parents(played, scores, rollout, cfg.num_envs))
                 nevals += len(children)
         else:
-            rollout, played = tb.play([tb.individual() for _ in range(cfg.num_envs)], replay=False, acts=acts)
-            scores, max_returns = tb.evaluate(rollout, played, replayed=False)
+            rollout, played = self.play([self.individual() for _ in range(cfg.num_envs)], replay=False,
+                                      for_training=cfg.train_on_new)
+            scores, max_returns = self.evaluate(rollout, played, replayed=False)
             if cfg.train_on_new:
-                record["student"] = tb.train(rollout, acts)
-            accepted = tb.curate(played, scores, max_returns)
+                record["student"] = self.train(rollout)
+            accepted = self.curate(played, scores, max_returns)
             record["new"] = level_record(rollout, played, scores, accepted)
             nevals = len(played)
         self.halloffame.update([ind for ind in played if ind.fitness.valid])
@@ -128,19 +129,17 @@ class Loop:
     def edit(self, parents: list[Level]) -> tuple[list[Level], dict[str, float]]:
         """ACCEL's editing step: mutate clones of ``parents``, play the children with the gradient
         stopped, score and curate them; returns the children and their ``edited`` record."""
-        tb = self.toolbox
-        rollout, children = tb.play([tb.mutate(tb.clone(p)) for p in parents], replay=False)
-        scores, max_returns = tb.evaluate(rollout, children, replayed=False)
-        accepted = tb.curate(children, scores, max_returns)
+        rollout, children = self.play([self.mutate(self.clone(p)) for p in parents], replay=False)
+        scores, max_returns = self.evaluate(rollout, children, replayed=False)
+        accepted = self.curate(children, scores, max_returns)
         self.halloffame.update([c for c in children if c.fitness.valid])
         return children, level_record(rollout, children, scores, accepted)
 
-    # ----------------------------------------------------------------- the toolbox
+    # ----------------------------------------------------------------- the toolbox and the steps
     def _toolbox(self) -> base.Toolbox:
         cfg = self.cfg
         tb = base.Toolbox()
         tb.register("generate", _plugin(get_generator, cfg.generator, checked_generator), self.rng, size=cfg.grid_size)
-        tb.register("individual", self._individual)
         editor = EDITORS[cfg.editor]
         if cfg.editor == "random_ops":
             ops = [_plugin(get_operator, o, checked_operator) for o in split_list(cfg.operators)]
@@ -149,29 +148,23 @@ class Loop:
             tb.register("edit_level", editor, rng=self.rng, num_edits=cfg.num_edits)
         tb.register("select", _plugin(get_selection, cfg.selection, checked_selection), rng=self.rng)
         tb.register("select_parents", _plugin(get_parents, cfg.parents, checked_parents))
-        tb.register("clone", self._clone)
-        tb.register("mutate", self._mutate)
-        tb.register("play", self._play)
         tb.register("fitness", _plugin(get_fitness, cfg.fitness, checked_fitness))
-        tb.register("evaluate", self._evaluate)
-        tb.register("train", self._train)
-        tb.register("curate", self._curate)
         return tb
 
-    def _individual(self) -> Level:
+    def individual(self) -> Level:
         """A generator level as a new individual (no parent), its level statistics cached."""
         ind = make_individual(self.toolbox.generate(), self._take_uid(), born=self.updates)
         ind.metrics = level_metrics(ind)
         return ind
 
-    def _clone(self, parent: Level) -> Level:
+    def clone(self, parent: Level) -> Level:
         return clone_child(parent, self._take_uid(), born=self.updates)
 
     def _take_uid(self) -> int:
         self.next_uid += 1
         return self.next_uid - 1
 
-    def _mutate(self, child: Level) -> Level:
+    def mutate(self, child: Level) -> Level:
         """Edit ``child`` in place with the configured editor; the result must be a valid level."""
         self.toolbox.edit_level(child)
         try:
@@ -186,16 +179,12 @@ class Loop:
         """A plain Level to load into the env, with the start direction redrawn (as the original)."""
         return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
 
-    def _activations(self) -> LSTMRecord:
-        return self.learner.activations()
-
-    def _play(self, individuals: list[Level], replay: bool,
-              acts: LSTMRecord | None = None) -> tuple[Rollout, list[Level]]:
+    def play(self, individuals: list[Level], replay: bool,
+             for_training: bool = False) -> tuple[Rollout, list[Level]]:
         """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
         episode draws a fresh replay level (``replay_refill`` draw); otherwise an env replays its level
-        until the rollout ends. ``acts`` (for a rollout trained on next) receives the
-        acting pass's LSTM activations for PPO's first step. Returns the rollout and, per rollout
-        level, its individual."""
+        until the rollout ends. ``for_training``: :meth:`train` follows on this rollout. Returns the
+        rollout and, per rollout level, its individual."""
         pool = list(individuals)  # each level is tagged with its individual's position in the pool
         self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
         on_end: Callable | None = None
@@ -205,11 +194,11 @@ class Loop:
                 tags = list(range(len(pool), len(pool) + len(picks)))
                 pool.extend(picks)
                 return Refill([self._play_copy(ind) for ind in picks], tags)
-        rollout = self.learner.rollout(self.env, self.torch_gen, on_end, acts)
+        rollout = self.learner.rollout(self.env, self.torch_gen, on_end, for_training)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [pool[t] for t in rollout.level_tags]
 
-    def _evaluate(self, rollout: Rollout, played: list[Level], replayed: bool) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, rollout: Rollout, played: list[Level], replayed: bool) -> tuple[np.ndarray, np.ndarray]:
         """Fitness per played level, written onto each scored individual, and the highest return seen
         (stored levels: since they were stored; new and edited levels: in this rollout)."""
         rows = rollout.complete_episodes()
@@ -228,12 +217,13 @@ class Loop:
                 ind.scored_at = self.updates
         return scores, max_returns
 
-    def _train(self, rollout: Rollout, acts: LSTMRecord | None = None) -> dict[str, float]:
-        stats = self.learner.train(rollout, acts, self.updates + 1)
+    def train(self, rollout: Rollout) -> dict[str, float]:
+        """One PPO update on ``rollout`` (the last one played ``for_training`` reuses its acting pass)."""
+        stats = self.learner.train(rollout, self.updates + 1)
         self.updates += 1
         return stats
 
-    def _curate(self, individuals: list[Level], scores: np.ndarray, max_returns: np.ndarray) -> np.ndarray:
+    def curate(self, individuals: list[Level], scores: np.ndarray, max_returns: np.ndarray) -> np.ndarray:
         """Offer the scored individuals to the population; True where one was stored."""
         ok = np.isfinite(scores)
         accepted = np.zeros(len(individuals), dtype=bool)
@@ -292,18 +282,18 @@ class Loop:
         loop = cls(small)
         loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
         if cfg.edit_levels:
-            parents = [loop.toolbox.individual() for _ in range(small.num_envs)]
+            parents = [loop.individual() for _ in range(small.num_envs)]
             if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
                 for spec in split_list(cfg.operators):
-                    checked_operator(get_operator(spec), spec)(loop.toolbox.clone(parents[0]), loop.rng)
+                    checked_operator(get_operator(spec), spec)(loop.clone(parents[0]), loop.rng)
             loop.edit(parents)
             # Parent choice on what the loop would give it.
-            rollout, played = loop.toolbox.play(parents, replay=False)
-            scores, _ = loop.toolbox.evaluate(rollout, played, replayed=False)
+            rollout, played = loop.play(parents, replay=False)
+            scores, _ = loop.evaluate(rollout, played, replayed=False)
             loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
         if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
             if not len(loop.population):  # a short rollout completes no episode, so nothing was stored yet
-                fresh = [loop.toolbox.individual() for _ in range(small.num_envs)]
+                fresh = [loop.individual() for _ in range(small.num_envs)]
                 loop.population.curate(fresh, np.arange(len(fresh), dtype=np.float64), now=0)
             loop.toolbox.select(loop.population, small.num_envs)
 

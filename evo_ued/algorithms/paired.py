@@ -154,12 +154,11 @@ class PairedLoop:
         return CycleStats("generated", True, out)
 
     def _play_and_train(self, learner: Learner, levels: list) -> tuple[Rollout, dict[str, float]]:
-        acts = learner.activations()
         # Env i plays level i all rollout long (an ended episode restarts it), tagged i.
         self.env.set_levels(np.arange(self.cfg.num_envs), levels, tags=np.arange(self.cfg.num_envs))
-        rollout = learner.rollout(self.env, self.torch_gen, record=acts)
+        rollout = learner.rollout(self.env, self.torch_gen, for_training=True)
         self.env_steps += rollout.num_steps * rollout.num_envs
-        return rollout, learner.train(rollout, acts, self.updates + 1)
+        return rollout, learner.train(rollout, self.updates + 1)
 
     def state_dict(self) -> dict:
         nets = {"student": self.student, "optimizer": self.optimizer, "adversary": self.adversary,

@@ -283,11 +283,12 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
     positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
-                "act_threads", "num_edits", "image_count", "keep_checkpoints", "adversary_blocks")
+                "act_threads", "image_count", "keep_checkpoints", "adversary_blocks")
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
-    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every"):
+    # num_edits 0 makes each child a copy of its parent, as the editors allow: an ablation.
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every", "num_edits"):
         if getattr(cfg, key) < 0:
             raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
     if not 0 <= cfg.seed <= MAX_SEED:

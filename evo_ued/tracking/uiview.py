@@ -50,12 +50,6 @@ def run_color(algorithm: str, seed: int) -> str:
     return shades[seed % len(shades)]
 
 
-def view_url(experiment_id: str, port: int = 5000) -> str:
-    """The charts view of an experiment, opened on the saved layout."""
-    return (f"http://127.0.0.1:{port}/#/experiments/{experiment_id}/runs"
-            f"?viewStateShareKey={VIEW_ID}&compareRunsMode=CHART")
-
-
 def _line(key: str, section: str) -> dict[str, Any]:
     # The fields of MLflow 3.18's line chart card (RunsChartsLineCardConfig), all set explicitly.
     return {

@@ -9,6 +9,7 @@ import socket
 import sys
 import time
 
+import numpy as np
 import pytest
 from conftest import cli_error
 
@@ -154,6 +155,18 @@ def test_a_view_larger_than_the_grid_is_accepted_up_to_the_largest_level():
     assert validate(cfg).view_size == 31  # evaluated on mazes up to 101x101 with the same view
     with pytest.raises(ConfigError, match=r"'view_size' must be <= 511"):
         validate(apply_overrides(cfg, {"view_size": 513}, "test"))
+
+
+def test_num_edits_has_the_editors_bound():
+    from evo_ued.config import ConfigError, apply_overrides, preset_config, validate
+    from evo_ued.operators.editors import edit_paper
+    from evo_ued.levels.level import Level
+
+    assert validate(apply_overrides(preset_config("accel"), {"num_edits": 0}, "test")).num_edits == 0
+    level = Level.empty(9)
+    assert edit_paper(level.copy(), np.random.default_rng(0), num_edits=0)[0] == level  # a copy of its parent
+    with pytest.raises(ConfigError, match=r"'num_edits' must be >= 0, got -1"):
+        validate(apply_overrides(preset_config("accel"), {"num_edits": -1}, "test"))
 
 
 # -- errors that say what happened --------------------------------------------------------------------
