@@ -6,19 +6,22 @@ import dataclasses
 import os
 from collections import defaultdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import heldout
-from .algorithms import algorithm_name
 from .config import from_dict
-from .evaluate import MazeResult, evaluate, resolve_maze, results_metrics
-from .learner import make_student
+from .heldout import resolve_maze
 from .locate import load_checkpoint, store_uri
-from .stats import iqm_ci, mean_stderr
-from .threads import torch_threads
 from .tracking import check_tracking_uri
-from .student import Student
+
+if TYPE_CHECKING:
+    from .evaluate import MazeResult
+    from .student import Student
+
+# torch, scipy and the algorithms are imported where they are used: a bad name, file or run id is
+# answered without them (they take ~10 s to import on a busy 2-core machine).
 
 
 def maze_list(spec: str, setting: str = "maze") -> list[str]:
@@ -34,8 +37,10 @@ def maze_list(spec: str, setting: str = "maze") -> list[str]:
     return mazes
 
 
-def load_student(state: dict) -> Student:
+def load_student(state: dict) -> "Student":
     """The checkpoint's student on this machine's device (``auto``), wherever it was trained."""
+    from .learner import make_student
+
     cfg = dataclasses.replace(from_dict(state["config"]), device="auto", backend="auto")
     student = make_student(cfg)
     student.load_state_dict(state["loop"]["student"])
@@ -59,6 +64,11 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     for t in targets:
         path, state = load_checkpoint(t, tracking_uri)
         loaded.append((t, path, state))
+    from .algorithms import algorithm_name
+    from .evaluate import evaluate, results_metrics
+    from .stats import iqm_ci, mean_stderr
+    from .threads import torch_threads
+
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []
     failures: list[str] = []

@@ -66,25 +66,31 @@ def default_checkpoint_root(tracking_uri: str) -> Path:
 
 def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, dict[str, Any]]:
     """A checkpoint file, or the newest *readable* checkpoint of the MLflow run ``spec`` in the store
-    ``tracking_uri`` (newer unreadable files are skipped with a warning): (path, state)."""
-    from . import checkpoint as ckpt
+    ``tracking_uri`` (newer unreadable files are skipped with a warning): (path, state).
 
+    Every "not found" answer comes before torch or mlflow is imported (together ~15 s on a busy
+    2-core machine): an sqlite store is asked directly whether it holds the run."""
     p = Path(spec)
     if p.is_file():
+        from . import checkpoint as ckpt
+
         return p, ckpt.load(p)
     if not _RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
     from .tracking import _sqlite_path, check_tracking_uri
 
     local = FALLBACK_ROOT / spec  # the default store's folder, and where earlier versions wrote them
-    if local.is_dir() and ckpt.checkpoints(local):
-        return ckpt.load_newest(local)
+    if has_checkpoints(local):
+        return _load_newest(local)
 
     uri = check_tracking_uri(store_uri(tracking_uri))
     db = _sqlite_path(uri)
     if db is not None and not Path(db).is_file():
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
                               "(give --tracking-uri)")
+    if db is not None and sqlite_has_run(db, spec) is False:
+        raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)")
+    from . import checkpoint as ckpt
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
@@ -98,7 +104,7 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
     if logged and logged != "None":
         folders.insert(0, Path(logged) / spec)
     for folder in folders:
-        if folder.is_dir() and ckpt.checkpoints(folder):
+        if has_checkpoints(folder):
             return ckpt.load_newest(folder)
     # Not on this machine's disk: the checkpoint the run logged as an artifact.
     names = [(int(m.group(1)), a.path) for a in client.list_artifacts(spec, "checkpoints")
@@ -115,3 +121,38 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         target = dest / got.name
         os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
     return target, ckpt.load(target)
+
+
+def has_checkpoints(folder: Path) -> bool:
+    """Whether ``folder`` holds a ``ckpt-<updates>.pt`` file, without importing torch."""
+    return folder.is_dir() and any(_CKPT.match(p.name) for p in folder.iterdir())
+
+
+def _load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
+    from . import checkpoint as ckpt
+
+    return ckpt.load_newest(folder)
+
+
+def sqlite_has_run(db: str | os.PathLike, run_id: str) -> bool | None:
+    """Whether the MLflow sqlite database ``db`` records the run ``run_id`` (deleted runs included);
+    None where the file cannot be read as one (MLflow's own client then decides and explains).
+
+    Read-only and import-free: building MLflow's store imports mlflow and SQLAlchemy (~9 s on a busy
+    2-core machine) just to say a run id is unknown."""
+    import sqlite3
+    from urllib.parse import quote
+
+    try:
+        con = sqlite3.connect(f"file:{quote(str(Path(db).resolve()))}?mode=ro", uri=True, timeout=5.0)
+    except sqlite3.Error:
+        return None
+    try:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if "runs" not in tables:
+            return False if not tables else None  # an empty file holds no run; anything else: let MLflow say
+        return con.execute("SELECT 1 FROM runs WHERE run_uuid = ?", (run_id,)).fetchone() is not None
+    except sqlite3.Error:
+        return None
+    finally:
+        con.close()

@@ -158,6 +158,37 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
     assert "ACCEL (2 runs)" in proc.stdout and "IQM" in proc.stdout
 
 
+def test_eval_says_an_unknown_run_id_fast_without_torch_or_mlflow(finished_run, tmp_path):
+    # It took ~21 s: torch, scipy and the algorithms were imported before the lookup, and MLflow's store
+    # (mlflow + SQLAlchemy) was built only to say the run is not there. Now the store file is read directly.
+    import shutil
+    import time
+
+    from evo_ued.locate import sqlite_has_run
+
+    tmp, uri, run_id, _ = finished_run
+    (tmp_path / "with-store" / "runs").mkdir(parents=True)
+    shutil.copy(tmp / "store" / "store.db", tmp_path / "with-store" / "runs" / "mlflow.db")  # the default store
+    (tmp_path / "no-store").mkdir()
+    probe = ("import sys\nfrom evo_ued.cli import main\ncode = main(sys.argv[1:])\n"
+             "print(code, sorted(m for m in ('torch', 'mlflow', 'sqlalchemy', 'scipy', 'numba') if m in sys.modules))")
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    for folder, said in (("with-store", "no such run in sqlite:///runs/mlflow.db"),
+                         ("no-store", "the store sqlite:///runs/mlflow.db does not exist")):
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", probe, "eval", "0" * 32], cwd=tmp_path / folder, env=env,
+                              capture_output=True, text=True, timeout=60)
+        elapsed = time.perf_counter() - t0
+        assert proc.stdout.strip() == "2 []", (folder, proc.stdout, proc.stderr[-2000:])
+        assert said in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert elapsed < 3.0, (folder, elapsed)
+    db = tmp / "store" / "store.db"
+    assert sqlite_has_run(db, run_id) is True and sqlite_has_run(db, "0" * 32) is False
+    (tmp_path / "garbage.db").write_bytes(b"not sqlite at all" * 100)
+    assert sqlite_has_run(tmp_path / "garbage.db", run_id) is None  # MLflow's client then explains
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["run", "--operators", "add,teleport"], "unknown operator 'teleport'; known: add"),
     (["run", "--preset", "poet"], "unknown preset 'poet'; allowed: accel, plr-robust, plr, dr, paired, minimax"),
