@@ -18,7 +18,7 @@ commands:
   run    train a student with ACCEL / Robust PLR / PLR / DR, tracked in MLflow (evo-ued run --help)
   eval   zero-shot evaluation of runs or checkpoints on the held-out mazes (evo-ued eval --help)
   ui     MLflow's UI on the run store, bound to 127.0.0.1 (evo-ued ui --help)
-  show   render a level file or held-out maze to PNG and print its metrics (evo-ued show --help)
+  show   render a level to PNG and print its metrics; with --run, a GIF of the run's student playing it
   sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
   report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
 """
@@ -78,13 +78,30 @@ def cmd_ui(argv: Sequence[str]) -> int:
 
 
 def cmd_show(argv: Sequence[str]) -> int:
-    parser = Parser(prog="evo-ued show", description="Render a level to PNG and print its metrics.")
+    parser = Parser(prog="evo-ued show", description="Render a level to PNG and print its metrics; with --run, play "
+                    "the run's student on it (evaluation's sampled actions) and write the episode as an animated GIF.")
     parser.add_argument("target", metavar="LEVEL_FILE|HELDOUT_NAME")
-    parser.add_argument("-o", "--out", default=None, help="output PNG (default: <name>.png)")
+    parser.add_argument("-o", "--out", default=None,
+                        help="output PNG (default: <name>.png); with --run a GIF (default: <name>-<run id>.gif)")
+    parser.add_argument("--run", metavar="RUN_ID|CHECKPOINT", default=None,
+                        help="play this run's student (its newest checkpoint, found as evo-ued eval finds it)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="with --run: seed of the sampled actions and of a procedural maze's level (default: 0)")
+    parser.add_argument("--tracking-uri", default=None, help="with --run: the run's MLflow store (default: "
+                        "MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     ns = parser.parse_args(argv)
-    from .show import show
+    if ns.run is None:
+        for flag, value in (("--seed", ns.seed != 0), ("--tracking-uri", ns.tracking_uri)):
+            if value:
+                raise ValueError(f"{flag} applies to an episode: give --run RUN_ID|CHECKPOINT as well")
+        from .show import show
 
-    print(show(ns.target, ns.out))
+        print(show(ns.target, ns.out))
+        return 0
+    from .api import episode_gif
+
+    path, episode = episode_gif(ns.target, ns.run, ns.out, tracking_uri=ns.tracking_uri, seed=ns.seed)
+    print(f"{episode.summary()}\nepisode: {path} ({episode.steps + 1} frames)")
     return 0
 
 

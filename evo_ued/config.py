@@ -106,6 +106,8 @@ class RunConfig:
     """Log an image grid of the highest-fitness levels every this many updates (0: never)."""
     image_count: int = 16
     """Levels in each logged image grid."""
+    episode_gifs: Literal["end", "eval", "off"] = "end"
+    """Animated GIFs of one episode of the student on each held-out maze of eval_mazes, logged as artifacts episodes/update-<N>/<maze>.gif: end (at the end of the run), eval (at every held-out evaluation as well), off; none when eval_interval is 0."""
     checkpoint_interval: int = 100
     """Write a checkpoint every this many updates (and at a clean stop)."""
     keep_checkpoints: int = 3
@@ -124,7 +126,7 @@ class RunConfig:
 
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
-    "updates", "eval_interval", "eval_episodes", "image_interval", "image_count",
+    "updates", "eval_interval", "eval_episodes", "image_interval", "image_count", "episode_gifs",
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
     "checkpoint_dir", "status_every", "device", "backend",
 })

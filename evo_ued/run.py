@@ -13,6 +13,7 @@ checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at th
 from __future__ import annotations
 
 import contextlib
+import re
 import signal
 import sys
 import tempfile
@@ -111,6 +112,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
     t_start, u_start = time.perf_counter(), loop.updates
     held_out: tuple[int, float] | None = None
+    gifs_at = -1  # the update whose episode GIFs are logged: the end does not log them twice
 
     def write_checkpoint() -> Path:
         tracker.flush()  # metrics up to the checkpoint are durable before it is
@@ -146,6 +148,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                     held_out = (loop.updates, em["eval/mean/solved_rate"])
                     steps.add(em, loop.updates)
                     bar.update(loop.updates, em, eval_step=loop.updates)
+                    if cfg.episode_gifs == "eval":
+                        gifs_at = _log_episodes(tracker, loop.student, cfg, loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
                     _log_top_levels(tracker, loop, cfg.image_count)
@@ -176,6 +180,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         if not aborted:
             last_ckpt = write_checkpoint()
             _log_final(tracker, loop)
+            if not stop.requested and cfg.episode_gifs != "off" and gifs_at != loop.updates:
+                _log_episodes(tracker, loop.student, cfg, loop.updates)  # a stop asked for is not kept waiting
         steps.write(upto=loop.updates)
     finally:
         tracker.finish(status)
@@ -255,6 +261,25 @@ def _log_top_levels(tracker: Tracker, loop: Algorithm, k: int) -> None:
         tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
         # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
+
+
+def _log_episodes(tracker: Tracker, student: Any, cfg: RunConfig, updates: int) -> int:
+    """One episode GIF per training-time held-out maze, as artifacts episodes/update-<N>/<maze>.gif
+    (the MLflow UI previews GIFs); returns ``updates``. A GIF is a view of the run, not its data: a
+    failure to draw or store one is a warning, never the end of the run."""
+    from .episode import write_episode_gif
+
+    mazes = eval_mazes(cfg.eval_mazes, cfg.observation) if cfg.eval_interval > 0 else []
+    with tempfile.TemporaryDirectory() as tmp, torch_threads(cfg.act_threads):
+        for maze in mazes:
+            path = Path(tmp, re.sub(r"[^A-Za-z0-9_.-]", "_", Path(maze).stem) + ".gif")
+            try:
+                write_episode_gif(student, maze, path, seed=cfg.seed + updates, reward=cfg.reward)
+                tracker.log_artifact(str(path), f"episodes/update-{updates:06d}")
+            except (OSError, ValueError) as exc:
+                print(f"warning: no episode GIF of {maze} at update {updates}: {' '.join(str(exc).split())[:300]}",
+                      file=sys.stderr)
+    return updates
 
 
 def _log_final(tracker: Tracker, algo: Algorithm) -> None:

@@ -158,6 +158,58 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
     assert "ACCEL (2 runs)" in proc.stdout and "IQM" in proc.stdout
 
 
+def test_a_run_logs_one_episode_gif_per_held_out_maze(finished_run):
+    from mlflow.tracking import MlflowClient
+    from PIL import Image
+
+    tmp, uri, run_id, _ = finished_run
+    client = MlflowClient(uri)
+    gifs = [a.path for a in client.list_artifacts(run_id, "episodes/update-000002")]
+    assert gifs == ["episodes/update-000002/Maze.gif", "episodes/update-000002/SixteenRooms.gif"]
+    with Image.open(client.download_artifacts(run_id, gifs[0], str(tmp))) as im:
+        assert im.format == "GIF" and im.n_frames > 1
+    assert not client.list_artifacts(run_id, "episodes/update-000001")  # --episode-gifs end: not at each eval
+
+
+def test_show_with_a_run_writes_the_episode_as_a_gif(finished_run, tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    from evo_ued.cli import main
+
+    tmp, uri, run_id, _ = finished_run
+    monkeypatch.chdir(tmp_path)
+    assert main(["show", "SixteenRooms", "--run", run_id, "--tracking-uri", uri, "-o", "ep.gif"]) == 0
+    out = capsys.readouterr().out
+    steps = int(re.search(r"^SixteenRooms: (\d+) steps of \d+, return", out, re.M).group(1))
+    with Image.open(tmp_path / "ep.gif") as im:
+        assert im.n_frames == steps + 1 > 1
+    assert f"episode: ep.gif ({steps + 1} frames)" in out
+
+
+def test_show_with_a_run_refuses_bad_input_in_one_line(finished_run, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    from mlflow.tracking import MlflowClient
+
+    tmp, uri, run_id, _ = finished_run
+    monkeypatch.chdir(tmp_path)
+    store = tmp_path / "copy.db"  # a run that wrote no checkpoint, in a copy of the store
+    shutil.copy(tmp / "store" / "store.db", store)
+    bare = MlflowClient(f"sqlite:///{store}").create_run("0").info.run_id
+    cases = [
+        (["show", "Atlantis", "--run", run_id, "--tracking-uri", uri], "'Atlantis' is neither a held-out maze (SixteenRooms,"),
+        (["show", "Maze", "--run", "f" * 32, "--tracking-uri", uri], f"no checkpoint for '{'f' * 32}': no such run in"),
+        (["show", "Maze", "--run", "nope", "--tracking-uri", uri], "not a file, and not an MLflow run id (32 hex digits)"),
+        (["show", "Maze", "--run", bare, "--tracking-uri", f"sqlite:///{store}"], f"no checkpoint for run '{bare}': none in"),
+        (["show", "Maze", "--run", run_id, "--tracking-uri", uri, "-o", "ep.png"], "give a path ending in .gif"),
+        (["show", "Maze", "--seed", "3"], "--seed applies to an episode: give --run"),
+    ]
+    for args, fragment in cases:
+        code, lines, err = cli_error(args, capsys)
+        assert code == 2 and len(lines) == 1 and fragment in lines[0], (args, err)
+    assert not list(tmp_path.glob("*.gif"))
+
+
 def test_eval_says_an_unknown_run_id_fast_without_torch_or_mlflow(finished_run, tmp_path):
     # It took ~21 s: torch, scipy and the algorithms were imported before the lookup, and MLflow's store
     # (mlflow + SQLAlchemy) was built only to say the run is not there. Now the store file is read directly.

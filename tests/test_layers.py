@@ -32,10 +32,10 @@ LAYERS = [
     # 5: configuration
     {"config", "status", "show"},
     # 6: the algorithm and its state
-    {"algorithm", "learner", "loop", "checkpoint", "evaluate", "paired", "algorithms"},
+    {"algorithm", "learner", "loop", "checkpoint", "evaluate", "episode", "paired", "algorithms"},
     # 7: runs, tracking, sweeps, reports
     {"store", "tracking", "locate", "preflight", "run", "run_args", "evaluation_cli", "report", "report_figures",
-     "sweep", "ui"},
+     "sweep", "ui", "api"},
     # 8: the command line
     {"cli", "report_cli"},
 ]

@@ -1,0 +1,205 @@
+"""The Python API a notebook uses: configure, train, evaluate, load a run's metrics and checkpoint.
+
+Everything here is re-exported lazily by ``evo_ued`` (``from evo_ued import train``); docs/api.md is
+the guide. Errors are the CLI's: one-line ``ValueError`` (``ConfigError``, ``LevelError``) or
+``CheckpointError`` messages naming what is allowed.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable
+
+from .config import RunConfig, apply_overrides, from_dict, preset_config
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .episode import Episode
+    from .run import RunResult
+    from .student import Student
+
+__all__ = ["make_config", "train", "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "episode_gif"]
+
+
+def make_config(preset: str = "accel", **values: Any) -> RunConfig:
+    """A :class:`RunConfig`: the preset's settings with ``values`` on top, exactly like
+    ``evo-ued run --preset PRESET --KEY VALUE``; PPO settings go in a dict: ``ppo={"lr": 1e-4}``.
+
+    Unknown keys and wrong types are a one-line ``ConfigError`` naming the allowed keys.
+    """
+    return apply_overrides(preset_config(preset), values, "make_config")
+
+
+def train(config: RunConfig, resume: str | None = None, progress: bool | None = False) -> "RunResult":
+    """Train as configured, tracked in MLflow like ``evo-ued run``; returns the :class:`RunResult`
+    (``run_id``, ``updates``, ``status``, ``checkpoint``, ``student``, ``population``, ``logbook``;
+    ``summary()`` is the CLI's closing lines).
+
+    ``resume`` is a run id or checkpoint file to continue. ``progress``: False (default) prints a
+    status line every ``config.status_every`` s on stderr, True a progress bar.
+    """
+    from .run import run
+
+    return run(config, resume=resume, progress=progress)
+
+
+@dataclass
+class RunCheckpoint:
+    """A run's newest readable checkpoint: where it is, the run's config and raw state."""
+
+    path: Path
+    state: dict[str, Any]
+
+    @property
+    def run_id(self) -> str:
+        return str(self.state.get("run_id", ""))
+
+    @property
+    def config(self) -> RunConfig:
+        return from_dict(self.state["config"])
+
+    @property
+    def updates(self) -> int:
+        return int(self.state["loop"]["counters"]["updates"])
+
+    @functools.cached_property
+    def student(self) -> "Student":
+        """The trained student (a torch module in eval mode) on this machine's default device."""
+        from .evaluation_cli import load_student
+
+        return load_student(self.state)
+
+
+def load_run(run: str, tracking_uri: str | None = None) -> RunCheckpoint:
+    """The newest checkpoint of the MLflow run ``run`` (a run id, looked up in ``tracking_uri``'s store
+    as ``evo-ued eval`` does), or of the checkpoint file ``run``."""
+    from .locate import load_checkpoint
+
+    path, state = load_checkpoint(str(run), tracking_uri)
+    return RunCheckpoint(Path(path), state)
+
+
+def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 100, seed: int = 0,
+                 tracking_uri: str | None = None) -> "pd.DataFrame":
+    """Zero-shot evaluation with the paper's protocol, as ``evo-ued eval`` (nothing is logged back):
+    one row per maze with ``maze``, ``solved_rate``, ``return``, ``episodes``, ``run_id``, ``method``.
+
+    ``mazes``: all (the run's suite), comma-separated held-out names, or level files.
+    """
+    import pandas as pd
+
+    from .algorithms import algorithm_name
+    from .evaluate import evaluate
+    from .evaluation_cli import maze_list
+    from .threads import torch_threads
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
+    cfg = ckpt.config
+    names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")
+    with torch_threads(cfg.act_threads):
+        results = evaluate(ckpt.student, names, episodes, seed, reward=cfg.reward)
+    return pd.DataFrame([{"maze": r.name, "solved_rate": r.solved_rate, "return": r.mean_return,
+                          "episodes": r.episodes, "run_id": ckpt.run_id, "method": algorithm_name(cfg)}
+                         for r in results])
+
+
+_RUN_COLUMNS = ["run_id", "run_name", "algorithm", "preset", "seed", "key", "step", "value", "timestamp"]
+
+
+def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
+                 keys: str | Iterable[str] | None = None) -> "pd.DataFrame":
+    """Every logged value of the runs' metrics as a long pandas DataFrame, one row per (run, key, step):
+    ``run_id``, ``run_name``, ``algorithm``, ``preset``, ``seed``, ``key``, ``step`` (student updates),
+    ``value``, ``timestamp`` (ms). ``keys`` keeps only those metrics (e.g. ``"eval/mean/solved_rate"``).
+
+    A curve per run: ``df[df.key == K].pivot(index="step", columns="run_name", values="value")``.
+    Unknown run ids and keys no run logged are a one-line ValueError.
+    """
+    import pandas as pd
+
+    run_ids = [runs] if isinstance(runs, str) else list(runs)
+    wanted = None if keys is None else ([keys] if isinstance(keys, str) else list(keys))
+    client, uri = _reader(tracking_uri, run_ids)
+    rows: list[dict[str, Any]] = []
+    logged: set[str] = set()
+    for run_id in run_ids:
+        rows += _run_rows(client, run_id, wanted, logged)
+    missing = sorted(set(wanted or []) - logged)
+    if missing:
+        raise ValueError(f"no run of {', '.join(run_ids)} logged the metric {missing[0]!r}; "
+                         f"logged: {', '.join(sorted(logged)[:40])}")
+    df = pd.DataFrame(rows, columns=_RUN_COLUMNS)
+    return df.sort_values(["run_id", "key", "step"], ignore_index=True)
+
+
+def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:
+    """An MLflow client on the store, after checking that it exists and holds every run: reading
+    creates nothing (no store, no migration, no stale-run marking)."""
+    from .locate import _RUN_ID, sqlite_has_run, store_uri
+    from .tracking import _sqlite_path, check_tracking_uri
+
+    if not run_ids:
+        raise ValueError("load_metrics needs at least one run id")
+    uri = check_tracking_uri(store_uri(tracking_uri))
+    db = _sqlite_path(uri)
+    if db is not None and not Path(db).is_file():
+        raise ValueError(f"tracking store {uri} does not exist; give the runs' store as tracking_uri")
+    for run_id in run_ids:
+        if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
+            raise ValueError(f"{run_id!r} is not an MLflow run id (32 hex digits)")
+        if db is not None and sqlite_has_run(db, run_id) is False:
+            raise ValueError(f"no run {run_id} in {uri}; give the runs' store as tracking_uri")
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=uri), uri
+
+
+def _run_rows(client: Any, run_id: str, wanted: list[str] | None, logged: set[str]) -> list[dict[str, Any]]:
+    from mlflow.exceptions import MlflowException
+
+    try:
+        run = client.get_run(run_id)
+    except MlflowException:
+        raise ValueError(f"no run {run_id} in {client.tracking_uri}") from None
+    tags, params = run.data.tags, run.data.params
+    about = {"run_id": run_id, "run_name": run.info.run_name, "algorithm": tags.get("algorithm", ""),
+             "preset": params.get("preset", ""), "seed": int(params["seed"]) if params.get("seed", "").isdigit() else -1}
+    keys = sorted(run.data.metrics)
+    logged.update(keys)
+    rows = []
+    for key in keys if wanted is None else [k for k in keys if k in wanted]:
+        for m in client.get_metric_history(run_id, key):
+            rows.append({**about, "key": key, "step": int(m.step), "value": float(m.value), "timestamp": int(m.timestamp)})
+    return rows
+
+
+def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | None = None,
+                tracking_uri: str | None = None, seed: int = 0, tile_size: int | None = None) -> tuple[Path, "Episode"]:
+    """Play the run's student once on ``maze`` (a held-out name or level file) with evaluation's sampled
+    actions and write an animated GIF, one frame per step plus the start; returns (path, episode).
+
+    ``out`` defaults to ``<maze>-<run id's first 8>.gif`` in the current folder; it must end in .gif.
+    """
+    from .episode import write_episode_gif
+    from .heldout import resolve_maze
+
+    spec = resolve_maze(maze)  # a bad name or file is reported before any checkpoint is read
+    if out is not None and not os.fspath(out).lower().endswith(".gif"):
+        raise ValueError(f"{os.fspath(out)}: an episode is written as a GIF; give a path ending in .gif")
+    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
+    path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{ckpt.run_id[:8] or 'checkpoint'}.gif")
+    ep = write_episode_gif(ckpt.student, maze, path, seed=seed, reward=ckpt.config.reward, tile_size=tile_size)
+    return path, ep
+
+
+def _safe(name: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "maze"
+
