@@ -1,6 +1,57 @@
-"""evo-ued: Unsupervised Environment Design as evolutionary computation (ACCEL, Robust PLR, DR)."""
+"""evo-ued: Unsupervised Environment Design as evolutionary computation (ACCEL, Robust PLR, DR).
 
-from .level import Level, LevelError
+The notebook API (docs/api.md)::
+
+    from evo_ued import make_config, train, load_metrics, evaluate_run, load_run, episode_gif
+
+    cfg = make_config("dr", updates=3, num_envs=4, tracking_uri="sqlite:///runs/mlflow.db")
+    result = train(cfg)
+    df = load_metrics(result.run_id, tracking_uri=cfg.tracking_uri)
+
+Names are imported on first use (PEP 562): ``import evo_ued`` and ``evo-ued --help`` stay fast and
+load neither torch nor mlflow.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
-__all__ = ["Level", "LevelError", "__version__"]
+
+# name -> the submodule that defines it
+_EXPORTS = {
+    "RunConfig": "config", "PPOConfig": "ppo_config", "ConfigError": "config", "PRESETS": "config",
+    "preset_config": "config", "make_config": "api",
+    "train": "api", "RunResult": "run",
+    "evaluate_run": "api", "load_run": "api", "RunCheckpoint": "api", "load_metrics": "api",
+    "episode_gif": "api", "Episode": "episode",
+    "Level": "level", "LevelError": "level", "CheckpointError": "errors",
+}
+__all__ = [  # spelled out (not list(_EXPORTS)) so that linters and IDEs read it; tests/test_api.py checks both agree
+    "RunConfig", "PPOConfig", "ConfigError", "PRESETS", "preset_config", "make_config", "train", "RunResult",
+    "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "episode_gif", "Episode",
+    "Level", "LevelError", "CheckpointError", "__version__",
+]
+
+if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports on demand
+    from .api import RunCheckpoint, episode_gif, evaluate_run, load_metrics, load_run, make_config, train
+    from .config import PRESETS, ConfigError, RunConfig, preset_config
+    from .episode import Episode
+    from .errors import CheckpointError
+    from .level import Level, LevelError
+    from .ppo_config import PPOConfig
+    from .run import RunResult
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'evo_ued' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

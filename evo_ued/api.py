@@ -146,13 +146,14 @@ def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:
 
     if not run_ids:
         raise ValueError("load_metrics needs at least one run id")
+    for run_id in run_ids:
+        if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
+            raise ValueError(f"{run_id!r} is not an MLflow run id (32 hex digits)")
     uri = check_tracking_uri(store_uri(tracking_uri))
     db = _sqlite_path(uri)
     if db is not None and not Path(db).is_file():
         raise ValueError(f"tracking store {uri} does not exist; give the runs' store as tracking_uri")
     for run_id in run_ids:
-        if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
-            raise ValueError(f"{run_id!r} is not an MLflow run id (32 hex digits)")
         if db is not None and sqlite_has_run(db, run_id) is False:
             raise ValueError(f"no run {run_id} in {uri}; give the runs' store as tracking_uri")
     from mlflow.tracking import MlflowClient

@@ -235,6 +235,8 @@ def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
 
 
 def preset_config(name: str) -> RunConfig:
+    """The preset's RunConfig (the paper's Table 6 settings for accel, plr-robust, plr, dr, ...);
+    ConfigError naming the presets for an unknown name."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}'; allowed: {', '.join(PRESETS)}")
     return apply_overrides(RunConfig(preset=name), PRESETS[name], f"preset {name}")

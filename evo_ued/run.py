@@ -42,6 +42,9 @@ from .uiview import ensure_saved_view, run_color
 
 @dataclass
 class RunResult:
+    """What :func:`run` returns: the trained student, the population and logbook, and where the run is
+    recorded (``run_id`` in ``tracking_uri``; ``summary()`` is the CLI's closing lines)."""
+
     student: Any
     population: Any
     logbook: Any
