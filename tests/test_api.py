@@ -59,7 +59,8 @@ def notebook_code(path: Path) -> str:
     return "\n\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
 
 
-@pytest.mark.slow  # two tiny tracked runs, an evaluation and a GIF: ~60 s on a busy 2-core machine
+@pytest.mark.slow  # two tiny tracked runs, an evaluation, GIFs: ~37 s alone on a busy 2-core machine (~21 s after
+# other tests imported torch and mlflow), too much for a default suite near its budget
 def test_the_api_tour_notebook_runs(tmp_path, monkeypatch):
     from mlflow.tracking import MlflowClient
     from PIL import Image
