@@ -11,10 +11,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = {"evo_ued": ROOT / "evo_ued", "evo_ued.operators": ROOT / "operators", "evo_ued.fitness": ROOT / "fitness"}
 
-# The package's folders, lowest layer first (docs/ARCHITECTURE.md). The user's operators and fitness
+# The package's folders, lowest layer first (docs/ARCHITECTURE.md), then the notebook API (api.py), which
+# may read every layer. The user's operators and fitness
 # packages sit beside the population side of the loop.
 FOLDERS = ["common", "levels", "envs", ("evolution", "operators", "fitness"), "config", "student", "algorithms",
-           "tracking", "experiments", "cli"]
+           "tracking", "experiments", ("cli", "api")]
 LAYER_OF_FOLDER = {f: i for i, group in enumerate(FOLDERS) for f in ((group,) if isinstance(group, str) else group)}
 # Package data and the package root (which re-exports Level and the version; everyone may read it).
 OUTSIDE = {"evo_ued", "data"}

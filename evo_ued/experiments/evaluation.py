@@ -6,19 +6,22 @@ import dataclasses
 import os
 from collections import defaultdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from evo_ued.levels import heldout
-from evo_ued.algorithms.registry import algorithm_name
 from evo_ued.config import from_dict
-from evo_ued.student.evaluate import MazeResult, evaluate, resolve_maze, results_metrics
-from evo_ued.algorithms.learner import make_student
+from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
-from evo_ued.experiments.stats import iqm_ci, mean_stderr
-from evo_ued.common.threads import torch_threads
-from evo_ued.tracking.uris import check_tracking_uri
-from evo_ued.student import Student
+from evo_ued.tracking import check_tracking_uri
+
+if TYPE_CHECKING:
+    from evo_ued.student.evaluate import MazeResult
+    from evo_ued.student import Student
+
+# torch, scipy and the algorithms are imported where they are used: a bad name, file or run id is
+# answered without them (they take ~10 s to import on a busy 2-core machine).
 
 
 def maze_list(spec: str, setting: str = "maze") -> list[str]:
@@ -34,8 +37,10 @@ def maze_list(spec: str, setting: str = "maze") -> list[str]:
     return mazes
 
 
-def load_student(state: dict) -> Student:
+def load_student(state: dict) -> "Student":
     """The checkpoint's student on this machine's device (``auto``), wherever it was trained."""
+    from evo_ued.algorithms.learner import make_student
+
     cfg = dataclasses.replace(from_dict(state["config"]), device="auto", backend="auto")
     student = make_student(cfg)
     student.load_state_dict(state["loop"]["student"])
@@ -59,6 +64,11 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     for t in targets:
         path, state = load_checkpoint(t, tracking_uri)
         loaded.append((t, path, state))
+    from evo_ued.algorithms.registry import algorithm_name
+    from evo_ued.student.evaluate import evaluate, results_metrics
+    from evo_ued.experiments.stats import iqm_ci, mean_stderr
+    from evo_ued.common.threads import torch_threads
+
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []
     failures: list[str] = []

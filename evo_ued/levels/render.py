@@ -31,7 +31,7 @@ def to_grid(level: Level):
     return grid
 
 
-def _check_tile(tile_size: int) -> int:
+def check_tile(tile_size: int) -> int:
     if isinstance(tile_size, bool) or not isinstance(tile_size, (int, np.integer)) or not 2 <= tile_size <= 256:
         raise ValueError(f"tile_size must be an int in [2, 256], got {tile_size!r}")
     return int(tile_size)
@@ -39,7 +39,7 @@ def _check_tile(tile_size: int) -> int:
 
 def render_level(level: Level, tile_size: int = 16) -> np.ndarray:
     """uint8 RGB ``[H*tile, W*tile, 3]``: the level drawn by MiniGrid, agent triangle included."""
-    tile_size = _check_tile(tile_size)
+    tile_size = check_tile(tile_size)
     return to_grid(level).render(tile_size, level.agent, level.agent_dir)
 
 
@@ -65,7 +65,7 @@ def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: in
     levels = list(levels)
     if not levels:
         raise ValueError("render_grid needs at least one level")
-    tile_size = _check_tile(tile_size)
+    tile_size = check_tile(tile_size)
     n = len(levels)
     if ncols is None:
         ncols = math.ceil(math.sqrt(n))
