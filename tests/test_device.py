@@ -133,3 +133,19 @@ def test_cuda_and_cpu_runs_agree_statistically():
     assert a["levels/new/walls"] == b["levels/new/walls"]
     for k in ("student/value_loss", "student/entropy"):
         assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-4)
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=[pytest.mark.gpu, needs_cuda])])
+def test_the_adversary_lives_on_the_runs_device_and_builds_the_same_levels(device):
+    # PAIRED's adversary (22.5 M parameters) computes on the run's device; actions are drawn on the host
+    # from the run's generator, so the seed builds the same first batch on every device.
+    from evo_ued.algorithms.paired import PairedLoop
+
+    cfg = dict(SMALL, device=device, backend="reference", adversary_blocks=10, updates=1)
+    loops = [PairedLoop(validate(apply_overrides(preset_config("paired"), {**cfg, "device": d}, "test")))
+             for d in ("cpu", device)]
+    assert {p.device.type for p in loops[1].adversary.parameters()} == {device}
+    stats = [loop.cycle().metrics for loop in loops]
+    assert {p.device.type for p in loops[1].adversary.parameters()} == {device}
+    assert loops[0].last_levels == loops[1].last_levels
+    assert stats[0]["adversary/reward"] == pytest.approx(stats[1]["adversary/reward"], abs=1e-3)

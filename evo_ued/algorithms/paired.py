@@ -84,7 +84,9 @@ class PairedLoop:
         self.antagonist = self.antagonist_learner.student if self.antagonist_learner else None
         self.antagonist_optimizer = self.antagonist_learner.optimizer if self.antagonist_learner else None
         self.adversary_ppo = dataclasses.replace(cfg.ppo, entropy_coef=0.0)
-        self.adversary = AdversaryNetwork(cfg.grid_size, n_blocks + 2, z_dim, recurrent=objective == "paired")
+        # Made on the CPU from the torch seed, then moved: the same initial weights on every device.
+        self.adversary = AdversaryNetwork(cfg.grid_size, n_blocks + 2, z_dim,
+                                          recurrent=objective == "paired").to(self.student.device)
         # Fused: one pass over PAIRED's 22.5 M parameters instead of several (15 ms a step, not 114).
         self.adversary_optimizer = torch.optim.Adam(self.adversary.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps,
                                                     fused=True)

@@ -14,7 +14,7 @@ from evo_ued.levels import heldout
 from evo_ued.config import from_dict
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
-from evo_ued.tracking import check_tracking_uri
+from evo_ued.tracking.uris import check_tracking_uri
 
 if TYPE_CHECKING:
     from evo_ued.student.evaluate import MazeResult

@@ -86,8 +86,13 @@ class AdversaryNetwork(nn.Module):
         nn.init.orthogonal_(self.actor_out.weight, gain=0.01)
         nn.init.zeros_(self.actor_out.bias)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the adversary computes (the run's device); its env's arrays stay on the host."""
+        return self.conv.weight.device
+
     def initial_state(self, batch: int) -> State:
-        z = torch.zeros(batch, self.hidden)
+        z = torch.zeros(batch, self.hidden, device=self.device)
         return z, z.clone()
 
     def _scalars(self, time_step: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -186,15 +191,21 @@ class AdversaryRollout:
 
 def collect_adversary_rollout(env: AdversaryEnv, net: AdversaryNetwork,
                               generator: torch.Generator | None = None) -> AdversaryRollout:
-    """Build one level per env with actions sampled from the adversary's policy (no gradient)."""
+    """Build one level per env with actions sampled from the adversary's policy (no gradient). On a
+    device the observations go there and the policy's outputs come back in one copy a step; actions
+    are drawn on the host from ``generator``, so a seed builds the same levels on every device."""
     obs = env.reset()
     T, N = env.max_steps, env.num_envs
     out = {k: [] for k in ("images", "time_steps", "z", "actions", "log_probs", "values")}
     actor = AdversaryActor(net, N)
+    dev = net.device
     with torch.no_grad():
         for _ in range(T):
-            image, t, z = (torch.from_numpy(obs[k]) for k in ("image", "time_step", "random_z"))
+            image, t, z = (torch.from_numpy(obs[k]).to(dev) for k in ("image", "time_step", "random_z"))
             logits, value = actor.step(image, t, z)
+            if dev.type != "cpu":
+                host = torch.cat([logits, value.unsqueeze(-1)], -1).cpu()
+                logits, value = host[:, :-1], host[:, -1]
             action = torch.multinomial(logits.softmax(-1), 1, generator=generator).squeeze(-1)
             logp = logits.log_softmax(-1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
             for k, v in (("images", obs["image"]), ("time_steps", obs["time_step"]), ("z", obs["random_z"]),
@@ -226,9 +237,11 @@ def adversary_ppo_update(net: AdversaryNetwork, optimizer: torch.optim.Optimizer
     """``cfg.epochs`` full-batch PPO steps on the adversary's episodes rewarded by ``final_reward`` [N]
     (the original's adversary settings: 1 minibatch); returns the mean loss terms and grad norm."""
     adv, ret = adversary_gae(rollout.values, np.asarray(final_reward, dtype=np.float64), cfg.gamma, cfg.gae_lambda)
-    images, times, z = (torch.from_numpy(a) for a in (rollout.images, rollout.time_steps, rollout.z))
-    actions, old_logp, old_values = (torch.from_numpy(a) for a in (rollout.actions, rollout.log_probs, rollout.values))
-    returns, advantages = torch.from_numpy(ret), normalize_advantages(torch.from_numpy(adv))
+    dev = net.device
+    images, times, z = (torch.from_numpy(a).to(dev) for a in (rollout.images, rollout.time_steps, rollout.z))
+    actions, old_logp, old_values = (torch.from_numpy(a).to(dev)
+                                     for a in (rollout.actions, rollout.log_probs, rollout.values))
+    returns, advantages = torch.from_numpy(ret).to(dev), normalize_advantages(torch.from_numpy(adv).to(dev))
     keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
     totals = dict.fromkeys((*keys, "grad_norm"), 0.0)
     net.train()
