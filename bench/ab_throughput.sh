@@ -1,7 +1,7 @@
 #!/bin/bash
 # A/B of training speed between two checkouts (each with its own .venv), alternating on one machine in
 # one session: bench/ab_throughput.sh BEFORE_DIR AFTER_DIR [ROUNDS]; prints the median s/update of
-# each side over all windows and their ratio. Used for the architecture step (issue 16).
+# each side over all windows and their ratio: a refactor that claims no change in speed is checked by it.
 set -eu
 before=$1 after=$2 rounds=${3:-2}
 out=$(mktemp -d)
