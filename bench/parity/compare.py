@@ -276,6 +276,47 @@ def figures(rows: list[dict], runs: dict, folder: Path) -> list[Path]:
     return written
 
 
+# The runs that measure one remaining difference each (docs/parity.md), beside the presets' runs.
+SEMANTICS = {"draw"}
+
+
+def named_figure(rows: list[dict], runs: dict, folder: Path) -> Path | None:
+    """ACCEL's per-level training measures: JaxUED, ``jaxued-accel`` and each named-difference variant
+    (every evo-ued variant but the replay-semantics one), one panel per chapter and measure."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = [k for k in sorted(runs) if k[1] == "accel" and k[2] not in SEMANTICS]
+    if not any(k[2] for k in groups):
+        return None
+    panels = [("replay", "levels_solved"), ("replay", "first_solved"), ("edited", "levels_solved")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    for ax, (chapter, measure) in zip(axes[0], panels):
+        for i, g in enumerate(groups):
+            pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"]) for r in rows
+                         if (r["side"], r["algo"], r["variant"]) == g and r["chapter"] == chapter
+                         and r["measure"] == measure)
+            if not pts:
+                continue
+            x, mean, lo, hi = map(np.array, zip(*pts))
+            n = len(runs[g])
+            line, = ax.plot(x, mean, "-" if g[0] == "jaxued" else "--", color=f"C{i}",
+                            label=f"{label(g)}, {n} seed{'s' if n > 1 else ''}")
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
+        ax.set(title=f"{chapter}: {measure.replace('_', ' ')}", xlabel="gradient updates",
+               ylabel="fraction of the rollout's levels")
+        ax.set_ylim(0, 1)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("ACCEL per level: JaxUED, jaxued-accel and each remaining difference (mean, band = seeds' range)",
+                 fontsize=10)
+    fig.tight_layout()
+    path = folder / "parity-accel-named.png"
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
@@ -295,8 +336,12 @@ def main() -> None:
                                            "mean", "min", "max", "agree"])
         w.writeheader()
         w.writerows(rows)
-    for p in figures(group_table(runs, args.bin), runs, args.figures or args.out):
+    binned_rows = group_table(runs, args.bin)
+    for p in figures(binned_rows, runs, args.figures or args.out):
         print(f"figure: {p}", file=sys.stderr)
+    named = named_figure(binned_rows, runs, args.figures or args.out)
+    if named is not None:
+        print(f"figure: {named}", file=sys.stderr)
     print(f"table: {table}", file=sys.stderr)
 
 
