@@ -33,6 +33,8 @@ PRESETS = ("accel", "plr-robust", "plr", "dr", "lava-accel")
 UPDATES = 20
 # Metrics added after the recording (pure additions: every recorded metric must still match exactly).
 ADDED_SINCE_RECORDING = ("_levels_solved", "_first_solved")
+# Copies of a chapter's level statistics under the name of the levels the student trained on.
+ADDED_PREFIXES = ("levels/train/",)
 SMALL = dict(num_envs=4, num_steps=48, capacity=12, grid_size=9, max_steps=30, threads=1, act_threads=1,
              eval_interval=0, image_interval=0, seed=3)
 
@@ -116,7 +118,8 @@ def test_run_is_bit_identical_to_the_recording(preset):
         assert (g["kind"], g["trained"]) == (w["kind"], w["trained"]), f"cycle {i}"
         added = set(g["metrics"]) - set(w["metrics"])
         assert set(w["metrics"]) <= set(g["metrics"]), f"cycle {i}: recorded metrics missing"
-        assert all(k.endswith(ADDED_SINCE_RECORDING) for k in added), f"cycle {i}: unexpected metrics {added}"
+        assert all(k.endswith(ADDED_SINCE_RECORDING) or k.startswith(ADDED_PREFIXES) for k in added), \
+            f"cycle {i}: unexpected metrics {added}"
         diff = {k: (g["metrics"][k], w["metrics"][k]) for k in w["metrics"] if g["metrics"][k] != w["metrics"][k]}
         assert not diff, f"cycle {i}: metrics differ (got, recorded): {diff}"
     assert got["state"] == want["state"], "checkpoint state differs (parts with a different digest)"

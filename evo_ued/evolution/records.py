@@ -133,11 +133,12 @@ def cycle_records(logbook: tools.Logbook) -> list[dict]:
 def flat_records(logbook: tools.Logbook) -> list[dict]:
     """Per cycle: its number, updates, kind and the level and population metrics ('/' written '_'):
     one flat row each, the layout of ``logbook.txt`` (DEAP prints chapters only when every cycle
-    records every one)."""
+    records every one). The ``levels/train/`` copies are left out: each row has its chapters."""
     # Rows without "gen" come from a checkpoint written before chapters: already flat.
     return [r if "gen" not in r else
             {"cycle": r["gen"], "updates": r["updates"], "kind": r["kind"],
-             **{k.replace("/", "_"): v for k, v in metrics(r).items() if k.startswith(("population/", "levels/"))}}
+             **{k.replace("/", "_"): v for k, v in metrics(r).items()
+                if k.startswith(("population/", "levels/")) and not k.startswith("levels/train/")}}
             for r in cycle_records(logbook)]
 
 
