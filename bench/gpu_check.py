@@ -12,7 +12,9 @@ Prints, each on the GPU (``cuda``) and on the CPU in the same run:
    1 CPU thread each), for each N of ``--concurrent``;
 3. a learning check: DR for ``--learn-updates`` updates from the same seed on cuda and on the CPU,
    the training solved rate per block of 10 updates side by side (they agree within noise, not bit
-   for bit).
+   for bit);
+4. where one ACCEL replay cycle's time goes on the GPU (``torch.profiler``): the phases (acting, the
+   PPO update, the whole cycle) and the ten operators with the most device time.
 
 It needs torch with CUDA, numba, numpy, scipy and evo-ued's pure-Python dependencies (deap, gymnasium,
 minigrid); MLflow is not used. ``bench/gpu_check.sh`` installs what is missing from a wheels folder and
@@ -101,6 +103,42 @@ def learning(updates: int) -> dict:
     return curves
 
 
+def profile(top: int = 10) -> dict:
+    """One ACCEL replay cycle (rollout, PPO update, editing) under torch.profiler, after a warm one:
+    wall time per phase and the operators with the most self device time (CPU time in a rehearsal)."""
+    from torch.profiler import ProfilerActivity, profile as torch_profile, record_function
+
+    loop = make("accel", GPU, 1)
+    learner = loop.learner
+    rollout_fn, train_fn = learner.rollout, learner.train
+
+    def timed(name, fn):
+        def wrapped(*a, **kw):
+            with record_function(name):
+                return fn(*a, **kw)
+        return wrapped
+
+    learner.rollout, learner.train = timed("phase: rollouts (replay and children)", rollout_fn), timed("phase: ppo update", train_fn)
+    u0 = loop.updates
+    while loop.updates == u0:  # warm: the first replay cycle compiles and allocates
+        loop.cycle()
+    cuda = GPU.startswith("cuda")
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
+    u0 = loop.updates
+    with torch_profile(activities=activities) as prof:
+        while loop.updates == u0:
+            with record_function("phase: cycle"):
+                loop.cycle()
+        if cuda:
+            torch.cuda.synchronize()
+    events = prof.key_averages()
+    attr = "self_device_time_total" if cuda else "self_cpu_time_total"
+    phases = {e.key: e.cpu_time_total / 1e6 for e in events if e.key.startswith("phase: ")}
+    ops = sorted((e for e in events if not e.key.startswith("phase: ")), key=lambda e: -getattr(e, attr, 0))[:top]
+    return {"phases_s": phases, "top_ops": [(e.key, getattr(e, attr, 0) / 1e6, e.count) for e in ops],
+            "time": "device" if cuda else "cpu"}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=4, help="timed updates per speed measurement")
@@ -142,6 +180,13 @@ def main() -> None:
     if args.learn_updates:
         out["learning"] = learning(args.learn_updates)
         print(f"\nDR training solved rate per 10 updates, seed 0: {out['learning']}", flush=True)
+    out["profile"] = p = profile()
+    print("\n| phase of one ACCEL replay cycle | wall s |\n|---|---|", flush=True)
+    for k, v in sorted(p["phases_s"].items()):
+        print(f"| {k.removeprefix('phase: ')} | {v:.3f} |")
+    print(f"\n| operator | self {p['time']} s | calls |\n|---|---|---|")
+    for k, v, n in p["top_ops"]:
+        print(f"| {k} | {v:.4f} | {n} |", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 
