@@ -4,8 +4,16 @@
 
 Start the UI first (``evo-ued ui --port 5123``). Chromium is driven through its DevTools protocol
 (stdlib only: a minimal WebSocket client) so that the page can be prepared the way a returning user
-sees it: MLflow 3.18's assistant side panel, which a fresh browser profile opens on first load, is
-marked as already shown and closed (its localStorage keys) before the pages are loaded.
+sees it:
+
+- MLflow 3.18's assistant side panel, which a fresh browser profile opens on first load, is marked as
+  already shown and closed (its localStorage keys) and the page is then *reloaded*: the app reads
+  those keys once, when it starts, so setting them in a running page changes nothing.
+- The saved "evo-ued curves" view is opened by its share key and made the browser's own view with
+  the banner's "Override saved view" button, as a user does once; the pages are then shot without
+  the share key, so without MLflow's "You're viewing a shared view" banner.
+- A page is shot only when it is drawn: no spinner or skeleton left, every image loaded, the
+  expected number of plotly charts with their lines, and two probes in a row agree.
 """
 
 from __future__ import annotations
@@ -25,8 +33,24 @@ from pathlib import Path
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 # MLflow's useLocalStorage hook stores JSON under "<key>_v<version>".
-QUIET_ASSISTANT = {"mlflow.assistant.fab.autoOpenedOnFirstLoad_v1": "true", "mlflow.assistant.panelOpen_v1": "false",
-                   "mlflow.assistant.panelOpen": "false"}
+QUIET_ASSISTANT = {"mlflow.assistant.fab.autoOpenedOnFirstLoad_v1": "true", "mlflow.assistant.panelOpen_v1": "false"}
+OVERRIDE = "Override saved view"  # the shared-view banner's button (MLflow 3.18)
+
+# The page's state as JSON: what is still loading, what is drawn. A chart counts once plotly has drawn
+# its SVG and at least one line or marker in it.
+PROBE = """JSON.stringify({
+  ready: document.readyState,
+  busy: document.querySelectorAll('[role=progressbar], [aria-busy=true], [class*=spinner], [class*=Spinner],'
+    + ' [data-testid*=spinner], [class*=skeleton], [class*=Skeleton], [data-testid*=skeleton]').length,
+  charts: Array.from(document.querySelectorAll('.js-plotly-plot')).filter(
+    p => p.querySelector('.scatterlayer path.js-line, .scatterlayer path.point')).length,
+  images: Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).length,
+  rows: document.querySelectorAll('[role=row]').length,
+  banner: document.body.innerText.includes("You're viewing a shared view"),
+  assistant: !!document.querySelector('[data-component-id^="mlflow.assistant.chat_panel"]'),
+})"""
+CLICK = """(() => { const b = Array.from(document.querySelectorAll('button')).find(b => b.innerText.trim() === %s);
+  if (b) b.click(); return !!b; })()"""
 
 
 class DevTools:
@@ -85,14 +109,51 @@ class DevTools:
                 return msg.get("result", {})
 
 
-def shoot(ui: str, shots: dict[str, str], width: int = 1600, height: int = 1450, wait: float = 25.0) -> dict[str, bytes]:
-    """PNG bytes per name, each page given ``wait`` seconds to load its charts."""
+def _probe(page: DevTools) -> dict:
+    return json.loads(page.call("Runtime.evaluate", expression=PROBE)["result"]["value"])
+
+
+def _load(page: DevTools, url: str, reload: bool = True) -> None:
+    """Open ``url`` as a fresh document: a navigation that changes only the #fragment stays in the
+    running app, so it is followed by a reload."""
+    page.call("Page.navigate", url=url)
+    if reload:
+        page.call("Page.reload", ignoreCache=False)
+    time.sleep(1)
+    deadline = time.monotonic() + 60
+    while _probe(page)["ready"] != "complete" and time.monotonic() < deadline:
+        time.sleep(0.5)
+
+
+def _wait_drawn(page: DevTools, charts: int, wait: float) -> dict:
+    """Poll until nothing is loading and ``charts`` charts (0: a table with rows) are drawn, twice in a
+    row; RuntimeError after ``wait`` seconds, with what was missing."""
+    deadline = time.monotonic() + wait
+    last: dict | None = None
+    while True:
+        state = _probe(page)
+        done = (state["ready"] == "complete" and not state["busy"] and not state["images"]
+                and (state["charts"] >= charts if charts else state["rows"] > 1))
+        if done and state == last:
+            return state
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"page not drawn after {wait:.0f} s (wanted {charts} charts): {state}")
+        last = state if done else None
+        time.sleep(1.5)
+
+
+def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, int]], width: int = 1600, height: int = 1450,
+          wait: float = 120.0) -> dict[str, bytes]:
+    """PNG bytes per name; ``shots`` maps a name to (page path, charts it must show drawn)."""
+    from evo_ued.tracking.uiview import VIEW_ID
+
     port = 9333
     profile = tempfile.mkdtemp(prefix="chromium-")
     proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={width},{height}",
                              f"--remote-debugging-port={port}", "about:blank"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        pages: list[dict] = []
         for _ in range(100):
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=2) as r:
@@ -102,6 +163,8 @@ def shoot(ui: str, shots: dict[str, str], width: int = 1600, height: int = 1450,
             except OSError:
                 pass
             time.sleep(0.2)
+        if not pages:
+            raise RuntimeError("chromium opened no page for DevTools")
         for _ in range(300):  # the UI may still be starting
             try:
                 with urllib.request.urlopen(f"{ui}/health", timeout=2):
@@ -110,26 +173,28 @@ def shoot(ui: str, shots: dict[str, str], width: int = 1600, height: int = 1450,
                 time.sleep(1)
         page = DevTools(pages[0]["webSocketDebuggerUrl"])
         page.call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
-        page.call("Page.navigate", url=ui)
-        time.sleep(5)
+        _load(page, ui + "/", reload=False)  # localStorage belongs to the UI's origin: be on it first
         sets = ";".join(f"localStorage.setItem({k!r}, {v!r})" for k, v in QUIET_ASSISTANT.items())
         page.call("Runtime.evaluate", expression=sets)
+        # The saved view by its share key, then made this browser's own view (no banner afterwards).
+        runs = f"{ui}/#/experiments/{experiment}/runs"
+        _load(page, f"{runs}?viewStateShareKey={VIEW_ID}")
+        deadline = time.monotonic() + wait
+        while not _probe(page)["banner"]:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the saved view {VIEW_ID!r} did not open (no shared-view banner)")
+            time.sleep(1)
+        if not page.call("Runtime.evaluate", expression=CLICK % json.dumps(OVERRIDE))["result"]["value"]:
+            raise RuntimeError(f"no {OVERRIDE!r} button on the shared-view banner")
+        time.sleep(2)  # MLflow writes the view to localStorage in an effect after the click
         out = {}
-        for name, path in shots.items():
-            page.call("Page.navigate", url=ui + path)
-            # Until the charts are drawn (plotly's SVG roots), at most ``wait`` seconds.
-            deadline = time.monotonic() + wait
-            time.sleep(8)
-            while time.monotonic() < deadline:
-                probe = "document.querySelectorAll('.main-svg').length + ':' + document.querySelectorAll('img').length"
-                state = page.call("Runtime.evaluate", expression=probe)["result"].get("value", "0:0")
-                if name.startswith("ui-charts") and int(state.split(":")[0]) >= 8:
-                    time.sleep(5)
-                    break
-                if not name.startswith("ui-charts") and time.monotonic() > deadline - wait + 15:
-                    break
-                time.sleep(2)
+        for name, (path, charts) in shots.items():
+            _load(page, runs + path)  # the reload also drops the "view overridden" notification
+            state = _wait_drawn(page, charts, wait)
+            if state["banner"] or state["assistant"]:
+                raise RuntimeError(f"{name}: the page still shows {'the banner' if state['banner'] else 'the assistant'}")
             out[name] = base64.b64decode(page.call("Page.captureScreenshot", format="png")["data"])
+            print(f"{name}: {state}")
         return out
     finally:
         proc.terminate()
@@ -141,14 +206,13 @@ def main() -> None:
     ap.add_argument("--ui", default="http://127.0.0.1:5123")
     ap.add_argument("--experiment", default="1")
     ap.add_argument("--out", default="docs/img")
-    ap.add_argument("--wait", type=float, default=25.0)
+    ap.add_argument("--wait", type=float, default=120.0, help="seconds a page may take to be drawn")
     ns = ap.parse_args()
-    from evo_ued.tracking.uiview import VIEW_ID
+    from evo_ued.tracking.uiview import CURVES
 
-    exp = f"/#/experiments/{ns.experiment}/runs?viewStateShareKey={VIEW_ID}"
-    shots = shoot(ns.ui, {"ui-runs-accel-dr.png": exp, "ui-charts-accel-dr.png": exp + "&compareRunsMode=CHART"},
-                  wait=ns.wait)
-    for name, png in shots.items():
+    # The charts page must show the saved view's first row of curves drawn (the rest may be below the fold).
+    shots = {"ui-runs-accel-dr.png": ("", 0), "ui-charts-accel-dr.png": ("?compareRunsMode=CHART", min(3, len(CURVES)))}
+    for name, png in shoot(ns.ui, ns.experiment, shots, wait=ns.wait).items():
         Path(ns.out, name).write_bytes(png)
         print(Path(ns.out, name))
 

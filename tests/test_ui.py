@@ -1,5 +1,6 @@
 """evo_ued.tracking.ui: a real `mlflow server` over a temporary SQLite store, started and fully stopped."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -10,9 +11,11 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from evo_ued.tracking.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
+from evo_ued.tracking.uiview import CURVES, GROUP_BY, TITLES, VIEW_TAG, ensure_saved_view
 
 
 def _free_port() -> int:
@@ -84,6 +87,22 @@ def test_busy_port_is_a_clear_error(tmp_path):
         start_ui(f"sqlite:///{tmp_path}/m.db", port=70000)
 
 
+def _check_view(tag_value: str) -> None:
+    """The saved view as MLflow's page reads it: titled cards, solved rate on [0, 1], runs grouped by algorithm."""
+    state = json.loads(json.loads(tag_value)["state"])
+    lines = {c["metricKey"]: c for c in state["compareRunCharts"] if c["type"] == "LINE"}
+    assert list(lines) == list(CURVES)
+    assert lines["eval/mean/solved_rate"]["displayName"] == "Held-out solved rate (training-time mazes)"
+    assert lines["levels/train/walls"]["displayName"] == "Walls of the training levels"
+    assert all(c["displayName"] == TITLES[k] != k for k, c in lines.items())  # no raw metric key as a title
+    assert lines["eval/mean/solved_rate"]["range"] == {"yMin": 0, "yMax": 1}
+    assert lines["eval/mean/return"]["range"] == {}  # other curves autorange
+    # MLflow's RunsGroupByConfig: the mean over each algorithm's seeds (the chart adds the min-max band).
+    assert state["groupBy"] == GROUP_BY == {"aggregateFunction": "average",
+                                            "groupByKeys": [{"mode": "tag", "groupByData": "algorithm"}]}
+    assert state["useGroupedValuesInCharts"] is True
+
+
 def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
     uri, root = store
     port = _free_port()
@@ -113,6 +132,13 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
             run = MlflowClient(server).get_run(tr.run_id)
             assert run.data.params["ppo.lr"] == "0.0001" and run.data.metrics["student/return"] == 0.5
             assert run.info.status == "FINISHED"
+            # The saved view, written through the server and read back as the UI reads it (REST).
+            assert ensure_saved_view(MlflowClient(server), exp_id, image_step=3)
+            with urllib.request.urlopen(
+                f"http://127.0.0.1:{port}/api/2.0/mlflow/experiments/get?experiment_id={exp_id}", timeout=10
+            ) as r:
+                tags = {t["key"]: t["value"] for t in json.load(r)["experiment"]["tags"]}
+            _check_view(tags[VIEW_TAG])
         finally:
             stop_ui(proc)
     assert proc.returncode is not None
@@ -149,3 +175,49 @@ def test_serve_ui_stops_everything_on_signal(store, sig):
     while _server_pids(port) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert _server_pids(port) == []
+
+
+class _Images:
+    """A Tracker stand-in that keeps the logged images."""
+
+    def __init__(self) -> None:
+        self.series: list[tuple[np.ndarray, str, int]] = []
+        self.files: list[str] = []
+
+    def log_image(self, rgb: np.ndarray, key: str, step: int) -> None:
+        self.series.append((rgb, key, step))
+
+    def log_image_file(self, rgb: np.ndarray, artifact_file: str) -> None:
+        self.files.append(artifact_file)
+
+
+def test_level_grid_cells_and_caption():
+    from evo_ued import Level
+    from evo_ued.config import preset_config
+    from evo_ued.experiments.run import _log_top_levels, top_levels_caption
+    from evo_ued.levels.individual import make_individual, set_fitness
+    from evo_ued.levels.render import GRID_TILE, render_grid, render_level
+
+    levels = [make_individual(Level.empty(9), uid=i) for i in range(4)]
+    for i, ind in enumerate(levels):
+        set_fitness(ind, 0.25 * i)
+    loop = type("Loop", (), {"updates": 6, "top_levels": lambda self, k: levels[:k]})()
+    cfg = dataclasses.replace(preset_config("accel"), image_count=4)
+    tracker = _Images()
+    _log_top_levels(tracker, loop, cfg)  # type: ignore[arg-type]
+    (grid, key, step), = tracker.series
+    assert (key, step, tracker.files) == ("levels/top_fitness", 6, ["levels/top_fitness/step-000006.png"])
+    caption = top_levels_caption("ACCEL", "pvl", 6, 4)
+    assert "PVL (positive value loss)" in caption and "above each level" in caption
+    assert top_levels_caption("PAIRED", "pvl", 6, 4).count("adv. reward") == 1
+    # >= 16 px a cell: the level's own drawing sits in the grid at GRID_TILE px a cell.
+    assert GRID_TILE >= 16
+    tile = render_level(levels[0], GRID_TILE)
+    assert tile.shape[:2] == (9 * GRID_TILE, 9 * GRID_TILE)
+    # The caption is a text band on top of the plain labelled grid (its text drawn: dark pixels).
+    plain = render_grid(levels, labels=["0.000", "0.250", "0.500", "0.750"])
+    band = grid.shape[0] - plain.shape[0]
+    assert band >= 24 and np.array_equal(grid[band:], plain) and (grid[:band] < 128).any()
+    gap, label_h = GRID_TILE // 2, 12
+    y0 = band + gap + label_h
+    assert np.array_equal(grid[y0:y0 + tile.shape[0], gap:gap + tile.shape[1]], tile)

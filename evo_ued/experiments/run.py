@@ -156,7 +156,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                         gifs_at = _log_episodes(tracker, loop.student, cfg, loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
                 if due["image"] and loop.updates >= due["image"]:
-                    _log_top_levels(tracker, loop, cfg.image_count)
+                    _log_top_levels(tracker, loop, cfg)
                     due["image"] = _next_mark(loop.updates, marks["image"])
                 if due["ckpt"] and loop.updates >= due["ckpt"]:
                     last_ckpt = write_checkpoint()
@@ -255,13 +255,30 @@ def _next_mark(updates: int, interval: int) -> int:
     return 0 if interval <= 0 else (updates // interval + 1) * interval
 
 
-def _log_top_levels(tracker: Tracker, loop: Algorithm, k: int) -> None:
+def top_levels_caption(algorithm: str, fitness: str, updates: int, n: int) -> str:
+    """What the image grid of the fittest levels shows, and what the number above each level is."""
+    from evo_ued.experiments.report_figures import SCORE_NAMES
+
+    if algorithm in ("PAIRED", "Minimax"):
+        short, long = SCORE_NAMES["adversary"]
+        what = f"the {n} levels of the latest batch that the adversary scored highest"
+    else:
+        short, long = SCORE_NAMES.get(fitness, (fitness, fitness))
+        what = f"the {n} fittest levels of the population"
+        if algorithm == "DR":
+            what += " (DR trains on new random levels, not on these)"
+    return f"Update {updates}: {what}. Number above each level: its {short} ({long}), the score it is ranked by."
+
+
+def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> None:
     from evo_ued.levels.render import render_grid
 
-    top = loop.top_levels(k)
+    top = loop.top_levels(cfg.image_count)
     if top:
         labels = [f"{ind.fitness.values[0]:.3f}" if ind.fitness.valid else "" for ind in top]
-        grid = render_grid(top, labels=labels)
+        # The caption is in the picture: MLflow's image card shows no text of its own beside the image.
+        caption = top_levels_caption(algorithm_name(cfg), cfg.fitness, loop.updates, len(top))
+        grid = render_grid(top, labels=labels, caption=caption)
         tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
         # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")

@@ -15,6 +15,7 @@ __all__ = ["to_grid", "render_level", "render_grid", "save_png"]
 
 _BACKGROUND = 255  # white around and between levels, so black MiniGrid floor stays distinguishable
 _LABEL_COLOR = (0, 0, 0)
+_LINE_H = 12  # one line of Pillow's built-in bitmap font
 
 
 def to_grid(level: Level):
@@ -55,12 +56,30 @@ def _label_image(text: str, width: int, height: int) -> np.ndarray:
     return np.asarray(img)
 
 
-def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: int = 8,
-                labels: Sequence[str] | None = None) -> np.ndarray:
+GRID_TILE = 16  # px a cell in contact sheets: walls, goal and the agent's direction stay readable
+
+
+def _caption_image(text: str, width: int) -> np.ndarray:
+    """``text`` word-wrapped to ``width`` px in Pillow's bitmap font, one 12 px line per row."""
+    from PIL import Image, ImageDraw
+
+    draw = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    lines: list[str] = []
+    for word in text.split():
+        if lines and draw.textlength(f"{lines[-1]} {word}") <= width:
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    return np.concatenate([_label_image(line, width, _LINE_H) for line in lines or [""]])
+
+
+def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: int = GRID_TILE,
+                labels: Sequence[str] | None = None, caption: str | None = None) -> np.ndarray:
     """Many levels in one uint8 RGB image: a row-major table of equal slots separated by a gap.
 
     Each slot is as large as the largest level; smaller levels sit at the slot's top-left. With
-    ``labels`` (one per level) a text line is drawn above each level.
+    ``labels`` (one per level) a text line is drawn above each level; ``caption`` (e.g. what the
+    labels are) is word-wrapped across the top of the image.
     """
     levels = list(levels)
     if not levels:
@@ -78,7 +97,7 @@ def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: in
         if len(labels) != n:
             raise ValueError(f"labels has {len(labels)} entries for {n} levels; give one label per level")
     gap = max(2, tile_size // 2)
-    label_h = 12 if labels is not None else 0
+    label_h = _LINE_H if labels is not None else 0
     slot_w = max(lv.width for lv in levels) * tile_size
     slot_h = max(lv.height for lv in levels) * tile_size + label_h
     out = np.full((gap + nrows * (slot_h + gap), gap + ncols * (slot_w + gap), 3), _BACKGROUND, dtype=np.uint8)
@@ -90,6 +109,11 @@ def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: in
             out[y0:y0 + label_h, x0:x0 + slot_w] = _label_image(labels[i], slot_w, label_h)
         img = render_level(lv, tile_size)
         out[y0 + label_h:y0 + label_h + img.shape[0], x0:x0 + img.shape[1]] = img
+    if caption:
+        head = _caption_image(caption, out.shape[1] - 2 * gap)
+        band = np.full((head.shape[0] + gap, out.shape[1], 3), _BACKGROUND, dtype=np.uint8)
+        band[gap:, gap:gap + head.shape[1]] = head
+        out = np.concatenate([band, out])
     return out
 
 

@@ -26,15 +26,23 @@ KIND_TAG = "mlflow.experimentKind"
 IMAGE_KEY = "levels/top_fitness"
 SECTION = "evo-ued curves"
 
-# The curves in the order the charts view shows them (MLflow titles line charts by metric key).
-CURVES: tuple[str, ...] = (
-    "eval/mean/solved_rate",          # held-out solved rate of the training-time evaluations
-    "eval/mean/return",
-    "student/replay_return",          # the student's return on replayed levels (ACCEL, PLR)
-    "student/new_return",             # ... on new levels (DR trains on these)
-    "levels/train/walls",             # the levels the student trains on: replayed (ACCEL, PLR), generated (DR)
-    "levels/train/shortest_path",
-)
+# The curves in the order the charts view shows them, each with the title of its card (MLflow would
+# title it by the raw metric key). The x-axis is MLflow's "Step": student gradient updates.
+TITLES: dict[str, str] = {
+    "eval/mean/solved_rate": "Held-out solved rate (training-time mazes)",
+    "eval/mean/return": "Held-out return (training-time mazes)",
+    "student/replay_return": "Student return on replayed levels (ACCEL, PLR)",
+    "student/new_return": "Student return on new levels (DR trains on these)",
+    # The levels the student trains on: replayed (ACCEL, PLR), generated (DR).
+    "levels/train/walls": "Walls of the training levels",
+    "levels/train/shortest_path": "Shortest path of the training levels (moves)",
+}
+CURVES: tuple[str, ...] = tuple(TITLES)
+# Rates drawn on a fixed [0, 1] axis: MLflow's autorange reads a flat 0 as -1..1 and small rates as 0.
+UNIT_RANGE: frozenset[str] = frozenset({"eval/mean/solved_rate"})
+IMAGE_TITLE = "Fittest levels (number above each level: its score; click an image for full size)"
+# Runs grouped by their algorithm tag: one line per method, the mean over its seeds with a min-max band.
+GROUP_BY: dict[str, Any] = {"aggregateFunction": "average", "groupByKeys": [{"mode": "tag", "groupByData": "algorithm"}]}
 
 # Runs table columns, as (kind, name): MLflow's column ids are kind.`name`.
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -51,12 +59,14 @@ def run_color(algorithm: str, seed: int) -> str:
 
 
 def _line(key: str, section: str) -> dict[str, Any]:
-    # The fields of MLflow 3.18's line chart card (RunsChartsLineCardConfig), all set explicitly.
+    # The fields of MLflow 3.18's line chart card (RunsChartsLineCardConfig), all set explicitly. Its
+    # `range` is {xMin, xMax, yMin, yMax}; the chart applies a y-range only when both yMin and yMax are set.
     return {
         "uuid": str(uuid.uuid4()), "type": "LINE", "runsCountToCompare": 10, "metricSectionId": section,
-        "deleted": False, "isGenerated": False, "displayName": key, "metricKey": key,
+        "deleted": False, "isGenerated": False, "displayName": TITLES.get(key, key), "metricKey": key,
         "selectedMetricKeys": [key], "lineSmoothness": 0, "xAxisScaleType": "linear", "scaleType": "linear",
-        "range": {}, "xAxisKey": "step", "selectedXAxisMetricKey": "", "yAxisKey": "metric",
+        "range": {"yMin": 0, "yMax": 1} if key in UNIT_RANGE else {},
+        "xAxisKey": "step", "selectedXAxisMetricKey": "", "yAxisKey": "metric",
         "yAxisExpressions": [], "ignoreOutliers": False, "useGlobalXaxisKey": True, "useGlobalLineSmoothing": True,
     }
 
@@ -67,7 +77,7 @@ def view_state(image_step: int = 0) -> dict[str, Any]:
     charts = [_line(key, section) for key in CURVES]
     charts.append({
         "uuid": str(uuid.uuid4()), "type": "IMAGE", "runsCountToCompare": 10, "metricSectionId": section,
-        "deleted": False, "isGenerated": False, "displayName": "fittest levels",
+        "deleted": False, "isGenerated": False, "displayName": IMAGE_TITLE,
         "imageKeys": [IMAGE_KEY], "step": int(image_step), "showRunParams": False,
     })
     return {
@@ -76,7 +86,8 @@ def view_state(image_step: int = 0) -> dict[str, Any]:
                                 "deleted": False, "isGenerated": False}],
         "isAccordionReordered": True,
         "hideEmptyCharts": True,
-        "groupBy": None,
+        "groupBy": GROUP_BY,
+        "useGroupedValuesInCharts": True,  # the charts draw the groups' aggregates, not every run
         "globalLineChartConfig": {"xAxisKey": "step", "lineSmoothness": 0, "selectedXAxisMetricKey": ""},
         "viewMaximized": False,
         "runListHidden": False,
