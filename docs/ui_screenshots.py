@@ -115,10 +115,10 @@ def _probe(page: DevTools) -> dict:
 
 def _load(page: DevTools, url: str, reload: bool = True) -> None:
     """Open ``url`` as a fresh document: a navigation that changes only the #fragment stays in the
-    running app, so it is followed by a reload."""
-    page.call("Page.navigate", url=url)
+    running app (which read localStorage when it started), so the page leaves the app first."""
     if reload:
-        page.call("Page.reload", ignoreCache=False)
+        page.call("Page.navigate", url="about:blank")
+    page.call("Page.navigate", url=url)
     time.sleep(1)
     deadline = time.monotonic() + 60
     while _probe(page)["ready"] != "complete" and time.monotonic() < deadline:
@@ -152,6 +152,7 @@ def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, int]], width: in
     proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={width},{height}",
                              f"--remote-debugging-port={port}", "about:blank"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    page: DevTools | None = None
     try:
         pages: list[dict] = []
         for _ in range(100):
@@ -196,6 +197,13 @@ def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, int]], width: in
             out[name] = base64.b64decode(page.call("Page.captureScreenshot", format="png")["data"])
             print(f"{name}: {state}")
         return out
+    except RuntimeError as e:
+        if page is None:
+            raise
+        # What the page showed when it failed, to see why.
+        shot = Path(profile, "failed.png")
+        shot.write_bytes(base64.b64decode(page.call("Page.captureScreenshot", format="png")["data"]))
+        raise RuntimeError(f"{e} (the page then: {shot})") from None
     finally:
         proc.terminate()
         proc.wait(timeout=30)
