@@ -9,7 +9,7 @@ and the exclusive time share of
 
   env        ``loop.env.step`` / ``set_levels`` / ``reset``
   act        the no-grad acting forward (``LeanActor.act`` and its ``refresh`` after each update)
-  ppo        ``evo_ued.algorithms.loop.ppo_update`` (5 epochs of forward + backward + Adam)
+  ppo        ``evo_ued.algorithms.learner.ppo_update`` (5 epochs of forward + backward + Adam)
   curate     population curation, replay sampling, score updates
   edit/gen   mutation (ACCEL edits), level generation and per-level metrics (shortest path)
   score      the fitness function
@@ -60,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import evo_ued.algorithms.learner as learner_mod
 import evo_ued.algorithms.loop as loop_mod
 from evo_ued.algorithms.learner import make_student
 from evo_ued.config import apply_overrides, preset_config
@@ -118,7 +119,8 @@ def instrument(loop: loop_mod.Loop, timers: Timers) -> dict:
     LeanActor.refresh = timers.wrap("act", LeanActor._orig_refresh)
 
     if not hasattr(loop_mod, "_bench_orig"):
-        loop_mod._bench_orig = {"ppo_update": loop_mod.ppo_update, "collect_rollout": loop_mod.collect_rollout,
+        # The student's rollouts and PPO updates go through the shared Learner's module globals.
+        loop_mod._bench_orig = {"ppo_update": learner_mod.ppo_update, "collect_rollout": learner_mod.collect_rollout,
                                 "level_metrics": loop_mod.level_metrics, "level_record": loop_mod.level_record,
                                 "population_record": loop_mod.population_record}
     orig = loop_mod._bench_orig
@@ -128,14 +130,14 @@ def instrument(loop: loop_mod.Loop, timers: Timers) -> dict:
         seen["starts"] = rollout.starts.copy()
         return ppo(student, optimizer, rollout, cfg, *a, **kw)
 
-    loop_mod.ppo_update = ppo_update
+    learner_mod.ppo_update = ppo_update
     collect = timers.wrap("glue", orig["collect_rollout"])
 
     def collect_rollout(*a, **kw):
         seen["rollouts"] += 1
         return collect(*a, **kw)
 
-    loop_mod.collect_rollout = collect_rollout
+    learner_mod.collect_rollout = collect_rollout
     loop_mod.level_metrics = timers.wrap("edit/gen", orig["level_metrics"])
     loop_mod.level_record = timers.wrap("metrics", orig["level_record"])
     loop_mod.population_record = timers.wrap("metrics", orig["population_record"])
@@ -388,8 +390,8 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         res.floor_act_step_s, res.floor_act_step_cpu = floor_act(fresh, cfg.num_envs, fresh.image_shape, cfg.num_steps)
         res.fwd_flops = forward_flops(fresh)
         res.peak = matmul_peak()
-    loop_mod.ppo_update = loop_mod._bench_orig["ppo_update"]
-    loop_mod.collect_rollout = loop_mod._bench_orig["collect_rollout"]
+    learner_mod.ppo_update = loop_mod._bench_orig["ppo_update"]
+    learner_mod.collect_rollout = loop_mod._bench_orig["collect_rollout"]
     for name in ("level_metrics", "level_record", "population_record"):
         setattr(loop_mod, name, loop_mod._bench_orig[name])
     return res
