@@ -10,6 +10,7 @@ import minigrid  # noqa: F401  (registers MiniGrid-* ids)
 import numpy as np
 import pytest
 
+import evo_ued
 from evo_ued import Level, LevelError
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import get, goal_candidates, level_from_minigrid, load_level, names, perfect_maze
@@ -115,7 +116,7 @@ def test_fixed_repeat_and_are_independent_copies():
 
 
 def test_level_files_parse_with_level_from_file():
-    data = Path(heldout.__file__).parent / "data"
+    data = Path(evo_ued.__file__).parent / "data"
     stems = sorted(p.stem for p in data.glob("*.txt"))
     assert stems == sorted([*FIXED, *CORRIDORS])
     for p in data.glob("*.txt"):
