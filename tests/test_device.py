@@ -135,14 +135,17 @@ def test_cuda_and_cpu_runs_agree_statistically():
         assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-4)
 
 
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=[pytest.mark.gpu, needs_cuda])])
-def test_the_adversary_lives_on_the_runs_device_and_builds_the_same_levels(device):
-    # PAIRED's adversary (22.5 M parameters) computes on the run's device; actions are drawn on the host
-    # from the run's generator, so the seed builds the same first batch on every device.
+@pytest.mark.parametrize("device,preset", [
+    ("cpu", "minimax"),  # the feed-forward adversary: the same device code at a sixteenth of PAIRED's size
+    pytest.param("cuda", "paired", marks=[pytest.mark.gpu, needs_cuda]),
+    pytest.param("cuda", "minimax", marks=[pytest.mark.gpu, needs_cuda])])
+def test_the_adversary_lives_on_the_runs_device_and_builds_the_same_levels(device, preset):
+    # The adversary computes on the run's device; actions are drawn on the host from the run's
+    # generator, so the seed builds the same first batch on every device.
     from evo_ued.algorithms.paired import PairedLoop
 
     cfg = dict(SMALL, device=device, backend="reference", adversary_blocks=10, updates=1)
-    loops = [PairedLoop(validate(apply_overrides(preset_config("paired"), {**cfg, "device": d}, "test")))
+    loops = [PairedLoop(validate(apply_overrides(preset_config(preset), {**cfg, "device": d}, "test")))
              for d in ("cpu", device)]
     assert {p.device.type for p in loops[1].adversary.parameters()} == {device}
     stats = [loop.cycle().metrics for loop in loops]
