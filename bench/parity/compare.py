@@ -240,6 +240,19 @@ def print_tables(rows: list[dict], runs: dict, width: int) -> None:
             print(f"| {maze} | " + " | ".join(cells) + " |")
 
 
+def band(ax, rows: list[dict], group: tuple[str, str, str], chapter: str, measure: str, colour: str,
+         name: str) -> None:
+    """One group's mean curve (solid for JaxUED, dashed for evo-ued) and its seeds' range as a band."""
+    pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"]) for r in rows
+                 if (r["side"], r["algo"], r["variant"]) == group and r["chapter"] == chapter
+                 and r["measure"] == measure)
+    if not pts:
+        return
+    x, mean, lo, hi = map(np.array, zip(*pts))
+    line, = ax.plot(x, mean, "-" if group[0] == "jaxued" else "--", label=name, color=colour)
+    ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+
+
 def figures(rows: list[dict], runs: dict, folder: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
@@ -254,15 +267,7 @@ def figures(rows: list[dict], runs: dict, folder: Path) -> list[Path]:
         fig, axes = plt.subplots(len(chapters), cols, figsize=(3.1 * cols, 2.6 * len(chapters)), squeeze=False)
         for ax, (chapter, measure) in zip(axes.ravel(), panels):
             for i, g in enumerate(groups):
-                pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"]) for r in rows
-                             if (r["side"], r["algo"], r["variant"]) == g and r["chapter"] == chapter
-                             and r["measure"] == measure)
-                if not pts:
-                    continue
-                x, mean, lo, hi = map(np.array, zip(*pts))
-                style = "-" if g[0] == "jaxued" else "--"
-                line, = ax.plot(x, mean, style, label=label(g), color=f"C{i}")
-                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+                band(ax, rows, g, chapter, measure, f"C{i}", label(g))
             ax.set_title(f"{chapter}: {measure.replace('_', ' ')}", fontsize=9)
             ax.set_xlabel("gradient updates", fontsize=8)
             ax.tick_params(labelsize=7)
@@ -294,16 +299,8 @@ def named_figure(rows: list[dict], runs: dict, folder: Path) -> Path | None:
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
     for ax, (chapter, measure) in zip(axes[0], panels):
         for i, g in enumerate(groups):
-            pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"]) for r in rows
-                         if (r["side"], r["algo"], r["variant"]) == g and r["chapter"] == chapter
-                         and r["measure"] == measure)
-            if not pts:
-                continue
-            x, mean, lo, hi = map(np.array, zip(*pts))
             n = len(runs[g])
-            line, = ax.plot(x, mean, "-" if g[0] == "jaxued" else "--", color=f"C{i}",
-                            label=f"{label(g)}, {n} seed{'s' if n > 1 else ''}")
-            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
+            band(ax, rows, g, chapter, measure, f"C{i}", f"{label(g)}, {n} seed{'s' if n > 1 else ''}")
         ax.set(title=f"{chapter}: {measure.replace('_', ' ')}", xlabel="gradient updates",
                ylabel="fraction of the rollout's levels")
         ax.set_ylim(0, 1)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.levels.level import DIR_VEC, Level
+from evo_ued.levels.render import write_picture
 
 if TYPE_CHECKING:
     from evo_ued.student import Student
@@ -163,23 +163,10 @@ def save_gif(frames: list[np.ndarray], path: str | os.PathLike, frame_ms: int = 
     """Write uint8 RGB frames as a looping GIF with Pillow; atomic (temp file + rename) like PNGs."""
     if not frames:
         raise ValueError("save_gif needs at least one frame")
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise ValueError(f"{path}: folder {folder} does not exist")
     images = _paletted(frames)
     durations = [frame_ms] * (len(images) - 1) + [last_ms]
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".gif", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            images[0].save(fh, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; a picture is for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_picture(path, ".gif", lambda fh: images[0].save(fh, format="GIF", save_all=True,
+                                                                append_images=images[1:], duration=durations, loop=0))
 
 
 def _paletted(frames: list[np.ndarray]) -> list:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from typing import Sequence
+from typing import BinaryIO, Callable, Sequence
 
 import numpy as np
 
@@ -117,21 +117,17 @@ def render_grid(levels: Sequence[Level], ncols: int | None = None, tile_size: in
     return out
 
 
-def save_png(array: np.ndarray, path: str | os.PathLike) -> str:
-    """Write a uint8 RGB ``[H, W, 3]`` (or grey ``[H, W]``) array as PNG; atomic (temp file + rename)."""
-    from PIL import Image
-
-    arr = np.asarray(array)
-    if arr.dtype != np.uint8 or not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)) or arr.size == 0:
-        raise ValueError(f"save_png needs a non-empty uint8 array [H, W, 3] or [H, W], got {arr.dtype} {arr.shape}")
+def write_picture(path: str | os.PathLike, suffix: str, write: Callable[[BinaryIO], None]) -> str:
+    """``write(file)`` into a temp file beside ``path``, then rename it there (atomic); ValueError
+    when ``path``'s folder does not exist. Returns the path."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f"{path}: folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
     try:
         with os.fdopen(fd, "wb") as fh:
-            Image.fromarray(arr).save(fh, format="PNG")
+            write(fh)
         os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; a picture is for sharing
         os.replace(tmp, path)
     except BaseException:
@@ -139,3 +135,13 @@ def save_png(array: np.ndarray, path: str | os.PathLike) -> str:
             os.unlink(tmp)
         raise
     return path
+
+
+def save_png(array: np.ndarray, path: str | os.PathLike) -> str:
+    """Write a uint8 RGB ``[H, W, 3]`` (or grey ``[H, W]``) array as PNG; atomic (temp file + rename)."""
+    from PIL import Image
+
+    arr = np.asarray(array)
+    if arr.dtype != np.uint8 or not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)) or arr.size == 0:
+        raise ValueError(f"save_png needs a non-empty uint8 array [H, W, 3] or [H, W], got {arr.dtype} {arr.shape}")
+    return write_picture(path, ".png", lambda fh: Image.fromarray(arr).save(fh, format="PNG"))
