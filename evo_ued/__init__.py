@@ -36,12 +36,12 @@ __all__ = [  # spelled out (not list(_EXPORTS)) so that linters and IDEs read it
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports on demand
     from evo_ued.api import RunCheckpoint, episode_gif, evaluate_run, load_metrics, load_run, make_config, train
-    from evo_ued.config import PRESETS, ConfigError, RunConfig, preset_config
-    from evo_ued.experiments.episode import Episode
     from evo_ued.common.errors import CheckpointError
-    from evo_ued.levels.level import Level, LevelError
+    from evo_ued.config import PRESETS, ConfigError, RunConfig, preset_config
     from evo_ued.config.ppo import PPOConfig
+    from evo_ued.experiments.episode import Episode
     from evo_ued.experiments.run import RunResult
+    from evo_ued.levels.level import Level, LevelError
 
 
 def __getattr__(name: str) -> Any:

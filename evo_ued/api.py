@@ -93,9 +93,9 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
     import pandas as pd
 
     from evo_ued.algorithms.registry import algorithm_name
-    from evo_ued.student.evaluate import evaluate
-    from evo_ued.experiments.evaluation import maze_list
     from evo_ued.common.threads import torch_threads
+    from evo_ued.experiments.evaluation import maze_list
+    from evo_ued.student.evaluate import evaluate
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")

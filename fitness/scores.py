@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from evo_ued.envs.rewards import optimal_return
 from evo_ued.common.plugins import Registry
+from evo_ued.envs.rewards import optimal_return
 from evo_ued.envs.rollout import Rollout
 
 FITNESS = Registry("fitness")

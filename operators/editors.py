@@ -13,11 +13,10 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-
-from evo_ued.levels.level import Level
-from evo_ued.common.plugins import Registry
-
 from evo_ued.operators.mutation import get_operator
+
+from evo_ued.common.plugins import Registry
+from evo_ued.levels.level import Level
 
 EDITORS = Registry("editor")
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.levels.level import Level
 from evo_ued.common.plugins import Registry
+from evo_ued.levels.level import Level
 
 OPERATORS = Registry("operator")
 

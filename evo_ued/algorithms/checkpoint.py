@@ -19,8 +19,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from evo_ued.common.errors import CheckpointError  # re-exported; defined torch-free for the CLI
-from evo_ued.common.errors import write_failure
+from evo_ued.common.errors import (
+    CheckpointError,  # re-exported; defined torch-free for the CLI
+    write_failure,
+)
 
 FORMAT_VERSION = 1
 _ND = "__ndarray__"

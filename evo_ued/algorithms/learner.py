@@ -14,12 +14,13 @@ from typing import Callable
 import numpy as np
 import torch
 
+from evo_ued.common.device import backend_for
+from evo_ued.common.device import resolve as resolve_device
+from evo_ued.common.threads import torch_threads
 from evo_ued.config import RunConfig
-from evo_ued.common.device import backend_for, resolve as resolve_device
 from evo_ued.envs.rollout import Rollout
 from evo_ued.student import LSTMRecord, Student, collect_rollout, ppo_update
 from evo_ued.student.ppo import make_optimizer
-from evo_ued.common.threads import torch_threads
 
 
 def seed_all(seed: int) -> tuple[np.random.Generator, torch.Generator]:

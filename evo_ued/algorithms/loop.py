@@ -23,25 +23,45 @@ import numpy as np
 import torch
 from deap import base, tools
 
+from evo_ued.algorithms.checkpoint import (
+    capture_rng,
+    halloffame_state,
+    logbook_state,
+    restore_halloffame,
+    restore_logbook,
+    restore_rng,
+)
 from evo_ued.algorithms.contract import CycleStats
-from evo_ued.algorithms.checkpoint import (capture_rng, halloffame_state, logbook_state, restore_halloffame, restore_logbook,
-                         restore_rng)
+from evo_ued.algorithms.learner import Learner, seed_all
 from evo_ued.config import RunConfig, replay_needs, split_list
 from evo_ued.envs import BatchedMaze
+from evo_ued.envs.rollout import Rollout
+from evo_ued.evolution.population import Population
+from evo_ued.evolution.records import (
+    flat_records,
+    level_metrics,
+    level_record,
+    metrics,
+    population_record,
+    population_statistics,
+)
+from evo_ued.evolution.selection import get_parents, get_selection
 from evo_ued.fitness import FitnessContext, get_fitness
 from evo_ued.levels.generators import get_generator
 from evo_ued.levels.individual import clone_child, make_individual, set_fitness
 from evo_ued.levels.level import Level
+from evo_ued.levels.plugin_checks import (
+    PluginError,
+    check_scores,
+    checked_fitness,
+    checked_generator,
+    checked_operator,
+    checked_parents,
+    checked_selection,
+    is_user_plugin,
+)
 from evo_ued.operators import EDITORS, get_operator
-from evo_ued.levels.plugin_checks import (PluginError, check_scores, checked_fitness, checked_generator, checked_operator,
-                            checked_parents, checked_selection, is_user_plugin)
-from evo_ued.evolution.population import Population
-from evo_ued.evolution.records import flat_records, level_metrics, level_record, metrics, population_record, population_statistics
-from evo_ued.envs.rollout import Rollout
-from evo_ued.evolution.selection import get_parents, get_selection
-from evo_ued.algorithms.learner import Learner, seed_all
 from evo_ued.student.collect import Refill
-
 
 # Cycles without a student update in which the population did not grow, below min_fill, before the
 # loop gives up: a sound run grows the population every few cycles until replay starts.

@@ -20,15 +20,15 @@ import numpy as np
 import torch
 
 from evo_ued.algorithms.checkpoint import capture_rng, restore_rng
+from evo_ued.algorithms.contract import CycleStats
+from evo_ued.algorithms.learner import Learner, seed_all
+from evo_ued.config import RunConfig
 from evo_ued.envs import BatchedMaze
 from evo_ued.envs.adversary import AdversaryEnv
+from evo_ued.envs.rollout import Rollout
+from evo_ued.evolution.records import finite_mean, level_metrics, training_levels
 from evo_ued.levels.individual import make_individual, set_fitness
 from evo_ued.levels.level import Level
-from evo_ued.algorithms.contract import CycleStats
-from evo_ued.config import RunConfig
-from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.evolution.records import finite_mean, level_metrics, training_levels
-from evo_ued.envs.rollout import Rollout
 from evo_ued.student.adversary import AdversaryNetwork, adversary_ppo_update, collect_adversary_rollout
 
 

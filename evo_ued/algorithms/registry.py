@@ -5,10 +5,10 @@ an algorithm only through :mod:`evo_ued.algorithms.contract`'s contract."""
 from __future__ import annotations
 
 from evo_ued.algorithms.contract import Algorithm
-from evo_ued.config import RunConfig
 from evo_ued.algorithms.loop import Loop
 from evo_ued.algorithms.paired import PairedLoop
 from evo_ued.common.plugins import Registry
+from evo_ued.config import RunConfig
 
 ALGORITHMS = Registry("algorithm")
 # The population loop (ACCEL, Robust PLR, PLR, DR: one loop switched by config) and the learned

@@ -51,12 +51,12 @@ def _parser():
 
 
 def main(argv: Sequence[str]) -> int:
+    import os
+
     from evo_ued.experiments.evaluation import maze_list
     from evo_ued.levels.level import LevelError
     from evo_ued.tracking.store import client_for
     from evo_ued.tracking.uris import resolve_tracking_uri
-
-    import os
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
     ns = _parser().parse_args(list(argv))

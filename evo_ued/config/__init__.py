@@ -11,7 +11,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_type_hints
 
-from evo_ued.common.device import backend_for, resolve as resolve_device
+from evo_ued.common.device import backend_for
+from evo_ued.common.device import resolve as resolve_device
 from evo_ued.common.plugins import split_list
 from evo_ued.config.ppo import PPOConfig
 
@@ -277,12 +278,12 @@ def validate(cfg: RunConfig) -> RunConfig:
 
     The one complete check of a configuration: :func:`evo_ued.experiments.run.run` calls it once, before the
     MLflow run is created. ConfigError (one line naming the key and what is allowed)."""
+    from evo_ued.evolution.selection import get_parents, get_selection
     from evo_ued.fitness import get_fitness
+    from evo_ued.levels import heldout
     from evo_ued.levels.generators import get_generator
     from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE
     from evo_ued.operators import EDITORS, get_operator
-    from evo_ued.evolution.selection import get_parents, get_selection
-    from evo_ued.levels import heldout
 
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")

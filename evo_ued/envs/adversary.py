@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.levels.level import Level
 from evo_ued.envs import kernels as K
+from evo_ued.levels.level import Level
 
 
 class AdversaryEnv:

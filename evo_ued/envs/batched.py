@@ -24,9 +24,9 @@ from typing import Sequence
 
 import numpy as np
 
-from evo_ued.levels.level import Level, LevelError, stack_levels
 from evo_ued.envs import kernels as K
 from evo_ued.envs.rewards import REWARDS
+from evo_ued.levels.level import Level, LevelError, stack_levels
 
 OBSERVATIONS = ("view", "full", "centred")
 

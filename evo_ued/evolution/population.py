@@ -24,7 +24,6 @@ import numpy as np
 from evo_ued.levels.individual import LINEAGE_FIELDS, make_individual, set_fitness
 from evo_ued.levels.level import Level
 
-
 REPLAY_SCHEDULES = ("proportionate", "constant")
 
 

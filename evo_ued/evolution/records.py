@@ -22,8 +22,8 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from deap import tools
 
-from evo_ued.levels.level import Level
 from evo_ued.envs.rollout import Rollout
+from evo_ued.levels.level import Level
 
 LEVEL_CHAPTERS = ("new", "replay", "edited")
 # How the student did on a chapter's levels (logged under student/<chapter>_<key>): per episode

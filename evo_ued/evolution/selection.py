@@ -18,10 +18,10 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from evo_ued.levels.level import Level
 from evo_ued.common.plugins import Registry
-from evo_ued.evolution.population import Population
 from evo_ued.envs.rollout import Rollout
+from evo_ued.evolution.population import Population
+from evo_ued.levels.level import Level
 
 SELECTIONS = Registry("selection")
 PARENTS = Registry("parents")

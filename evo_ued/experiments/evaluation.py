@@ -10,15 +10,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from evo_ued.levels import heldout
 from evo_ued.config import from_dict
+from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
 from evo_ued.tracking.uris import check_tracking_uri
 
 if TYPE_CHECKING:
-    from evo_ued.student.evaluate import MazeResult
     from evo_ued.student import Student
+    from evo_ued.student.evaluate import MazeResult
 
 # torch, scipy and the algorithms are imported where they are used: a bad name, file or run id is
 # answered without them (they take ~10 s to import on a busy 2-core machine).
@@ -65,9 +65,9 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
         path, state = load_checkpoint(t, tracking_uri)
         loaded.append((t, path, state))
     from evo_ued.algorithms.registry import algorithm_name
-    from evo_ued.student.evaluate import evaluate, results_metrics
-    from evo_ued.experiments.stats import iqm_ci, mean_stderr
     from evo_ued.common.threads import torch_threads
+    from evo_ued.experiments.stats import iqm_ci, mean_stderr
+    from evo_ued.student.evaluate import evaluate, results_metrics
 
     by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
     lines = []

@@ -14,12 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-
 from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
 from evo_ued.tracking.locate import load_checkpoint, resolve_locations
-from evo_ued.tracking.store import StoreError, open_store
 from evo_ued.tracking.lookup import resumable_run
+from evo_ued.tracking.store import StoreError, open_store
 from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
 

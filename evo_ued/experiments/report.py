@@ -112,12 +112,12 @@ def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], ep
             for k in mazes}
     if all(h and max(x.step for x in h) >= rec.updates for h in hist.values()):
         return {k: max(h, key=lambda x: (x.step, x.timestamp)).value for k, h in hist.items()}
-    from evo_ued.config import from_dict
     from evo_ued.common.errors import CheckpointError
-    from evo_ued.student.evaluate import evaluate, results_metrics
-    from evo_ued.experiments.evaluation import log_back, load_student
-    from evo_ued.tracking.locate import load_checkpoint
     from evo_ued.common.threads import torch_threads
+    from evo_ued.config import from_dict
+    from evo_ued.experiments.evaluation import load_student, log_back
+    from evo_ued.student.evaluate import evaluate, results_metrics
+    from evo_ued.tracking.locate import load_checkpoint
 
     try:
         _, state = load_checkpoint(rec.run_id, tracking_uri)

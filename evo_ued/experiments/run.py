@@ -23,19 +23,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-
 from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.algorithms.contract import Algorithm
-from evo_ued.algorithms.registry import algorithm_name, make_algorithm
-from evo_ued.config import RunConfig, changes, from_dict, to_dict
-from evo_ued.common.errors import write_failure
-from evo_ued.student.evaluate import evaluate, results_metrics
-from evo_ued.levels.heldout import eval_mazes
 from evo_ued.algorithms.loop import LivelockError
-from evo_ued.levels.plugin_checks import PluginError
+from evo_ued.algorithms.registry import algorithm_name, make_algorithm
+from evo_ued.common.errors import write_failure
+from evo_ued.common.threads import torch_threads
+from evo_ued.config import RunConfig, changes, from_dict, to_dict
 from evo_ued.experiments.preflight import prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
-from evo_ued.common.threads import torch_threads
+from evo_ued.levels.heldout import eval_mazes
+from evo_ued.levels.plugin_checks import PluginError
+from evo_ued.student.evaluate import evaluate, results_metrics
 from evo_ued.tracking.tags import standard_tags
 from evo_ued.tracking.tracker import Tracker, TrackingError
 from evo_ued.tracking.uiview import ensure_saved_view, run_color

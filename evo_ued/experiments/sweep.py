@@ -31,8 +31,8 @@ from typing import Any, Sequence
 
 from evo_ued import config as C
 from evo_ued.tracking.locate import absolute_uri, default_checkpoint_root
-from evo_ued.tracking.store import client_for
 from evo_ued.tracking.retry import is_locked, with_retry
+from evo_ued.tracking.store import client_for
 from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
 SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
@@ -200,7 +200,8 @@ def load_sweep(client, sweep_id: str) -> tuple[Any, SweepSpec]:
 def refuse_stored_plugins(spec: SweepSpec, sweep_id: str) -> None:
     """The spec is store data: a plugin its run options name is imported only with --trust-plugins
     (`evo-ued run --resume`'s rule, the same check). Building a config reads values and imports nothing."""
-    from evo_ued.experiments.run_args import parse_run_args, refuse_stored_plugins as refuse
+    from evo_ued.experiments.run_args import parse_run_args
+    from evo_ued.experiments.run_args import refuse_stored_plugins as refuse
 
     check_run_args(spec.run_args)
     for preset in spec.presets:

@@ -25,8 +25,8 @@ from importlib import resources
 
 import numpy as np
 
-from evo_ued.levels.level import MAX_EPISODE_STEPS, Level, LevelError
 from evo_ued.common.plugins import split_list
+from evo_ued.levels.level import MAX_EPISODE_STEPS, Level, LevelError
 
 __all__ = ["HeldoutMaze", "FileMaze", "resolve_maze", "TRAINING_EVAL", "LAVA_EVAL", "SETTINGS", "names", "eval_mazes", "get", "load_level", "perfect_maze",
            "lava_room", "level_from_minigrid", "goal_candidates"]

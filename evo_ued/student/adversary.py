@@ -29,11 +29,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_ued.envs.adversary import AdversaryEnv
 from evo_ued.config.ppo import PPOConfig
+from evo_ued.envs.adversary import AdversaryEnv
 from evo_ued.student import grid_delta
-from evo_ued.student.sequences import lstm_reference
 from evo_ued.student.ppo import normalize_advantages, ppo_losses
+from evo_ued.student.sequences import lstm_reference
 
 CONV_FILTERS = 128
 TIME_FEATURES = 10

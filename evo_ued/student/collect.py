@@ -7,12 +7,13 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 import torch
 
-from evo_ued.levels.level import Level
 from evo_ued.envs.rollout import Rollout, compute_gae
+from evo_ued.levels.level import Level
 from evo_ued.student.fast.actor import LeanActor
 from evo_ued.student.fast.lstm import LSTMRecord
 from evo_ued.student.network import Student, parameter_key
 from evo_ued.student.reference import ReferenceActor
+
 
 class Refill(NamedTuple):
     """What an episode-end hook may return instead of bare levels: the levels and a tag for each."""

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from evo_ued.levels.heldout import FileMaze, resolve_maze  # noqa: F401 - re-exported: they live torch-free in heldout
 from evo_ued.envs import BatchedMaze
+from evo_ued.levels.heldout import FileMaze, resolve_maze  # noqa: F401 - re-exported: they live torch-free in heldout
 from evo_ued.levels.level import Level
 from evo_ued.student.collect import actor_for
 from evo_ued.student.network import Student

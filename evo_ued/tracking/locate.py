@@ -90,9 +90,10 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
                               "(give --tracking-uri)")
     if db is not None and sqlite_has_run(db, spec) is False:
         raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)")
-    from evo_ued.algorithms import checkpoint as ckpt
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
+
+    from evo_ued.algorithms import checkpoint as ckpt
 
     client = MlflowClient(tracking_uri=uri)
     try:

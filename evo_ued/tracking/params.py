@@ -9,7 +9,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-
 # MLflow's own per-request limits (mlflow/utils/validation.py); exceeding them makes log_batch raise.
 MAX_PARAMS_PER_BATCH = 100
 

@@ -14,9 +14,15 @@ from typing import Any
 import numpy as np
 
 from evo_ued.tracking.lookup import get_or_create_experiment, latest_steps, resumable_run
-from evo_ued.tracking.params import IMAGE_KEY_RE, MAX_METRICS_PER_BATCH, MAX_PARAMS_PER_BATCH, check_key, flatten_params, truncate_param
+from evo_ued.tracking.params import (
+    IMAGE_KEY_RE,
+    MAX_METRICS_PER_BATCH,
+    MAX_PARAMS_PER_BATCH,
+    check_key,
+    flatten_params,
+    truncate_param,
+)
 from evo_ued.tracking.retry import with_retry
-
 
 RUN_STATUSES = ("FINISHED", "KILLED", "FAILED")
 

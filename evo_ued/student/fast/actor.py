@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import torch
 
-from evo_ued.student.network import HEAD_HIDDEN, NUM_ACTIONS, State, Student
 from evo_ued.student.fast import lstm_kernels as K
 from evo_ued.student.fast.act_kernels import cell_and_heads, gate_input, sample_actions
+from evo_ued.student.network import HEAD_HIDDEN, NUM_ACTIONS, State, Student
 
 
 class LeanActor:
