@@ -141,21 +141,18 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
 def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:
     """An MLflow client on the store, after checking that it exists and holds every run: reading
     creates nothing (no store, no migration, no stale-run marking)."""
-    from evo_ued.tracking.locate import RUN_ID, sqlite_has_run, store_uri
-    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
+    from evo_ued.tracking.locate import RUN_ID, missing_runs
 
     if not run_ids:
         raise ValueError("load_metrics needs at least one run id")
     for run_id in run_ids:
         if not isinstance(run_id, str) or not RUN_ID.match(run_id):
             raise ValueError(f"{run_id!r} is not an MLflow run id (32 hex digits)")
-    uri = check_tracking_uri(store_uri(tracking_uri))
-    db = sqlite_path(uri)
-    if db is not None and not Path(db).is_file():
+    uri, missing = missing_runs(tracking_uri, run_ids)
+    if missing == "store":
         raise ValueError(f"tracking store {uri} does not exist; give the runs' store as tracking_uri")
-    for run_id in run_ids:
-        if db is not None and sqlite_has_run(db, run_id) is False:
-            raise ValueError(f"no run {run_id} in {uri}; give the runs' store as tracking_uri")
+    if missing is not None:
+        raise ValueError(f"no run {missing} in {uri}; give the runs' store as tracking_uri")
     from mlflow.tracking import MlflowClient
 
     return MlflowClient(tracking_uri=uri), uri

@@ -59,10 +59,7 @@ def iqm_ci(
         raise ValueError(f"scores must be a [runs, tasks] array with runs, tasks >= 1, got shape {s.shape}")
     if not np.all(np.isfinite(s)):
         raise ValueError("scores must be finite")
-    if int(reps) != reps or reps < 1:
-        raise ValueError(f"reps must be a positive integer, got {reps}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    _check_bootstrap(reps, confidence)
     runs, tasks = s.shape
     rng = np.random.default_rng(seed)
     boot = np.empty(int(reps))
@@ -77,6 +74,13 @@ def iqm_ci(
     return iqm(s), float(lo), float(hi)
 
 
+def _check_bootstrap(reps: int, confidence: float) -> None:
+    if int(reps) != reps or reps < 1:
+        raise ValueError(f"reps must be a positive integer, got {reps}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+
+
 def mean_ci(
     values: np.ndarray, reps: int = 2000, seed: int = 0, confidence: float = 0.95
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,10 +92,7 @@ def mean_ci(
         raise ValueError(f"values must be a [runs, points] array with runs >= 1, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
         raise ValueError("values must be finite")
-    if int(reps) != reps or reps < 1:
-        raise ValueError(f"reps must be a positive integer, got {reps}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    _check_bootstrap(reps, confidence)
     rng = np.random.default_rng(seed)
     boot = np.empty((int(reps), v.shape[1]))
     for start in range(0, int(reps), _BLOCK):

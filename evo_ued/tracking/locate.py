@@ -77,18 +77,15 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
-    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
-
     local = FALLBACK_ROOT / spec  # the default store's folder
     if has_checkpoints(local):
         return _load_newest(local)
 
-    uri = check_tracking_uri(store_uri(tracking_uri))
-    db = sqlite_path(uri)
-    if db is not None and not Path(db).is_file():
+    uri, missing = missing_runs(tracking_uri, [spec])
+    if missing == "store":
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
                               "(give --tracking-uri)")
-    if db is not None and sqlite_has_run(db, spec) is False:
+    if missing is not None:
         raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)")
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
@@ -133,6 +130,21 @@ def _load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
     from evo_ued.algorithms import checkpoint as ckpt
 
     return ckpt.load_newest(folder)
+
+
+def missing_runs(tracking_uri: str | None, run_ids: list[str]) -> tuple[str, str | None]:
+    """(the checked store URI, what it lacks): ``"store"`` when an sqlite store's file does not exist,
+    else the first of ``run_ids`` its file does not record, else None. Answered from the file without
+    importing mlflow; other stores answer None (their client decides and explains)."""
+    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
+
+    uri = check_tracking_uri(store_uri(tracking_uri))
+    db = sqlite_path(uri)
+    if db is None:
+        return uri, None
+    if not Path(db).is_file():
+        return uri, "store"
+    return uri, next((r for r in run_ids if sqlite_has_run(db, r) is False), None)
 
 
 def sqlite_has_run(db: str | os.PathLike, run_id: str) -> bool | None:

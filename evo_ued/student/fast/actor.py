@@ -44,6 +44,7 @@ class LeanActor:
         w2[HEAD_HIDDEN:, NUM_ACTIONS] = s.critic_out.weight[0]
         b2 = torch.cat([s.actor_out.bias, s.critic_out.bias]).contiguous()
         self._heads = (w1, b1, w2, b2)    # kept alive: the kernel reads their numpy views
+        self._relu = s.head_activation == "relu"
         self._heads_np = tuple(t.numpy() for t in self._heads)
         self._conv_np = (self.conv_w.numpy(), self.conv_b.numpy()) if self.dense_conv else None
         self._scratch: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -73,7 +74,7 @@ class LeanActor:
         gates = torch.addmm(self.gate_offset.index_select(0, direction), xh, self.w_gates, out=g_out)
         res = torch.empty(N, NUM_ACTIONS + 1)
         cell_and_heads(gates.numpy(), c.detach().contiguous().numpy(), c_new.numpy(), tanh_c.numpy(), h_new.numpy(),
-                       *self._heads_np, s.head_activation == "relu", hidden.numpy(), res.numpy())
+                       *self._heads_np, self._relu, hidden.numpy(), res.numpy())
         return res[:, :NUM_ACTIONS], res[:, NUM_ACTIONS], (h_new, c_new)
 
     __call__ = forward
