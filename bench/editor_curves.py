@@ -1,18 +1,24 @@
 """The editor study of docs/editors.md: ACCEL at the paper's settings with each editor, same seed and budget.
 
-    python bench/editor_curves.py launch --out /tmp/editors --updates 1000   # 4 runs in parallel, 1 thread each
-    python bench/editor_curves.py report --out /tmp/editors --figure docs/img/editors.png
-    python bench/editor_curves.py launch --study parents --only easy,published --out /tmp/parents --updates 500
+    python bench/editor_curves.py launch --out /tmp/editors --updates 1000   # 2 runs at a time, 1 thread each
+    python bench/editor_curves.py report --out /tmp/editors --csv docs/editors-curves.csv --figure docs/img/editors.png
+    python bench/editor_curves.py figure --csv docs/editors-curves.csv --figure docs/img/editors.png
+    python bench/editor_curves.py launch --study parents --out /tmp/parents --updates 500
 
-``launch`` starts one ``evo-ued run`` per editor, each with its own MLflow sqlite store in ``OUT/<editor>``
-(no shared store, so nothing races on its creation), and returns; the runs log to ``OUT/<editor>/run.log``.
-``report`` reads the stores, prints a Markdown table binned by student updates and draws the curves.
-Only the levels' metrics are compared, so this is a fidelity study, not a speed benchmark.
+``launch`` runs one ``evo-ued run`` per editor, ``--jobs`` at a time (default 2, each pinned to its own
+core where the OS allows), each with its own MLflow sqlite store in ``OUT/<editor>`` (no shared store, so
+nothing races on its creation), logging to ``OUT/<editor>/run.log``; it returns when the last run ends.
+``report`` reads the stores, prints a Markdown table binned by student updates, and can write the curves
+(25-update means) as CSV and draw them; ``figure`` redraws the figure from that CSV, so a committed
+study can be redrawn without its stores. Only the levels' metrics are compared, so this is a fidelity
+study, not a speed benchmark.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import os
 import sqlite3
 import subprocess
 import sys
@@ -50,23 +56,44 @@ COLUMNS = [
 ]
 
 
-def launch(out: Path, updates: int, seed: int, study: dict[str, list[str]], only: list[str] | None) -> None:
+def launch(out: Path, updates: int, seed: int, study: dict[str, list[str]], only: list[str] | None,
+           jobs: int) -> None:
     unknown = sorted(set(only or []) - set(study))
     if unknown:
         sys.exit(f"editor_curves.py: unknown run {unknown[0]!r}; allowed: {', '.join(study)}")
-    for name, flags in study.items():
-        if only and name not in only:
-            continue
-        folder = out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        cmd = [str(Path(sys.executable).with_name("evo-ued")), "run", "--preset", "accel", "--seed", str(seed),
-               "--updates", str(updates), "--threads", "1", "--act-threads", "1", "--no-progress", *flags,
-               "--tracking-uri", f"sqlite:///{(folder / 'mlflow.db').resolve()}", "--experiment", "editors",
-               "--run-name", name]
-        with open(folder / "run.log", "w") as log:
-            subprocess.Popen(cmd, cwd=folder, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        print(f"started {name}: {' '.join(cmd)}")
-        time.sleep(2)
+    if jobs < 1:
+        sys.exit(f"editor_curves.py: --jobs {jobs} must be at least 1")
+    queue = [n for n in study if not only or n in only]
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    running: dict[str, tuple[subprocess.Popen, int | None]] = {}
+    t0 = time.monotonic()
+    while queue or running:
+        free = [c for c in cores if c not in {core for _, core in running.values()}]
+        while queue and len(running) < jobs:
+            name = queue.pop(0)
+            running[name] = (start_run(out, name, study[name], updates, seed), free.pop(0) if free else None)
+            _, core = running[name]
+            if core is not None:
+                os.sched_setaffinity(running[name][0].pid, {core})
+            print(f"[{time.monotonic() - t0:6.0f} s] started {name}" + (f" on core {core}" if core is not None else ""),
+                  flush=True)
+        time.sleep(5)
+        for name, (proc, _) in list(running.items()):
+            if proc.poll() is not None:
+                del running[name]
+                print(f"[{time.monotonic() - t0:6.0f} s] {name} ended with exit code {proc.returncode}; "
+                      f"{len(queue)} waiting, {len(running)} running", flush=True)
+
+
+def start_run(out: Path, name: str, flags: list[str], updates: int, seed: int) -> subprocess.Popen:
+    folder = out / name
+    folder.mkdir(parents=True, exist_ok=True)
+    cmd = [str(Path(sys.executable).with_name("evo-ued")), "run", "--preset", "accel", "--seed", str(seed),
+           "--updates", str(updates), "--threads", "1", "--act-threads", "1", "--no-progress", *flags,
+           "--tracking-uri", f"sqlite:///{(folder / 'mlflow.db').resolve()}", "--experiment", "editors",
+           "--run-name", name]
+    with open(folder / "run.log", "w") as log:
+        return subprocess.Popen(cmd, cwd=folder, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def read_series(db: Path, key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -92,27 +119,68 @@ def binned(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarr
     return out
 
 
-def report(out: Path, bin_size: int, figure: Path | None, study: dict[str, list[str]]) -> None:
+FINE = 25  # the figure's and the CSV's bin, in student updates
+
+Curves = dict[str, dict[str, np.ndarray]]  # run -> metric -> mean per FINE-update bin
+
+
+def report(out: Path, bin_size: int, figure: Path | None, csv_path: Path | None, study: dict[str, list[str]]) -> None:
     names = [n for n in study if (out / n / "mlflow.db").exists()]
+    if not names:
+        sys.exit(f"editor_curves.py: no run of the study under {out} (expected {out}/<run>/mlflow.db for a run "
+                 f"of: {', '.join(study)})")
     reached = {n: int(read_series(out / n / "mlflow.db", "student/value_loss")[0].max(initial=0)) for n in names}
     top = min(reached.values())
     edges = np.arange(0, top + 1, bin_size, dtype=np.float64)
     if len(edges) < 2:
         edges = np.array([0.0, float(top) + 1])
     print(f"updates reached: {reached}; table up to {int(edges[-1])} (the least any run reached)\n")
-    print("| editor | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
+    print("| run | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
     print("|---|---|" + "---|" * len(COLUMNS))
-    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    fine_edges = np.arange(0, edges[-1] + 1, float(FINE))
+    curves: Curves = {}
     for n in names:
-        curves[n] = {k: read_series(out / n / "mlflow.db", k) for k, _, _ in COLUMNS}
+        series = {k: read_series(out / n / "mlflow.db", k) for k, _, _ in COLUMNS}
+        curves[n] = {k: binned(*series[k], fine_edges) for k in series}
         for i in range(len(edges) - 1):
-            cells = [binned(*curves[n][k], edges[i:i + 2])[0] for k, _, _ in COLUMNS]
+            cells = [binned(*series[k], edges[i:i + 2])[0] for k, _, _ in COLUMNS]
             print(f"| {n} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+    if csv_path is not None:
+        write_curves(curves, csv_path)
     if figure is not None:
-        plot(curves, edges, figure)
+        plot(curves, figure)
 
 
-def plot(curves: dict, edges: np.ndarray, figure: Path):
+def write_curves(curves: Curves, path: Path) -> None:
+    """The curves as long CSV: run, metric, the bin's first and last+1 update, the mean in it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "metric", "update_from", "update_to", "mean"])
+        for run, by_key in curves.items():
+            for key, means in by_key.items():
+                for i, m in enumerate(means):
+                    w.writerow([run, key, i * FINE, (i + 1) * FINE, "" if np.isnan(m) else f"{m:.6g}"])
+    os.replace(tmp, path)
+    print(f"wrote {path}")
+
+
+def read_curves(path: Path) -> Curves:
+    """The curves written by ``write_curves``; a missing value reads as NaN."""
+    try:
+        rows = list(csv.DictReader(open(path, newline="")))
+    except FileNotFoundError:
+        sys.exit(f"editor_curves.py: no curves file {path} (write one with: report --out OUT --csv {path})")
+    cells: dict[str, dict[str, dict[int, float]]] = {}
+    for row in rows:
+        i = int(row["update_from"]) // FINE
+        cells.setdefault(row["run"], {}).setdefault(row["metric"], {})[i] = float(row["mean"] or "nan")
+    return {run: {key: np.array([v[i] for i in range(max(v) + 1)]) for key, v in by_key.items()}
+            for run, by_key in cells.items()}
+
+
+def plot(curves: Curves, figure: Path):
     """The curves, a panel per column, each run in its fixed colour (evo_ued.common.palette.STUDY_COLOURS);
     written as ``figure`` (PNG at 300 dpi) and beside it as PDF. Returns the matplotlib Figure."""
     import matplotlib
@@ -122,22 +190,21 @@ def plot(curves: dict, edges: np.ndarray, figure: Path):
 
     from evo_ued.common.palette import study_colour
 
-    fine = np.arange(0, edges[-1] + 1, 25.0)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
     for ax, (key, title, ylabel) in zip(axes.flat, COLUMNS):
-        for name, series in curves.items():
-            y = binned(*series[key], fine)
-            ax.plot(fine[:-1] + 12.5, y, label=name, color=study_colour(name), lw=1.6)
+        for name, by_key in curves.items():
+            y = by_key[key]
+            ax.plot(np.arange(len(y)) * FINE + FINE / 2, y, label=name, color=study_colour(name), lw=1.6)
         ax.set(title=title, xlabel="student updates (PPO updates)", ylabel=ylabel)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes.flat[0].legend()
-    fig.suptitle("ACCEL by " + " / ".join(curves) + " (paper settings, one seed; means over 25-update bins)")
+    fig.suptitle("ACCEL by " + " / ".join(curves) + f" (paper settings, one seed; means over {FINE}-update bins)")
     figure.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(figure, dpi=300)
     fig.savefig(figure.with_suffix(".pdf"), metadata={"CreationDate": None})
     plt.close(fig)
-    print(f"\nwrote {figure} and {figure.with_suffix('.pdf')}")
+    print(f"wrote {figure} and {figure.with_suffix('.pdf')}")
     return fig
 
 
@@ -149,18 +216,25 @@ def main() -> None:
     a.add_argument("--updates", type=int, default=1000)
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--only", default="", help="comma-separated run names to start (default: all of the study)")
+    a.add_argument("--jobs", type=int, default=2, help="runs at a time, one core each (default 2)")
     r = sub.add_parser("report")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--bin", type=int, default=250)
     r.add_argument("--figure", type=Path)
+    r.add_argument("--csv", type=Path, help=f"write the curves ({FINE}-update means) here")
     for p in (a, r):
         p.add_argument("--study", choices=list(STUDIES), default="editors")
+    f = sub.add_parser("figure", help="redraw the figure from a curves CSV written by report --csv")
+    f.add_argument("--csv", type=Path, required=True)
+    f.add_argument("--figure", type=Path, required=True)
     args = ap.parse_args()
-    study = STUDIES[args.study]
     if args.cmd == "launch":
-        launch(args.out, args.updates, args.seed, study, [n for n in args.only.split(",") if n] or None)
+        launch(args.out, args.updates, args.seed, STUDIES[args.study], [n for n in args.only.split(",") if n] or None,
+               args.jobs)
+    elif args.cmd == "report":
+        report(args.out, args.bin, args.figure, args.csv, STUDIES[args.study])
     else:
-        report(args.out, args.bin, args.figure, study)
+        plot(read_curves(args.csv), args.figure)
 
 
 if __name__ == "__main__":

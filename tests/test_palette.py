@@ -32,10 +32,18 @@ def test_editor_study_figure_uses_the_fixed_palette(tmp_path):
     spec.loader.exec_module(bench)
     for study in bench.STUDIES.values():
         assert set(study) <= set(STUDY_COLOURS) and len({study_colour(n) for n in study}) == len(study)
-    steps = np.arange(0, 100, 5.0)
-    curves = {n: {k: (steps, steps / 10) for k, _, _ in bench.COLUMNS} for n in reversed(list(bench.EDITORS))}
-    fig = bench.plot(curves, np.array([0.0, 100.0]), tmp_path / "editors.png")
+    means = np.array([0.5, np.nan, 2.25, 3.0])  # a bin with no value stays a gap, not a zero
+    curves = {n: {k: means + i for k, _, _ in bench.COLUMNS} for i, n in enumerate(reversed(list(bench.EDITORS)))}
+    # The committed CSV is what a later figure is drawn from: it round-trips every value, gaps included.
+    bench.write_curves(curves, tmp_path / "curves.csv")
+    again = bench.read_curves(tmp_path / "curves.csv")
+    assert list(again) == list(curves)
+    for n in curves:
+        for k in curves[n]:
+            np.testing.assert_array_equal(again[n][k], curves[n][k])
+    fig = bench.plot(again, tmp_path / "editors.png")
     for ax in fig.axes:
         assert {ln.get_label(): ln.get_color() for ln in ax.lines} == {n: STUDY_COLOURS[n] for n in curves}
         assert ax.get_xlabel() and ax.get_ylabel()
+        np.testing.assert_array_equal(ax.lines[0].get_xdata(), [12.5, 37.5, 62.5, 87.5])
     assert Image.open(tmp_path / "editors.png").info["dpi"][0] >= 299.5 and (tmp_path / "editors.pdf").exists()
