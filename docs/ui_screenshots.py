@@ -9,11 +9,12 @@ sees it:
 - MLflow 3.18's assistant side panel, which a fresh browser profile opens on first load, is marked as
   already shown and closed (its localStorage keys) and the page is then *reloaded*: the app reads
   those keys once, when it starts, so setting them in a running page changes nothing.
-- The saved "evo-ued curves" view is opened by its share key and made the browser's own view with
-  the banner's "Override saved view" button, as a user does once; the pages are then shot without
-  the share key, so without MLflow's "You're viewing a shared view" banner.
+- Each saved view ("evo-ued curves", then "evo-ued levels") is opened by its share key and made the
+  browser's own view with the banner's "Override saved view" button, as a user does once; its pages
+  are then shot without the share key, so without MLflow's "You're viewing a shared view" banner.
 - A page is shot only when it is drawn: no spinner or skeleton left, every image loaded, the
-  expected number of plotly charts with their lines, and two probes in a row agree.
+  expected number of plotly charts with their lines (or of level images shown), and two probes in a
+  row agree.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ PROBE = """JSON.stringify({
   charts: Array.from(document.querySelectorAll('.js-plotly-plot')).filter(
     p => p.querySelector('.scatterlayer path.js-line, .scatterlayer path.point')).length,
   images: Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).length,
+  shown: Array.from(document.images).filter(i => i.complete && i.naturalWidth >= 64).length,
   rows: document.querySelectorAll('[role=row]').length,
   banner: document.body.innerText.includes("You're viewing a shared view"),
   assistant: !!document.querySelector('[data-component-id^="mlflow.assistant.chat_panel"]'),
@@ -125,28 +127,40 @@ def _load(page: DevTools, url: str, reload: bool = True) -> None:
         time.sleep(0.5)
 
 
-def _wait_drawn(page: DevTools, charts: int, wait: float) -> dict:
-    """Poll until nothing is loading and ``charts`` charts (0: a table with rows) are drawn, twice in a
-    row; RuntimeError after ``wait`` seconds, with what was missing."""
+def _wait_drawn(page: DevTools, charts: int, images: int, wait: float) -> dict:
+    """Poll until nothing is loading and ``charts`` charts and ``images`` level images are drawn (both 0:
+    a table with rows), twice in a row; RuntimeError after ``wait`` seconds, with what was missing."""
     deadline = time.monotonic() + wait
     last: dict | None = None
     while True:
         state = _probe(page)
-        done = (state["ready"] == "complete" and not state["busy"] and not state["images"]
-                and (state["charts"] >= charts if charts else state["rows"] > 1))
+        drawn = (state["charts"] >= charts and state["shown"] >= images) if charts or images else state["rows"] > 1
+        done = state["ready"] == "complete" and not state["busy"] and not state["images"] and drawn
         if done and state == last:
             return state
         if time.monotonic() > deadline:
-            raise RuntimeError(f"page not drawn after {wait:.0f} s (wanted {charts} charts): {state}")
+            raise RuntimeError(f"page not drawn after {wait:.0f} s (wanted {charts} charts, {images} images): {state}")
         last = state if done else None
         time.sleep(1.5)
 
 
-def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, int]], width: int = 1600, height: int = 1450,
-          wait: float = 120.0) -> dict[str, bytes]:
-    """PNG bytes per name; ``shots`` maps a name to (page path, charts it must show drawn)."""
-    from evo_ued.tracking.uiview import VIEW_ID
+def _open_view(page: DevTools, runs: str, view: str, wait: float) -> None:
+    """Open the saved view by its share key and make it this browser's own view (no banner afterwards)."""
+    _load(page, f"{runs}?viewStateShareKey={view}")
+    deadline = time.monotonic() + wait
+    while not _probe(page)["banner"]:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the saved view {view!r} did not open (no shared-view banner)")
+        time.sleep(1)
+    if not page.call("Runtime.evaluate", expression=CLICK % json.dumps(OVERRIDE))["result"]["value"]:
+        raise RuntimeError(f"no {OVERRIDE!r} button on the shared-view banner")
+    time.sleep(2)  # MLflow writes the view to localStorage in an effect after the click
 
+
+def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, str, int, int]], width: int = 1600,
+          height: int = 1450, wait: float = 120.0) -> dict[str, bytes]:
+    """PNG bytes per name; ``shots`` maps a name to (saved view id, page path, charts and level images it
+    must show drawn), grouped by view in the order given."""
     port = 9333
     profile = tempfile.mkdtemp(prefix="chromium-")
     proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={width},{height}",
@@ -177,21 +191,15 @@ def shoot(ui: str, experiment: str, shots: dict[str, tuple[str, int]], width: in
         _load(page, ui + "/", reload=False)  # localStorage belongs to the UI's origin: be on it first
         sets = ";".join(f"localStorage.setItem({k!r}, {v!r})" for k, v in QUIET_ASSISTANT.items())
         page.call("Runtime.evaluate", expression=sets)
-        # The saved view by its share key, then made this browser's own view (no banner afterwards).
         runs = f"{ui}/#/experiments/{experiment}/runs"
-        _load(page, f"{runs}?viewStateShareKey={VIEW_ID}")
-        deadline = time.monotonic() + wait
-        while not _probe(page)["banner"]:
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"the saved view {VIEW_ID!r} did not open (no shared-view banner)")
-            time.sleep(1)
-        if not page.call("Runtime.evaluate", expression=CLICK % json.dumps(OVERRIDE))["result"]["value"]:
-            raise RuntimeError(f"no {OVERRIDE!r} button on the shared-view banner")
-        time.sleep(2)  # MLflow writes the view to localStorage in an effect after the click
         out = {}
-        for name, (path, charts) in shots.items():
+        opened = None
+        for name, (view, path, charts, images) in shots.items():
+            if view != opened:
+                _open_view(page, runs, view, wait)
+                opened = view
             _load(page, runs + path)  # the reload also drops the "view overridden" notification
-            state = _wait_drawn(page, charts, wait)
+            state = _wait_drawn(page, charts, images, wait)
             if state["banner"] or state["assistant"]:
                 raise RuntimeError(f"{name}: the page still shows {'the banner' if state['banner'] else 'the assistant'}")
             out[name] = base64.b64decode(page.call("Page.captureScreenshot", format="png")["data"])
@@ -216,10 +224,14 @@ def main() -> None:
     ap.add_argument("--out", default="docs/img")
     ap.add_argument("--wait", type=float, default=120.0, help="seconds a page may take to be drawn")
     ns = ap.parse_args()
-    from evo_ued.tracking.uiview import CURVES
+    from evo_ued.tracking.uiview import CURVES, LEVELS_VIEW_ID, VIEW_ID
 
-    # The charts page must show the saved view's first row of curves drawn (the rest may be below the fold).
-    shots = {"ui-runs-accel-dr.png": ("", 0), "ui-charts-accel-dr.png": ("?compareRunsMode=CHART", min(3, len(CURVES)))}
+    # The charts page must show the saved view's first row of curves drawn (the rest may be below the
+    # fold); the levels page the fittest levels of at least two runs.
+    chart = "?compareRunsMode=CHART"
+    shots = {"ui-runs-accel-dr.png": (VIEW_ID, "", 0, 0),
+             "ui-charts-accel-dr.png": (VIEW_ID, chart, min(3, len(CURVES)), 0),
+             "ui-levels-accel-dr.png": (LEVELS_VIEW_ID, chart, 0, 2)}
     for name, png in shoot(ns.ui, ns.experiment, shots, wait=ns.wait).items():
         Path(ns.out, name).write_bytes(png)
         print(Path(ns.out, name))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from evo_ued.tracking.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
-from evo_ued.tracking.uiview import CURVES, GROUP_BY, TITLES, VIEW_TAG, ensure_saved_view
+from evo_ued.tracking.uiview import CURVES, GROUP_BY, IMAGE_KEY, LEVELS_VIEW_TAG, TITLES, VIEW_TAG, ensure_saved_view
 
 
 def _free_port() -> int:
@@ -92,15 +92,31 @@ def _check_view(tag_value: str) -> None:
     state = json.loads(json.loads(tag_value)["state"])
     lines = {c["metricKey"]: c for c in state["compareRunCharts"] if c["type"] == "LINE"}
     assert list(lines) == list(CURVES)
-    assert lines["eval/mean/solved_rate"]["displayName"] == "Held-out solved rate (training-time mazes)"
-    assert lines["levels/train/walls"]["displayName"] == "Walls of the training levels"
+    assert lines["eval/mean/solved_rate"]["displayName"] == "Held-out solved rate"
+    assert lines["levels/train/walls"]["displayName"] == "Training levels: walls"
+    assert all(len(c["displayName"]) <= 30 for c in lines.values())  # what a card shows of its title
     assert all(c["displayName"] == TITLES[k] != k for k, c in lines.items())  # no raw metric key as a title
-    assert lines["eval/mean/solved_rate"]["range"] == {"yMin": 0, "yMax": 1}
-    assert lines["eval/mean/return"]["range"] == {}  # other curves autorange
+    # The one card field that makes MLflow 3.18 title a one-metric chart by its displayName; its type
+    # must not be the system-metric charts' own ("node", "gpu"), or they would claim the card.
+    assert all(c["nodeLevelSystemMetricConfiguration"] == {"metric": k, "type": "evo-ued"} for k, c in lines.items())
+    assert lines["eval/mean/solved_rate"]["range"] == {"yMin": 0, "yMax": 1.05}
+    assert lines["eval/mean/return"]["range"] == {"yMin": 0, "yMax": 1.05}  # a return is in [0, 1] too
+    assert lines["levels/train/walls"]["range"] == {}  # counts autorange
     # MLflow's RunsGroupByConfig: the mean over each algorithm's seeds (the chart adds the min-max band).
     assert state["groupBy"] == GROUP_BY == {"aggregateFunction": "average",
                                             "groupByKeys": [{"mode": "tag", "groupByData": "algorithm"}]}
     assert state["useGroupedValuesInCharts"] is True
+
+
+def _check_levels_view(tag_value: str) -> None:
+    """The levels view: the fittest levels' images with the runs ungrouped (grouped, MLflow shows none)."""
+    envelope = json.loads(tag_value)
+    state = json.loads(envelope["state"])
+    assert envelope["name"] == "evo-ued levels"
+    [card] = state["compareRunCharts"]
+    assert card["type"] == "IMAGE" and card["imageKeys"] == [IMAGE_KEY] and card["step"] == 3
+    assert state["groupBy"] is None
+    assert state["compareRunSections"][0]["columns"] == 1  # the grid across the page, not a third of it
 
 
 def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
@@ -139,6 +155,7 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
             ) as r:
                 tags = {t["key"]: t["value"] for t in json.load(r)["experiment"]["tags"]}
             _check_view(tags[VIEW_TAG])
+            _check_levels_view(tags[LEVELS_VIEW_TAG])
         finally:
             stop_ui(proc)
     assert proc.returncode is not None
