@@ -51,13 +51,24 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
     diff = config_changes(cfg)
     shown = ", ".join(f"{k}={v}" for k, v in diff.items()) or "none"
     start = f"resumed at update {resumed_at}" if resumed_at is not None else "new run"
-    return "\n".join([
+    lines = [
         f"evo-ued run {run_id} ({cfg.run_name}, {start}) in experiment '{cfg.experiment}'",
         f"  store        {cfg.tracking_uri}",
         f"  checkpoints  {checkpoints}",
         f"  open in UI   evo-ued ui --tracking-uri '{cfg.tracking_uri}'  then  {ui_url(experiment_id, run_id)}",
         f"  config       preset {cfg.preset}, {cfg.updates} updates; differs from the preset in: {shown}",
-    ])
+    ]
+    if resumed_at is None and cfg.replay_prob > 0 and not cfg.train_on_new:
+        # A method that trains on replayed levels only is silent until replay starts; at a small
+        # --num-envs with the paper's capacity that is hundreds of cycles.
+        from evo_ued.config import replay_needs
+
+        need = replay_needs(cfg)
+        cycles = -(-need // cfg.num_envs)
+        lines.append(f"  warm-up      no update before the population holds {need} levels (--min-fill {cfg.min_fill}"
+                     f" x --capacity {cfg.capacity}): at least {cycles} cycle{'s' * (cycles != 1)} of"
+                     f" {cfg.num_envs} new levels")
+    return "\n".join(lines)
 
 
 def summary(run_id: str, status: str, updates: int, wall_s: float, held_out: tuple[int, float] | None,
