@@ -316,6 +316,28 @@ def test_paper_rows_mean_over_table3_mazes_lava_columns_and_no_column():
     assert paper[("DR", "Lava20Tiles")].diff == pytest.approx(0.5 - 0.23)
 
 
+def test_one_algorithm_on_two_generators_is_two_methods_with_their_own_paper_columns():
+    # lava-dr and lava-dr-uniform are both DR; averaged together they would match no paper column.
+    from evo_ued.levels import heldout
+    from evo_ued.experiments import report as R
+
+    lava = heldout.names("lava")
+    recs = _records("DR", "lava_binomial", [{m: 0.25 for m in lava}] * 2)
+    recs += _records("DR", "lava_uniform", [{m: 0.75 for m in lava}] * 2)
+    recs += _records("ACCEL", "lava_empty", [{m: 0.5 for m in lava}] * 2)
+    for r in recs:
+        r.algorithm = r.method
+    R.label_generators(recs)
+    assert [r.method for r in recs[::2]] == ["DR (lava_binomial)", "DR (lava_uniform)", "ACCEL"]
+    rows = R.table(recs, lava, reps=20)
+    means = {r.method: r.value for r in rows if r.row == "LavaEmpty"}
+    assert means == {"DR (lava_binomial)": 0.25, "DR (lava_uniform)": 0.75, "ACCEL": 0.5}
+    paper = {(p.method, p.row): p for p in R.paper_rows(recs, lava, rows)}
+    assert paper[("DR (lava_binomial)", "LavaEmpty")].column == "DR binomial"
+    assert paper[("DR (lava_uniform)", "LavaEmpty")].column == "DR uniform"
+    assert paper[("ACCEL", "LavaEmpty")].column == "ACCEL"
+
+
 def test_solved_rate_axis_shows_small_rates():
     from evo_ued.experiments.report_figures import solved_ylim
 

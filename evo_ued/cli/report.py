@@ -98,6 +98,7 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
         print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
         records.append(rec)
+    R.label_generators(records)
     print("[report] tables and figures ...", file=sys.stderr, flush=True)
     from evo_ued.student.evaluate import resolve_maze
 

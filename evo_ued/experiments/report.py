@@ -37,13 +37,14 @@ class ReportError(ValueError):
 @dataclass
 class RunRecord:
     run_id: str
-    method: str
+    method: str  # the algorithm, with its generator where runs of one algorithm used several
     preset: str
     seed: int
     status: str
     updates: int
     final: dict[str, float] = field(default_factory=dict)  # maze -> solved rate at `updates`
     generator: str = ""  # which paper column a method matches depends on its levels' generator
+    algorithm: str = ""  # the run's algorithm tag (ACCEL, DR, ...)
 
 
 @dataclass
@@ -96,9 +97,21 @@ def record(client, run: Any) -> RunRecord:
         updates = int(m["perf/updates"])
     else:  # a run from before perf/updates was logged: the step of its last cycle
         updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
-    return RunRecord(run.info.run_id, run.data.tags.get("algorithm", p.get("preset", "?")), p.get("preset", "?"),
-                     int(p.get("seed", 0)), run.info.status, updates,
-                     generator=run.data.tags.get("generator", p.get("generator", "")))
+    algorithm = run.data.tags.get("algorithm", p.get("preset", "?"))
+    return RunRecord(run.info.run_id, algorithm, p.get("preset", "?"), int(p.get("seed", 0)), run.info.status, updates,
+                     generator=run.data.tags.get("generator", p.get("generator", "")), algorithm=algorithm)
+
+
+def label_generators(records: Sequence[RunRecord]) -> None:
+    """Name a method by algorithm and generator, e.g. ``DR (lava_uniform)``, where runs of one algorithm
+    used several generators (lava-dr and lava-dr-uniform are both DR): they are different methods,
+    with different paper columns, and averaging them would hide that."""
+    gens: dict[str, set[str]] = {}
+    for r in records:
+        gens.setdefault(r.algorithm or r.method, set()).add(r.generator)
+    for r in records:
+        if len(gens[r.algorithm or r.method]) > 1:
+            r.method = f"{r.algorithm or r.method} ({r.generator or '?'})"
 
 
 def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
@@ -263,10 +276,10 @@ class PaperRow:
 def paper_columns(records: Sequence[RunRecord], setting: str) -> dict[str, str | None]:
     """method -> the paper's column for ``setting``, None where the paper has none or the method's
     runs used several generators (no single column fits them)."""
-    gens: dict[str, set[str]] = {}
+    runs: dict[str, set[tuple[str, str]]] = {}
     for r in records:
-        gens.setdefault(r.method, set()).add(r.generator)
-    return {m: P.column(setting, m, next(iter(g))) if len(g) == 1 else None for m, g in gens.items()}
+        runs.setdefault(r.method, set()).add((r.algorithm or r.method, r.generator))
+    return {m: P.column(setting, *next(iter(g))) if len(g) == 1 else None for m, g in runs.items()}
 
 
 def paper_rows(records: Sequence[RunRecord], mazes: Sequence[str], rows: Sequence[Row]) -> list[PaperRow]:
