@@ -196,6 +196,27 @@ def test_replay_refill_same_replays_each_level_for_the_whole_rollout():
     assert all(len(set(rollout.level_idx[:, e].tolist())) >= 2 for e in range(n))
 
 
+@pytest.mark.parametrize("refill", ["same", "draw"])
+def test_start_direction_keep_plays_each_level_facing_its_own_direction(refill):
+    loop = small("accel", replay_refill=refill, start_direction="keep")
+    run_cycles(loop, 2)
+    batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
+    rollout, played = loop.play(batch, replay=True)
+    starts = [(int(e), int(t)) for e, t in zip(rollout.ep_env, rollout.ep_start)]
+    # Every episode, first or refilled, starts facing its level's own direction.
+    for (e, t), lv in zip(starts, rollout.ep_level):
+        assert rollout.directions[t, e] == played[int(lv)].agent_dir
+    assert len(starts) > loop.cfg.num_envs  # episodes after the first were checked too
+
+
+def test_start_direction_redraw_draws_at_each_load():
+    # The default: over 16 loads the level's own direction cannot survive every draw (4^-16).
+    loop = small("accel")
+    run_cycles(loop, 2)
+    level = loop.population.members[0]
+    assert {loop._play_copy(level).agent_dir for _ in range(16)} != {level.agent_dir}
+
+
 def test_published_parents_are_env_zeros_first_level():
     loop = small("accel", parents="published")
     _, batch, rollout, played = _replay_rollout("draw")

@@ -7,7 +7,7 @@ One *cycle*:
   choose parents, mutate clones, roll the children out with the gradient stopped, score, curate.
 
 Budgets count student gradient updates. The start direction is redrawn whenever a level is loaded,
-as in the original code.
+as in the original code (``start_direction`` keep plays the level's own, as JaxUED).
 """
 
 from __future__ import annotations
@@ -196,8 +196,9 @@ class Loop:
         return child
 
     def _play_copy(self, level: Level) -> Level:
-        """A plain Level to load into the env, with the start direction redrawn (as the original)."""
-        return Level(level.walls, level.goal, level.agent, int(self.rng.integers(4)), level.lava)
+        """A plain Level to load into the env, its start direction redrawn (as the original) or kept."""
+        direction = level.agent_dir if self.cfg.start_direction == "keep" else int(self.rng.integers(4))
+        return Level(level.walls, level.goal, level.agent, direction, level.lava)
 
     def play(self, individuals: list[Level], replay: bool,
              for_training: bool = False) -> tuple[Rollout, list[Level]]:

@@ -63,6 +63,8 @@ class RunConfig:
     """Replay probability once the population is min_fill full: proportionate (min(fill, replay_prob), Robust PLR's and the original code's; the default) or constant (replay_prob, JaxUED's)."""
     replay_refill: Literal["draw", "same"] = "draw"
     """What an env does when an episode ends in a replay rollout: draw (a fresh replay level, as the original code; the default) or same (replay the same level until the rollout ends, as JaxUED)."""
+    start_direction: Literal["redraw", "keep"] = "redraw"
+    """The agent's start direction when a level is loaded to be played: redraw (uniformly at each load, as the original code; the default) or keep (the level's own, as JaxUED replays a level)."""
     train_on_new: bool = False
     """Apply a PPO update on rollouts of newly generated levels (PLR, DR); off for Robust PLR and ACCEL."""
     capacity: int = 4000
