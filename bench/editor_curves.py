@@ -4,11 +4,14 @@
     python bench/editor_curves.py report --out /tmp/editors --csv docs/editors-curves.csv --figure docs/img/editors.png
     python bench/editor_curves.py figure --csv docs/editors-curves.csv --figure docs/img/editors.png
     python bench/editor_curves.py launch --study parents --out /tmp/parents --updates 500
+    python bench/editor_curves.py launch --study parents --out /tmp/parents-s1 --updates 500 --seed 1
+    python bench/editor_curves.py report --study parents --out /tmp/parents --out /tmp/parents-s1 --bin 100
 
 ``launch`` runs one ``evo-ued run`` per editor, ``--jobs`` at a time (default 2, each pinned to its own
 core where the OS allows), each with its own MLflow sqlite store in ``OUT/<editor>`` (no shared store, so
 nothing races on its creation), logging to ``OUT/<editor>/run.log``; it returns when the last run ends.
-``report`` reads the stores, prints a Markdown table binned by student updates, and can write the curves
+``report`` reads the stores (one launch folder per seed), prints a Markdown table binned by student
+updates (with several seeds: the mean and the seeds' range), and can write the curves
 (25-update means) as CSV and draw them; ``figure`` redraws the figure from that CSV, so a committed
 study can be redrawn without its stores. Only the levels' metrics are compared, so this is a fidelity
 study, not a speed benchmark.
@@ -23,6 +26,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -121,47 +125,72 @@ def binned(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarr
 
 FINE = 25  # the figure's and the CSV's bin, in student updates
 
-Curves = dict[str, dict[str, np.ndarray]]  # run -> metric -> mean per FINE-update bin
+Curves = dict[str, dict[str, np.ndarray]]  # run -> metric -> [seeds, FINE-update bins] of means
 
 
-def report(out: Path, bin_size: int, figure: Path | None, csv_path: Path | None, study: dict[str, list[str]]) -> None:
-    names = [n for n in study if (out / n / "mlflow.db").exists()]
+def read_seed(db: Path) -> int:
+    """The seed param of the store's only run."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        row = con.execute("SELECT value FROM params WHERE key = 'seed'").fetchone()
+    finally:
+        con.close()
+    return int(row[0]) if row else 0
+
+
+def _cell(values: np.ndarray) -> str:
+    """A table cell: the value, or over several seeds the mean and the seeds' range."""
+    v = values[np.isfinite(values)]
+    if len(v) == 0:
+        return "-"
+    return f"{v[0]:.2f}" if len(values) == 1 else f"{v.mean():.2f} [{v.min():.2f}, {v.max():.2f}]"
+
+
+def report(outs: list[Path], bin_size: int, figure: Path | None, csv_path: Path | None,
+           study: dict[str, list[str]]) -> None:
+    """``outs``: one launch folder per seed; a run missing from some of them is left out."""
+    names = [n for n in study if all((o / n / "mlflow.db").exists() for o in outs)]
     if not names:
-        sys.exit(f"editor_curves.py: no run of the study under {out} (expected {out}/<run>/mlflow.db for a run "
-                 f"of: {', '.join(study)})")
-    reached = {n: int(read_series(out / n / "mlflow.db", "student/value_loss")[0].max(initial=0)) for n in names}
+        sys.exit(f"editor_curves.py: no run of the study in every one of {', '.join(map(str, outs))} (expected "
+                 f"<out>/<run>/mlflow.db for a run of: {', '.join(study)})")
+    dbs = {n: [o / n / "mlflow.db" for o in outs] for n in names}
+    reached = {f"{n} s{read_seed(db)}": int(read_series(db, "student/value_loss")[0].max(initial=0))
+               for n in names for db in dbs[n]}
     top = min(reached.values())
     edges = np.arange(0, top + 1, bin_size, dtype=np.float64)
     if len(edges) < 2:
         edges = np.array([0.0, float(top) + 1])
-    print(f"updates reached: {reached}; table up to {int(edges[-1])} (the least any run reached)\n")
+    seeds = sorted({read_seed(db) for n in names for db in dbs[n]})
+    print(f"updates reached: {reached}; table up to {int(edges[-1])} (the least any run reached)")
+    print(f"seeds {seeds}" + ("; each cell the mean [the seeds' range]" if len(outs) > 1 else "") + "\n")
     print("| run | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
     print("|---|---|" + "---|" * len(COLUMNS))
     fine_edges = np.arange(0, edges[-1] + 1, float(FINE))
     curves: Curves = {}
     for n in names:
-        series = {k: read_series(out / n / "mlflow.db", k) for k, _, _ in COLUMNS}
-        curves[n] = {k: binned(*series[k], fine_edges) for k in series}
+        series = [{k: read_series(db, k) for k, _, _ in COLUMNS} for db in dbs[n]]
+        curves[n] = {k: np.stack([binned(*ser[k], fine_edges) for ser in series]) for k, _, _ in COLUMNS}
         for i in range(len(edges) - 1):
-            cells = [binned(*series[k], edges[i:i + 2])[0] for k, _, _ in COLUMNS]
-            print(f"| {n} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+            cells = [_cell(np.array([binned(*ser[k], edges[i:i + 2])[0] for ser in series])) for k, _, _ in COLUMNS]
+            print(f"| {n} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(cells) + " |")
     if csv_path is not None:
-        write_curves(curves, csv_path)
+        write_curves(curves, csv_path, seeds)
     if figure is not None:
         plot(curves, figure)
 
 
-def write_curves(curves: Curves, path: Path) -> None:
-    """The curves as long CSV: run, metric, the bin's first and last+1 update, the mean in it."""
+def write_curves(curves: Curves, path: Path, seeds: list[int]) -> None:
+    """The curves as long CSV: run, seed, metric, the bin's first and last+1 update, the mean in it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["run", "metric", "update_from", "update_to", "mean"])
+        w.writerow(["run", "seed", "metric", "update_from", "update_to", "mean"])
         for run, by_key in curves.items():
-            for key, means in by_key.items():
-                for i, m in enumerate(means):
-                    w.writerow([run, key, i * FINE, (i + 1) * FINE, "" if np.isnan(m) else f"{m:.6g}"])
+            for key, per_seed in by_key.items():
+                for seed, means in zip(seeds, per_seed):
+                    for i, m in enumerate(means):
+                        w.writerow([run, seed, key, i * FINE, (i + 1) * FINE, "" if np.isnan(m) else f"{m:.6g}"])
     os.replace(tmp, path)
     print(f"wrote {path}")
 
@@ -172,17 +201,20 @@ def read_curves(path: Path) -> Curves:
         rows = list(csv.DictReader(open(path, newline="")))
     except FileNotFoundError:
         sys.exit(f"editor_curves.py: no curves file {path} (write one with: report --out OUT --csv {path})")
-    cells: dict[str, dict[str, dict[int, float]]] = {}
+    cells: dict[str, dict[str, dict[int, dict[int, float]]]] = {}
     for row in rows:
         i = int(row["update_from"]) // FINE
-        cells.setdefault(row["run"], {}).setdefault(row["metric"], {})[i] = float(row["mean"] or "nan")
-    return {run: {key: np.array([v[i] for i in range(max(v) + 1)]) for key, v in by_key.items()}
+        by_seed = cells.setdefault(row["run"], {}).setdefault(row["metric"], {})
+        by_seed.setdefault(int(row["seed"]), {})[i] = float(row["mean"] or "nan")
+    return {run: {key: np.array([[v[i] for i in range(max(v) + 1)] for _, v in sorted(by_seed.items())])
+                  for key, by_seed in by_key.items()}
             for run, by_key in cells.items()}
 
 
 def plot(curves: Curves, figure: Path):
-    """The curves, a panel per column, each run in its fixed colour (evo_ued.common.palette.STUDY_COLOURS);
-    written as ``figure`` (PNG at 300 dpi) and beside it as PDF. Returns the matplotlib Figure."""
+    """The curves, a panel per column, each run in its fixed colour (evo_ued.common.palette.STUDY_COLOURS):
+    the mean over seeds, and each seed thin beside it when there are several; written as ``figure`` (PNG
+    at 300 dpi) and beside it as PDF. Returns the matplotlib Figure."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -190,16 +222,25 @@ def plot(curves: Curves, figure: Path):
 
     from evo_ued.common.palette import study_colour
 
+    n_seeds = max(len(per_seed) for by_key in curves.values() for per_seed in by_key.values())
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
     for ax, (key, title, ylabel) in zip(axes.flat, COLUMNS):
         for name, by_key in curves.items():
-            y = by_key[key]
-            ax.plot(np.arange(len(y)) * FINE + FINE / 2, y, label=name, color=study_colour(name), lw=1.6)
+            per_seed = by_key[key]
+            x = np.arange(per_seed.shape[1]) * FINE + FINE / 2
+            with warnings.catch_warnings():  # a bin no seed has stays a gap
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(per_seed, axis=0) if len(per_seed) > 1 else per_seed[0]
+            ax.plot(x, mean, label=name, color=study_colour(name), lw=1.6)
+            if len(per_seed) > 1:
+                for y in per_seed:
+                    ax.plot(x, y, color=study_colour(name), lw=0.6, alpha=0.45)
         ax.set(title=title, xlabel="student updates (PPO updates)", ylabel=ylabel)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes.flat[0].legend()
-    fig.suptitle("ACCEL by " + " / ".join(curves) + f" (paper settings, one seed; means over {FINE}-update bins)")
+    seeds = "one seed" if n_seeds == 1 else f"mean of {n_seeds} seeds (thin: each seed)"
+    fig.suptitle("ACCEL by " + " / ".join(curves) + f" (paper settings, {seeds}; means over {FINE}-update bins)")
     figure.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(figure, dpi=300)
     fig.savefig(figure.with_suffix(".pdf"), metadata={"CreationDate": None})
@@ -218,7 +259,8 @@ def main() -> None:
     a.add_argument("--only", default="", help="comma-separated run names to start (default: all of the study)")
     a.add_argument("--jobs", type=int, default=2, help="runs at a time, one core each (default 2)")
     r = sub.add_parser("report")
-    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--out", type=Path, action="append", required=True,
+                   help="a launch folder; give one per seed (--out A --out B) for the mean and range over seeds")
     r.add_argument("--bin", type=int, default=250)
     r.add_argument("--figure", type=Path)
     r.add_argument("--csv", type=Path, help=f"write the curves ({FINE}-update means) here")
