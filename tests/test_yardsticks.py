@@ -44,7 +44,7 @@ def _run(path: Path, transfer: float, new_first: float, replay_solved: float | N
                         "student/replay_solved": 1 - replay_solved if early else replay_solved,
                         "student/replay_levels_solved": 0.5, "student/replay_first_solved": 0.5,
                         "student/replay_return": 0.4})
-        w.writerow({"kind": "eval", "updates": 200, "maze": "SixteenRooms", "solved_rate": transfer})
+        w.writerow({"kind": "eval", "updates": 200, "maze": "M0", "solved_rate": transfer})
         for i in range(14):
             w.writerow({"kind": "final", "updates": 200, "maze": f"M{i}", "solved_rate": transfer + (i - 6.5) * 1e-3,
                         "episodes": 100})
@@ -59,7 +59,9 @@ def test_rank_correlation_with_transfer_by_hand(yardsticks, tmp_path):
     rows = yardsticks.points(yardsticks.load(tmp_path), 100)
     assert len(rows) == 6
     accel = [r for r in rows if r["algo"] == "accel"]
-    assert [r["transfer"] for r in accel] == pytest.approx(transfer)  # the 14 mazes' mean
+    # The mean over the 13 final mazes the evaluation did not play (M0 is its SixteenRooms here).
+    assert [r["transfer"] for r in accel] == pytest.approx([t + 0.5e-3 for t in transfer])
+    assert {r["mazes"] for r in rows} == {13}
     assert [r["new/first_solved"] for r in accel] == pytest.approx([10 * t for t in transfer])  # last bin only
     by = {e["yardstick"]: e for e in yardsticks.table(rows)}
     assert by["new/first_solved"]["accel_rho"] == pytest.approx(1.0)

@@ -1,5 +1,6 @@
 """Which cheap measure ranks runs as held-out transfer does: every training-time yardstick of the parity
-bench's evo-ued runs against the run's final transfer (the 14 held-out mazes, 100 episodes each).
+bench's evo-ued runs against the run's final transfer (the held-out mazes, 100 episodes each, that the
+training-time evaluation does not play: 11 of the 14).
 
     python bench/parity/yardsticks.py OUT_DIR [--bin 100] [--csv docs/yardsticks.csv]
 
@@ -40,8 +41,12 @@ def points(runs: dict, width: int) -> list[dict]:
         for seed, run in sorted(seeds.items()):
             if not run["finals"]:
                 continue
-            row = {"group": label(key), "algo": key[1], "seed": seed,
-                   "transfer": float(np.mean([f["solved_rate"] for f in run["finals"]]))}
+            # Transfer on the mazes the training-time evaluation does not play, so that no yardstick
+            # shares a maze with it.
+            seen = {e["maze"] for e in run["evals"]}
+            rest = [f["solved_rate"] for f in run["finals"] if f["maze"] not in seen]
+            row = {"group": label(key), "algo": key[1], "seed": seed, "transfer": float(np.mean(rest)),
+                   "mazes": len(rest)}
             for chapter in CHAPTERS:
                 for measure in MEASURES:
                     bins = binned(run, chapter, measure, width)
@@ -100,7 +105,9 @@ def main() -> None:
     rows = points(load(args.out), args.bin)
     if len(rows) < 4:
         sys.exit(f"yardsticks.py: {len(rows)} evo-ued runs with a final transfer in {args.out}; at least 4 are needed")
-    print(f"{len(rows)} runs; transfer = mean solved rate over the 14 held-out mazes at the end\n")
+    mazes = sorted({r["mazes"] for r in rows})
+    print(f"{len(rows)} runs; transfer = mean solved rate at the end over the {'/'.join(map(str, mazes))} held-out "
+          "mazes the training-time evaluation does not play\n")
     print("| run | seed | transfer | replay levels_solved | replay first_solved | new first_solved | eval solved |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
@@ -113,7 +120,7 @@ def main() -> None:
         print(f"| {e['yardstick']} | {_fmt(e['accel_rho'])} | {_fmt(e['accel_p'], 3)} | {e['accel_n']} | "
               f"{_fmt(e['all_rho'])} | {_fmt(e['all_p'], 3)} | {e['all_n']} |")
     if args.csv:
-        keys = ["group", "algo", "seed", "transfer", *sorted({k for r in rows for k in r if "/" in k})]
+        keys = ["group", "algo", "seed", "transfer", "mazes", *sorted({k for r in rows for k in r if "/" in k})]
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         with args.csv.open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys)
