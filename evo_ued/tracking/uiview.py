@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from typing import Any
+from typing import Any, Callable
 
 from evo_ued.common.palette import seed_shades
 
@@ -95,7 +95,8 @@ def _images(section: str, image_step: int) -> dict[str, Any]:
     }
 
 
-def _state(name: str, charts_of: Any, grouped: bool, layout: dict[str, int] | None = None) -> dict[str, Any]:
+def _state(name: str, charts_of: Callable[[str], list[dict[str, Any]]], grouped: bool,
+           layout: dict[str, int] | None = None) -> dict[str, Any]:
     section = str(uuid.uuid4())
     return {
         "compareRunCharts": charts_of(section),
