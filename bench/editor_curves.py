@@ -148,23 +148,25 @@ def _cell(values: np.ndarray) -> str:
 
 def report(outs: list[Path], bin_size: int, figure: Path | None, csv_path: Path | None,
            study: dict[str, list[str]]) -> None:
-    """``outs``: one launch folder per seed; a run missing from some of them is left out."""
-    names = [n for n in study if all((o / n / "mlflow.db").exists() for o in outs)]
+    """``outs``: one launch folder per seed; a run is averaged over the folders that have it."""
+    dbs = {n: [o / n / "mlflow.db" for o in outs if (o / n / "mlflow.db").exists()] for n in study}
+    dbs = {n: found for n, found in dbs.items() if found}
+    names = list(dbs)
     if not names:
-        sys.exit(f"editor_curves.py: no run of the study in every one of {', '.join(map(str, outs))} (expected "
+        sys.exit(f"editor_curves.py: no run of the study under {', '.join(map(str, outs))} (expected "
                  f"<out>/<run>/mlflow.db for a run of: {', '.join(study)})")
-    dbs = {n: [o / n / "mlflow.db" for o in outs] for n in names}
     reached = {f"{n} s{read_seed(db)}": int(read_series(db, "student/value_loss")[0].max(initial=0))
                for n in names for db in dbs[n]}
     top = min(reached.values())
     edges = np.arange(0, top + 1, bin_size, dtype=np.float64)
     if len(edges) < 2:
         edges = np.array([0.0, float(top) + 1])
-    seeds = sorted({read_seed(db) for n in names for db in dbs[n]})
+    seeds = {n: [read_seed(db) for db in dbs[n]] for n in names}
     print(f"updates reached: {reached}; table up to {int(edges[-1])} (the least any run reached)")
-    print(f"seeds {seeds}" + ("; each cell the mean [the seeds' range]" if len(outs) > 1 else "") + "\n")
-    print("| run | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
-    print("|---|---|" + "---|" * len(COLUMNS))
+    if len(outs) > 1:
+        print("a cell over several seeds is the mean [the seeds' range]")
+    print("\n| run | seeds | updates | " + " | ".join(t for _, t, _ in COLUMNS) + " |")
+    print("|---|---|---|" + "---|" * len(COLUMNS))
     fine_edges = np.arange(0, edges[-1] + 1, float(FINE))
     curves: Curves = {}
     for n in names:
@@ -172,14 +174,14 @@ def report(outs: list[Path], bin_size: int, figure: Path | None, csv_path: Path 
         curves[n] = {k: np.stack([binned(*ser[k], fine_edges) for ser in series]) for k, _, _ in COLUMNS}
         for i in range(len(edges) - 1):
             cells = [_cell(np.array([binned(*ser[k], edges[i:i + 2])[0] for ser in series])) for k, _, _ in COLUMNS]
-            print(f"| {n} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(cells) + " |")
+            print(f"| {n} | {len(series)} | {int(edges[i])}-{int(edges[i + 1])} | " + " | ".join(cells) + " |")
     if csv_path is not None:
         write_curves(curves, csv_path, seeds)
     if figure is not None:
         plot(curves, figure)
 
 
-def write_curves(curves: Curves, path: Path, seeds: list[int]) -> None:
+def write_curves(curves: Curves, path: Path, seeds: dict[str, list[int]]) -> None:
     """The curves as long CSV: run, seed, metric, the bin's first and last+1 update, the mean in it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -188,7 +190,7 @@ def write_curves(curves: Curves, path: Path, seeds: list[int]) -> None:
         w.writerow(["run", "seed", "metric", "update_from", "update_to", "mean"])
         for run, by_key in curves.items():
             for key, per_seed in by_key.items():
-                for seed, means in zip(seeds, per_seed):
+                for seed, means in zip(seeds[run], per_seed):
                     for i, m in enumerate(means):
                         w.writerow([run, seed, key, i * FINE, (i + 1) * FINE, "" if np.isnan(m) else f"{m:.6g}"])
     os.replace(tmp, path)
@@ -222,7 +224,7 @@ def plot(curves: Curves, figure: Path):
 
     from evo_ued.common.palette import study_colour
 
-    n_seeds = max(len(per_seed) for by_key in curves.values() for per_seed in by_key.values())
+    n_seeds = sorted({len(per_seed) for by_key in curves.values() for per_seed in by_key.values()})
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
     for ax, (key, title, ylabel) in zip(axes.flat, COLUMNS):
         for name, by_key in curves.items():
@@ -239,7 +241,9 @@ def plot(curves: Curves, figure: Path):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes.flat[0].legend()
-    seeds = "one seed" if n_seeds == 1 else f"mean of {n_seeds} seeds (thin: each seed)"
+    seeds = ("one seed" if n_seeds == [1] else
+             f"mean of {'-'.join(map(str, (n_seeds[0], n_seeds[-1]) if len(n_seeds) > 1 else n_seeds))} seeds"
+             " (thin: each seed)")
     fig.suptitle("ACCEL by " + " / ".join(curves) + f" (paper settings, {seeds}; means over {FINE}-update bins)")
     figure.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(figure, dpi=300)

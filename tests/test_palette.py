@@ -36,7 +36,7 @@ def test_editor_study_figure_uses_the_fixed_palette(tmp_path):
     means = np.array([[0.5, np.nan, 2.25, 3.0], [1.5, np.nan, 0.25, 1.0]])
     curves = {n: {k: means + i for k, _, _ in bench.COLUMNS} for i, n in enumerate(reversed(list(bench.EDITORS)))}
     # The committed CSV is what a later figure is drawn from: it round-trips every value, gaps included.
-    bench.write_curves(curves, tmp_path / "curves.csv", seeds=[0, 1])
+    bench.write_curves(curves, tmp_path / "curves.csv", seeds={n: [0, 1] for n in curves})
     again = bench.read_curves(tmp_path / "curves.csv")
     assert list(again) == list(curves)
     for n in curves:
