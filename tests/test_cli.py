@@ -71,14 +71,18 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     assert p["tracking_uri"] == uri and p["checkpoint_dir"] == str(tmp / "store" / "checkpoints")
     exp = client.get_experiment(run.info.experiment_id)
     assert exp.name == "evo-ued" and exp.tags["mlflow.experimentKind"] == "custom_model_development"
-    # MLflow's saved view: an envelope around the page state, opening on the curves and the level images.
+    # MLflow's saved views: envelopes around the page state, one opening on the curves (runs grouped),
+    # one on the level images (runs ungrouped: MLflow shows no images while grouped).
     import json
 
     view = json.loads(exp.tags["mlflow.sharedViewState.evo-ued-curves"])
     assert view["name"] == "evo-ued curves" and isinstance(view["createdAt"], int)
     charts = json.loads(view["state"])["compareRunCharts"]
     assert [c["metricKey"] for c in charts if c["type"] == "LINE"][:2] == ["eval/mean/solved_rate", "eval/mean/return"]
-    (image,) = [c for c in charts if c["type"] == "IMAGE"]
+    assert not [c for c in charts if c["type"] == "IMAGE"]
+    levels = json.loads(exp.tags["mlflow.sharedViewState.evo-ued-levels"])
+    (image,) = json.loads(levels["state"])["compareRunCharts"]
+    assert levels["name"] == "evo-ued levels" and image["type"] == "IMAGE"
     assert image["imageKeys"] == ["levels/top_fitness"] and image["showRunParams"] is False and image["step"] == 1
     hist = client.get_metric_history(run_id, "student/policy_loss")
     assert sorted(m.step for m in hist) == [1, 2]
