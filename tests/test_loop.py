@@ -196,6 +196,37 @@ def test_replay_refill_same_replays_each_level_for_the_whole_rollout():
     assert all(len(set(rollout.level_idx[:, e].tolist())) >= 2 for e in range(n))
 
 
+def _new_rollout(refill: str):
+    loop = small("dr", new_refill=refill)
+    batch = [loop.individual() for _ in range(loop.cfg.num_envs)]
+    return loop, batch, *loop.play(batch, replay=False, new=True)
+
+
+def test_new_refill_draw_gives_every_episode_a_fresh_generator_level():
+    # JaxUED's DR: each finished episode brings a new level from the generator into its env.
+    loop, batch, rollout, played = _new_rollout("draw")
+    n = loop.cfg.num_envs
+    finished_mid = int(rollout.ep_complete.sum())
+    assert finished_mid > 0 and len(rollout.levels) == n + finished_mid and played[:n] == batch
+    fresh = played[n:]
+    assert all(lv.parent is None for lv in fresh)
+    assert len({lv.uid for lv in played}) == len(played)  # each a new individual
+    # Every episode is played on its own level, once.
+    assert sorted(rollout.ep_level.tolist()) == list(range(len(played)))
+    # The default replays each new level until the rollout ends, and edited children never refill.
+    loop, batch, rollout, played = _new_rollout("same")
+    assert len(rollout.levels) == n and played == batch
+    assert all((rollout.ep_env == e).sum() >= 2 for e in range(n))
+    loop = small("dr", new_refill="draw")
+    rollout, played = loop.play([loop.individual() for _ in range(n)], replay=False)
+    assert len(rollout.levels) == n
+
+
+def test_jaxued_dr_draws_a_level_per_episode_and_the_paper_presets_do_not():
+    assert preset_config("jaxued-dr").new_refill == "draw"
+    assert {preset_config(p).new_refill for p in ("dr", "accel", "plr", "plr-robust", "jaxued-accel")} == {"same"}
+
+
 @pytest.mark.parametrize("refill", ["same", "draw"])
 def test_start_direction_keep_plays_each_level_facing_its_own_direction(refill):
     loop = small("accel", replay_refill=refill, start_direction="keep")

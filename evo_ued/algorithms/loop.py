@@ -125,7 +125,7 @@ class Loop:
                 nevals += len(children)
         else:
             rollout, played = self.play([self.individual() for _ in range(cfg.num_envs)], replay=False,
-                                      for_training=cfg.train_on_new)
+                                        for_training=cfg.train_on_new, new=True)
             scores, max_returns = self.evaluate(rollout, played, replayed=False)
             if cfg.train_on_new:
                 record["student"] = self.train(rollout)
@@ -200,18 +200,26 @@ class Loop:
         direction = level.agent_dir if self.cfg.start_direction == "keep" else int(self.rng.integers(4))
         return Level(level.walls, level.goal, level.agent, direction, level.lava)
 
-    def play(self, individuals: list[Level], replay: bool,
-             for_training: bool = False) -> tuple[Rollout, list[Level]]:
-        """Roll the student out on ``individuals`` (one per env). In replay rollouts each finished
-        episode draws a fresh replay level (``replay_refill`` draw); otherwise an env replays its level
-        until the rollout ends. ``for_training``: :meth:`train` follows on this rollout. Returns the
-        rollout and, per rollout level, its individual."""
+    def play(self, individuals: list[Level], replay: bool, for_training: bool = False,
+             new: bool = False) -> tuple[Rollout, list[Level]]:
+        """Roll the student out on ``individuals`` (one per env). Each finished episode draws a fresh
+        replay level in a replay rollout (``replay_refill`` draw) and a fresh generator level in a
+        rollout of ``new`` levels (``new_refill`` draw); otherwise an env replays its level until the
+        rollout ends. ``for_training``: :meth:`train` follows on this rollout. Returns the rollout and,
+        per rollout level, its individual."""
         pool = list(individuals)  # each level is tagged with its individual's position in the pool
         self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
-        on_end: Callable | None = None
+        draw: Callable[[int], list[Level]] | None = None
         if replay and self.cfg.replay_refill == "draw":
+            def draw(k: int) -> list[Level]:
+                return self.toolbox.select(self.population, k)
+        elif new and self.cfg.new_refill == "draw":
+            def draw(k: int) -> list[Level]:
+                return [self.individual() for _ in range(k)]
+        on_end: Callable | None = None
+        if draw is not None:
             def on_end(env_idx: np.ndarray) -> Refill:
-                picks = self.toolbox.select(self.population, len(env_idx))
+                picks = draw(len(env_idx))
                 tags = list(range(len(pool), len(pool) + len(picks)))
                 pool.extend(picks)
                 return Refill([self._play_copy(ind) for ind in picks], tags)

@@ -63,6 +63,8 @@ class RunConfig:
     """Replay probability once the population is min_fill full: proportionate (min(fill, replay_prob), Robust PLR's and the original code's; the default) or constant (replay_prob, JaxUED's)."""
     replay_refill: Literal["draw", "same"] = "draw"
     """What an env does when an episode ends in a replay rollout: draw (a fresh replay level, as the original code; the default) or same (replay the same level until the rollout ends, as JaxUED)."""
+    new_refill: Literal["same", "draw"] = "same"
+    """What an env does when an episode ends in a rollout of newly generated levels: same (replay the level until the rollout ends, as the original code; the default) or draw (a fresh generator level, as JaxUED's DR, whose every episode is a new level)."""
     start_direction: Literal["redraw", "keep"] = "redraw"
     """The agent's start direction when a level is loaded to be played: redraw (uniformly at each load, as the original code; the default) or keep (the level's own, as JaxUED replays a level)."""
     train_on_new: bool = False
@@ -165,13 +167,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     "lava-dr-uniform": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
     # JaxUED's maze examples (maze_plr.py, maze_dr.py at their defaults; docs/parity.md): its generator and
     # mutator, MaxMC, every replayed level a parent, each level replayed for the whole rollout, a
-    # constant replay probability once the buffer is half full, GAE lambda 0.98, an entropy bonus of 1e-3.
+    # constant replay probability once the buffer is half full, GAE lambda 0.98, an entropy bonus of 1e-3;
+    # its DR draws a fresh level for every episode.
     "jaxued-accel": dict(generator="jaxued", editor="flip", fitness="maxmc", parents="batch", replay_refill="same",
                          replay_schedule="constant", edit_levels=True, replay_prob=0.8, train_on_new=False, **_JAXUED),
     "jaxued-plr": dict(generator="jaxued", fitness="maxmc", replay_refill="same", replay_schedule="constant",
                        edit_levels=False,
                        replay_prob=0.8, train_on_new=False, **_JAXUED),
-    "jaxued-dr": dict(generator="jaxued", edit_levels=False, replay_prob=0.0, train_on_new=True, **_JAXUED),
+    "jaxued-dr": dict(generator="jaxued", edit_levels=False, replay_prob=0.0, train_on_new=True, new_refill="draw",
+                      **_JAXUED),
 }
 
 
