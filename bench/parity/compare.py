@@ -2,6 +2,11 @@
 to evo-ued's (``evo-*.csv`` from evo_run.py), binned by gradient updates.
 
     python bench/parity/compare.py OUT_DIR [--bin 50] [--figures docs/img] [--csv docs/parity-table.csv]
+                                   [--kept docs/parity-runs.json] [--keep docs/parity-runs.json]
+
+``--keep`` writes every compared run, summarised per 10 updates (enough for every table and figure
+here), and ``--kept`` pools such a file's runs with OUT's, so that seeds run in another session join
+the comparison without their raw files.
 
 The table (and its CSV) bins by 100 gradient updates, the figures by ``--bin``.
 
@@ -131,8 +136,9 @@ def _num(v) -> float:
     return float(v) if v not in (None, "") else math.nan
 
 
-def load(out: Path) -> dict[tuple[str, str, str], dict[int, dict]]:
-    """{(side, algo, variant): {seed: run}}."""
+def load(out: Path, kept: Path | None = None) -> dict[tuple[str, str, str], dict[int, dict]]:
+    """{(side, algo, variant): {seed: run}}: the runs in ``out``, and those of ``kept`` (a
+    :func:`save_kept` file) that ``out`` does not hold."""
     runs: dict = defaultdict(dict)
     for f in sorted(out.iterdir()):
         m = NAME.match(f.name)
@@ -140,17 +146,63 @@ def load(out: Path) -> dict[tuple[str, str, str], dict[int, dict]]:
             continue
         side, algo, variant, seed, ext = m.groups()
         runs[(side, algo, variant or "")][int(seed)] = read_jaxued(f) if ext == "jsonl" else read_evo(f)
+    if kept is not None:
+        for key, seeds in json.loads(kept.read_text()).items():
+            group = tuple(key.split("/"))
+            for seed, run in seeds.items():
+                runs[group].setdefault(int(seed), run)
     return runs
+
+
+# Kept runs hold their cycles averaged per bin of this many updates, which divides the figures' and
+# the table's bins, with the count of each mean: every table and figure here comes out as from the raw files.
+KEPT_BIN = 10
+
+
+def summarise(run: dict) -> dict:
+    """``run`` with its cycle rows reduced to one row per chapter and KEPT_BIN-update bin: per measure
+    the mean of its finite values and their count (``n_<measure>``), which :func:`binned` weighs by."""
+    acc: dict[tuple[str, int], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    last: dict[tuple[str, int], int] = {}
+    for r in run["rows"]:
+        key = (r["chapter"], max(r["updates"] - 1, 0) // KEPT_BIN)
+        cell = acc[key]
+        last[key] = max(last.get(key, 0), int(r["updates"]))
+        for m in MEASURES:
+            if np.isfinite(r[m]):
+                cell[m].extend([r[m]] * int(r.get(f"n_{m}", 1)))
+    rows = []
+    for (chapter, b), cell in sorted(acc.items()):
+        # The bin's last update: it falls in the same 50- and 100-update bins as every cycle it stands for.
+        row: dict = {"chapter": chapter, "updates": last[(chapter, b)]}
+        for m in MEASURES:
+            vals = cell.get(m, [])
+            row[m] = round(float(np.mean(vals)), 6) if vals else math.nan
+            row[f"n_{m}"] = len(vals)
+        rows.append(row)
+    return {**{k: v for k, v in run.items() if k != "rows"}, "rows": rows}
+
+
+def save_kept(runs: dict, path: Path) -> None:
+    """Every run summarised (:func:`summarise`) as JSON (~10 kB a run): what the tables and figures
+    need, kept beside them so that a later comparison can pool new seeds with these."""
+    data = {"/".join(group): {str(seed): summarise(run) for seed, run in sorted(seeds.items())}
+            for group, seeds in sorted(runs.items())}
+    path.write_text(json.dumps(data, separators=(",", ":"), allow_nan=True) + "\n")
 
 
 def binned(run: dict, chapter: str, measure: str, width: int) -> dict[int, float]:
     """Mean of ``measure`` over the cycles of ``chapter`` per bin of gradient updates (bin b holds
-    updates (b*width, (b+1)*width]; cycles before the first update go in bin 0)."""
+    updates (b*width, (b+1)*width]; cycles before the first update go in bin 0). A kept run's row
+    stands for ``n_<measure>`` cycles."""
     acc: dict[int, list[float]] = defaultdict(list)
+    wts: dict[int, list[float]] = defaultdict(list)
     for r in run["rows"]:
         if r["chapter"] == chapter and np.isfinite(r[measure]):
-            acc[max(r["updates"] - 1, 0) // width].append(r[measure])
-    return {b: float(np.mean(v)) for b, v in acc.items()}
+            b = max(r["updates"] - 1, 0) // width
+            acc[b].append(r[measure])
+            wts[b].append(r.get(f"n_{measure}", 1))
+    return {b: float(np.average(v, weights=wts[b])) for b, v in acc.items()}
 
 
 def group_table(runs: dict, width: int) -> list[dict]:
@@ -320,8 +372,12 @@ def main() -> None:
     ap.add_argument("--bin", type=int, default=50, help="bin width of the figures (the table's is 100)")
     ap.add_argument("--figures", type=Path, default=None, help="folder for parity-<algo>.png (default: OUT)")
     ap.add_argument("--csv", type=Path, default=None, help="write every binned row here (default: OUT/parity-table.csv)")
+    ap.add_argument("--kept", type=Path, default=None,
+                    help="a runs file written by --keep: its runs that OUT lacks join the comparison")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="write every run compared (OUT's and --kept's), summarised per 10 updates, here as JSON")
     args = ap.parse_args()
-    runs = load(args.out)
+    runs = load(args.out, args.kept)
     if not runs:
         sys.exit(f"compare.py: no jaxued-*.jsonl or evo-*.csv runs in {args.out}")
     rows = group_table(runs, TABLE_BIN)
@@ -340,6 +396,9 @@ def main() -> None:
     if named is not None:
         print(f"figure: {named}", file=sys.stderr)
     print(f"table: {table}", file=sys.stderr)
+    if args.keep is not None:
+        save_kept(runs, args.keep)
+        print(f"runs kept: {args.keep}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,92 @@
+"""bench/parity/compare.py: kept runs (summarised per 10 updates) give the tables and figures the raw
+files give, and pool with new seeds."""
+
+import csv
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "bench" / "parity"
+MEASURES = ("solved", "levels_solved", "first_solved", "return")
+
+
+@pytest.fixture(scope="module")
+def compare():
+    sys.path.insert(0, str(BENCH))
+    try:
+        spec = importlib.util.spec_from_file_location("compare", BENCH / "compare.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        yield mod
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def _evo_csv(path: Path, seed: int, updates: int = 230) -> None:
+    """An evo_run.py CSV of an ACCEL run: 40 new cycles without an update, then replay cycles
+    (replayed and edited levels) with irregular values, some missing, one eval and two final mazes."""
+    rng = np.random.default_rng(seed)
+    fields = ["kind", "updates", "perf/cycle_seconds", "maze", "solved_rate", "episodes"]
+    for ch in ("replay", "edited", "new"):
+        fields += [f"student/{ch}_{m}" for m in MEASURES] + [f"levels/{ch}/walls", f"levels/{ch}/shortest_path"]
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+
+        def values(ch):
+            out = {f"student/{ch}_{m}": rng.random() for m in MEASURES}
+            out.update({f"levels/{ch}/walls": rng.integers(20, 30), f"levels/{ch}/shortest_path": rng.random() * 9})
+            if rng.random() < 0.2:
+                out[f"levels/{ch}/shortest_path"] = ""  # no solvable level in the rollout
+            return out
+
+        for _ in range(40):
+            w.writerow({"kind": "new", "updates": 0, "perf/cycle_seconds": 1.0, **values("new")})
+        for u in range(1, updates + 1):
+            w.writerow({"kind": "replay", "updates": u, "perf/cycle_seconds": 2.0, **values("replay"), **values("edited")})
+            if rng.random() < 0.25:
+                w.writerow({"kind": "new", "updates": u, "perf/cycle_seconds": 1.0, **values("new")})
+        w.writerow({"kind": "eval", "updates": updates, "maze": "Maze", "solved_rate": 0.25})
+        for maze, rate in (("Maze", 0.1), ("Labyrinth", 0.3)):
+            w.writerow({"kind": "final", "updates": updates, "maze": maze, "solved_rate": rate, "episodes": 100})
+
+
+def test_kept_runs_bin_as_the_raw_runs_and_pool_with_new_seeds(compare, tmp_path):
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for seed in (0, 1):
+        _evo_csv(raw / f"evo-accel-full-s{seed}.csv", seed)
+    runs = compare.load(raw)
+    kept = tmp_path / "kept.json"
+    compare.save_kept(runs, kept)
+    assert kept.stat().st_size < 40_000  # a few kB a run, small enough to commit
+    # A later session has only seed 2's raw file, and the kept file of seeds 0 and 1.
+    later = tmp_path / "later"
+    later.mkdir()
+    _evo_csv(later / "evo-accel-full-s2.csv", 2)
+    pooled = compare.load(later, kept)
+    group = ("evo", "accel", "full")
+    assert sorted(pooled[group]) == [0, 1, 2]
+    for seed in (0, 1):
+        a, b = runs[group][seed], pooled[group][seed]
+        for width in (50, 100):
+            for chapter in ("replay", "edited", "new"):
+                for m in compare.MEASURES:
+                    want, got = compare.binned(a, chapter, m, width), compare.binned(b, chapter, m, width)
+                    assert sorted(want) == sorted(got), (chapter, m, width)
+                    assert [got[k] for k in sorted(got)] == pytest.approx([want[k] for k in sorted(want)], abs=1e-6)
+        assert b["finals"] == a["finals"] and b["evals"] == a["evals"]
+        assert b["s_per_update"] == pytest.approx(a["s_per_update"])
+    # The table of the pooled runs has three seeds per bin, and its mean is the three seeds' mean.
+    rows = compare.group_table(pooled, 100)
+    row = next(r for r in rows if r["chapter"] == "replay" and r["measure"] == "solved" and r["bin_end"] == 200)
+    per_seed = [compare.binned(pooled[group][s], "replay", "solved", 100)[1] for s in (0, 1, 2)]
+    assert row["seeds"] == 3 and row["mean"] == pytest.approx(np.mean(per_seed))
+    assert math.isclose(row["min"], min(per_seed)) and math.isclose(row["max"], max(per_seed))
+    # A raw file wins over the kept run of the same seed.
+    _evo_csv(later / "evo-accel-full-s0.csv", 7)
+    assert compare.load(later, kept)[group][0]["rows"] != pooled[group][0]["rows"]
