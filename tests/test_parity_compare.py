@@ -90,3 +90,53 @@ def test_kept_runs_bin_as_the_raw_runs_and_pool_with_new_seeds(compare, tmp_path
     # A raw file wins over the kept run of the same seed.
     _evo_csv(later / "evo-accel-full-s0.csv", 7)
     assert compare.load(later, kept)[group][0]["rows"] != pooled[group][0]["rows"]
+
+
+@pytest.fixture(scope="module")
+def pool():
+    spec = importlib.util.spec_from_file_location("pool", BENCH / "pool.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_permutation_p_by_hand(pool):
+    # {1, 2} against {3, 4}: of the 6 splits of four values into two pairs, only this one and its
+    # mirror differ by 2 in mean.
+    assert pool.permutation_p([1.0, 2.0], [3.0, 4.0]) == pytest.approx(2 / 6)
+    assert pool.permutation_p([1.0, 3.0], [2.0, 4.0]) == pytest.approx(4 / 6)  # |2 - 3| = 1: 4 splits reach 1
+    assert pool.permutation_p([0.5, 0.5], [0.5, 0.5]) == 1.0
+
+
+def test_tables_pool_per_seed_and_refuse_what_they_cannot_recover(pool, tmp_path):
+    fields = ["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds", "mean", "min", "max", "agree"]
+    old = tmp_path / "old.csv"
+    with old.open("w", newline="") as fh:  # a table from before the values column
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerow(dict(side="jaxued", algo="accel", variant="", chapter="replay", measure="levels_solved",
+                        bin_end=400, seeds=2, mean=0.865, min=0.86, max=0.87, agree=""))
+        w.writerow(dict(side="evo", algo="accel", variant="full", chapter="replay", measure="levels_solved",
+                        bin_end=400, seeds=1, mean=0.70, min=0.70, max=0.70, agree=""))
+    new = tmp_path / "new.csv"
+    with new.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields + ["values"])
+        w.writeheader()
+        w.writerow(dict(side="jaxued", algo="accel", variant="", chapter="replay", measure="levels_solved",
+                        bin_end=400, seeds=1, mean=0.80, min=0.80, max=0.80, agree="", values="0.8"))
+        w.writerow(dict(side="evo", algo="accel", variant="full", chapter="replay", measure="levels_solved",
+                        bin_end=400, seeds=3, mean=0.8, min=0.75, max=0.85, agree="", values="0.75;0.8;0.85"))
+    rows = pool.pool(pool.read_tables([old, new]))
+    evo = next(r for r in rows if r["side"] == "evo")
+    jax = next(r for r in rows if r["side"] == "jaxued")
+    assert jax["seeds"] == 3 and jax["mean"] == pytest.approx((0.86 + 0.87 + 0.80) / 3)
+    assert evo["seeds"] == 4 and (evo["min"], evo["max"]) == (0.70, 0.85)
+    assert evo["agree"] and evo["p"] == pytest.approx(pool.permutation_p([0.70, 0.75, 0.8, 0.85], [0.86, 0.87, 0.80]))
+    bad = tmp_path / "bad.csv"
+    with bad.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerow(dict(side="evo", algo="accel", variant="", chapter="replay", measure="solved",
+                        bin_end=100, seeds=3, mean=0.5, min=0.4, max=0.6, agree=""))
+    with pytest.raises(ValueError, match="3-seed row without a values column"):
+        pool.read_tables([bad])

@@ -29,9 +29,9 @@ def _bench():
 
 # -- 1. concurrent first use ------------------------------------------------------------------------
 
-@pytest.mark.parametrize("round_", [1, 2])
-def test_processes_opening_a_fresh_store_at_once_all_succeed(round_):
-    # Real processes released at one instant onto a fresh sqlite store (before the lock: ~5 of 6 crashed).
+def test_processes_opening_a_fresh_store_at_once_all_succeed():
+    # Real processes released at one instant onto a fresh sqlite store. Without the lock ~5 of 6
+    # crashed in every round, so one round catches the regression.
     codes, crashes, usable, runs = _bench().one_round(6)
     assert codes == [0] * 6, crashes
     assert usable and runs == 6

@@ -219,7 +219,8 @@ def group_table(runs: dict, width: int) -> list[dict]:
                         continue  # a bin not every seed reached
                     out.append({"side": side, "algo": algo, "variant": variant, "chapter": chapter,
                                 "measure": measure, "bin_end": (b + 1) * width, "seeds": len(vals),
-                                "mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals))})
+                                "mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals)),
+                                "values": ";".join(f"{v:.6g}" for v in vals)})
     return out
 
 
@@ -386,7 +387,7 @@ def main() -> None:
     table = args.csv or args.out / "parity-table.csv"
     with table.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds",
-                                           "mean", "min", "max", "agree"])
+                                           "mean", "min", "max", "agree", "values"])
         w.writeheader()
         w.writerows(rows)
     binned_rows = group_table(runs, args.bin)

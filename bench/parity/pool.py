@@ -1,0 +1,136 @@
+"""Pool parity tables from separate benches: each group's seeds from every table, per bin, and JaxUED
+against each evo-ued group with an exact permutation test.
+
+    python bench/parity/pool.py docs/parity-table.csv docs/parity-table-2.csv \\
+        [--measure replay:levels_solved] [--csv pooled.csv]
+
+The tables are compare.py's ``--csv`` output. A row's per-seed values are its ``values`` column; a
+table written before that column existed holds them only for groups of one or two seeds (the mean,
+or min and max), and a larger group without it is refused. Each table must be a different set of
+runs (different seeds): pooling the same run twice would count it twice.
+
+Per evo-ued group and bin it prints the mean over every seed [min, max], the seeds, whether the range
+overlaps JaxUED's pooled range (the two implementations' combined seed spread), and the two-sided
+p-value of the difference in means under an exact permutation test (every split of the pooled seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+Key = tuple[str, str, str, str, str, int]  # side, algo, variant, chapter, measure, bin_end
+
+
+def seed_values(row: dict) -> list[float]:
+    """The per-seed values a table row holds (see the module docstring)."""
+    if row.get("values"):
+        return [float(v) for v in row["values"].split(";")]
+    n = int(row["seeds"])
+    if n == 1:
+        return [float(row["mean"])]
+    if n == 2:
+        return [float(row["min"]), float(row["max"])]
+    raise ValueError(f"a {n}-seed row without a values column cannot be pooled: {row['side']} {row['algo']} "
+                     f"{row['variant']} {row['chapter']} {row['measure']} {row['bin_end']}")
+
+
+def read_tables(paths: list[Path]) -> dict[Key, list[float]]:
+    pooled: dict[Key, list[float]] = defaultdict(list)
+    for path in paths:
+        with path.open() as fh:
+            for row in csv.DictReader(fh):
+                key = (row["side"], row["algo"], row["variant"], row["chapter"], row["measure"], int(row["bin_end"]))
+                pooled[key].extend(seed_values(row))
+    return pooled
+
+
+def permutation_p(a: list[float], b: list[float]) -> float:
+    """Two-sided exact permutation p-value of mean(a) - mean(b): the share of all splits of the pooled
+    values into groups of len(a) and len(b) whose difference is at least as large in magnitude."""
+    if not a or not b:
+        return math.nan
+    allv = np.array(a + b, dtype=np.float64)
+    n, total = len(a), allv.sum()
+    observed = abs(np.mean(a) - np.mean(b))
+    hits = count = 0
+    for idx in itertools.combinations(range(len(allv)), n):
+        s = allv[list(idx)].sum()
+        diff = abs(s / n - (total - s) / len(b))
+        hits += diff >= observed - 1e-12
+        count += 1
+    return hits / count
+
+
+def pool(pooled: dict[Key, list[float]]) -> list[dict]:
+    """One row per group and bin: mean, min, max, seeds; evo-ued rows also ``agree`` and ``p`` against
+    JaxUED's pooled seeds of the same algorithm, chapter, measure and bin."""
+    rows = []
+    for key, vals in sorted(pooled.items()):
+        side, algo, variant, chapter, measure, end = key
+        row = {"side": side, "algo": algo, "variant": variant, "chapter": chapter, "measure": measure,
+               "bin_end": end, "seeds": len(vals), "mean": float(np.mean(vals)), "min": min(vals), "max": max(vals)}
+        ref = pooled.get(("jaxued", algo, "", chapter, measure, end))
+        if side == "evo" and ref:
+            row["agree"] = bool(row["min"] <= max(ref) and min(ref) <= row["max"])
+            row["p"] = permutation_p(vals, ref)
+        rows.append(row)
+    return rows
+
+
+def print_measure(rows: list[dict], chapter: str, measure: str) -> None:
+    groups = sorted({(r["side"], r["algo"], r["variant"]) for r in rows if r["chapter"] == chapter
+                     and r["measure"] == measure and r["algo"] != "dr"})
+    ends = sorted({r["bin_end"] for r in rows if r["chapter"] == chapter and r["measure"] == measure})
+    keep = {(r["side"], r["algo"], r["variant"], r["bin_end"]): r for r in rows
+            if r["chapter"] == chapter and r["measure"] == measure}
+    print(f"\n### {chapter} {measure}: mean [min, max] (seeds), agreement, permutation p against JaxUED\n")
+    print("| run | " + " | ".join(f"update {e}" for e in ends) + " |")
+    print("|---|" + "---|" * len(ends))
+    for g in groups:
+        cells = []
+        for e in ends:
+            r = keep.get((*g, e))
+            if r is None:
+                cells.append("")
+                continue
+            cell = f"{r['mean']:.2f} [{r['min']:.2f}, {r['max']:.2f}] ({r['seeds']})"
+            if "agree" in r:
+                cell += f" {'✓' if r['agree'] else '✗'} p {r['p']:.3f}"
+            cells.append(cell)
+        name = f"{g[0]} {g[1]}" + (f" ({g[2]})" if g[2] else "")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("tables", type=Path, nargs="+")
+    ap.add_argument("--measure", action="append", default=None,
+                    help="chapter:measure to print (repeatable; default replay:levels_solved, replay:first_solved, "
+                         "edited:levels_solved)")
+    ap.add_argument("--csv", type=Path, default=None, help="write every pooled row here")
+    args = ap.parse_args()
+    try:
+        rows = pool(read_tables(args.tables))
+    except (OSError, ValueError, KeyError) as exc:
+        sys.exit(f"pool.py: {exc}")
+    for spec in args.measure or ["replay:levels_solved", "replay:first_solved", "edited:levels_solved"]:
+        chapter, _, measure = spec.partition(":")
+        print_measure(rows, chapter, measure)
+    if args.csv is not None:
+        with args.csv.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds",
+                                               "mean", "min", "max", "agree", "p"])
+            w.writeheader()
+            w.writerows(rows)
+
+
+if __name__ == "__main__":
+    main()
