@@ -1,3 +1,4 @@
+import importlib.util
 import os
 import re
 import signal
@@ -20,6 +21,20 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+def bench_module(relpath: str):
+    """A script under bench/ imported as a module (bench/ is no package); its folder is importable
+    while it loads, for the scripts that import a sibling."""
+    path = Path(__file__).resolve().parents[1] / "bench" / relpath
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(path.stem, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    finally:
+        sys.path.remove(str(path.parent))
 
 
 def cli_error(args, capsys) -> tuple[int, list[str], str]:

@@ -18,18 +18,13 @@ def test_ui_and_figures_give_a_method_the_same_colour():
 
 def test_editor_study_figure_uses_the_fixed_palette(tmp_path):
     # bench/editor_curves.py's editors.png: each run in its palette colour, not matplotlib's cycle.
-    import importlib.util
-    from pathlib import Path
-
     import numpy as np
+    from conftest import bench_module
     from PIL import Image
 
     from evo_ued.common.palette import STUDY_COLOURS, study_colour
 
-    path = Path(__file__).resolve().parents[1] / "bench" / "editor_curves.py"
-    spec = importlib.util.spec_from_file_location("editor_curves", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = bench_module("editor_curves.py")
     for study in bench.STUDIES.values():
         assert set(study) <= set(STUDY_COLOURS) and len({study_colour(n) for n in study}) == len(study)
     # Two seeds a run; a bin with no value stays a gap, not a zero.

@@ -2,28 +2,19 @@
 files give, and pool with new seeds."""
 
 import csv
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import bench_module
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "parity"
 MEASURES = ("solved", "levels_solved", "first_solved", "return")
 
 
 @pytest.fixture(scope="module")
 def compare():
-    sys.path.insert(0, str(BENCH))
-    try:
-        spec = importlib.util.spec_from_file_location("compare", BENCH / "compare.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        yield mod
-    finally:
-        sys.path.remove(str(BENCH))
+    return bench_module("parity/compare.py")
 
 
 def _evo_csv(path: Path, seed: int, updates: int = 230) -> None:
@@ -94,10 +85,7 @@ def test_kept_runs_bin_as_the_raw_runs_and_pool_with_new_seeds(compare, tmp_path
 
 @pytest.fixture(scope="module")
 def pool():
-    spec = importlib.util.spec_from_file_location("pool", BENCH / "pool.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return bench_module("parity/pool.py")
 
 
 def test_permutation_p_by_hand(pool):

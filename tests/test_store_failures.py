@@ -1,30 +1,25 @@
 """Reliability: concurrent first use of a store, livelock detection, checkpoint I/O
 fallbacks, idempotent logging after kill -9, stale RUNNING runs, artifact rotation."""
 
-import importlib.util
 import os
 import sqlite3
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import bench_module
 
 from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.tracking.locate import FALLBACK_ROOT, load_checkpoint
 from evo_ued.config import apply_overrides, preset_config
 
-REPO = Path(__file__).resolve().parents[1]
 TINY = ["--num-envs", "4", "--num-steps", "16", "--capacity", "8", "--grid-size", "7", "--max-steps", "12",
         "--threads", "1", "--act-threads", "1", "--eval-interval", "0", "--image-interval", "0", "--seed", "3"]
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("concurrent_store", REPO / "bench" / "concurrent_store.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return bench_module("concurrent_store.py")
 
 
 # -- 1. concurrent first use ------------------------------------------------------------------------

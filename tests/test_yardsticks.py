@@ -1,14 +1,12 @@
 """bench/parity/yardsticks.py: which training-time measure ranks runs as transfer does."""
 
 import csv
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import bench_module
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "parity"
 FIELDS = ["kind", "updates", "perf/cycle_seconds", "student/replay_solved", "student/replay_levels_solved",
           "student/replay_first_solved", "student/replay_return", "student/new_solved", "student/new_levels_solved",
           "student/new_first_solved", "student/new_return", "levels/replay/walls", "levels/new/walls",
@@ -17,14 +15,7 @@ FIELDS = ["kind", "updates", "perf/cycle_seconds", "student/replay_solved", "stu
 
 @pytest.fixture(scope="module")
 def yardsticks():
-    sys.path.insert(0, str(BENCH))
-    try:
-        spec = importlib.util.spec_from_file_location("yardsticks", BENCH / "yardsticks.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        yield mod
-    finally:
-        sys.path.remove(str(BENCH))
+    return bench_module("parity/yardsticks.py")
 
 
 def _run(path: Path, transfer: float, new_first: float, replay_solved: float | None) -> None:
