@@ -2,7 +2,7 @@
 against each evo-ued group with an exact permutation test.
 
     python bench/parity/pool.py docs/parity-table.csv docs/parity-table-2.csv \\
-        [--measure replay:levels_solved] [--csv pooled.csv]
+        [--measure accel:replay:levels_solved] [--csv pooled.csv]
 
 The tables are compare.py's ``--csv`` output. A row's per-seed values are its ``values`` column; a
 table written before that column existed holds them only for groups of one or two seeds (the mean,
@@ -85,13 +85,12 @@ def pool(pooled: dict[Key, list[float]]) -> list[dict]:
     return rows
 
 
-def print_measure(rows: list[dict], chapter: str, measure: str) -> None:
-    groups = sorted({(r["side"], r["algo"], r["variant"]) for r in rows if r["chapter"] == chapter
-                     and r["measure"] == measure and r["algo"] != "dr"})
-    ends = sorted({r["bin_end"] for r in rows if r["chapter"] == chapter and r["measure"] == measure})
-    keep = {(r["side"], r["algo"], r["variant"], r["bin_end"]): r for r in rows
-            if r["chapter"] == chapter and r["measure"] == measure}
-    print(f"\n### {chapter} {measure}: mean [min, max] (seeds), agreement, permutation p against JaxUED\n")
+def print_measure(rows: list[dict], algo: str, chapter: str, measure: str) -> None:
+    mine = [r for r in rows if r["algo"] == algo and r["chapter"] == chapter and r["measure"] == measure]
+    groups = sorted({(r["side"], r["algo"], r["variant"]) for r in mine})
+    ends = sorted({r["bin_end"] for r in mine})
+    keep = {(r["side"], r["algo"], r["variant"], r["bin_end"]): r for r in mine}
+    print(f"\n### {algo}, {chapter} {measure}: mean [min, max] (seeds), agreement, permutation p against JaxUED\n")
     print("| run | " + " | ".join(f"update {e}" for e in ends) + " |")
     print("|---|" + "---|" * len(ends))
     for g in groups:
@@ -113,17 +112,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("tables", type=Path, nargs="+")
     ap.add_argument("--measure", action="append", default=None,
-                    help="chapter:measure to print (repeatable; default replay:levels_solved, replay:first_solved, "
-                         "edited:levels_solved)")
+                    help="algo:chapter:measure to print (repeatable; default accel:replay:levels_solved, "
+                         "accel:replay:first_solved, accel:edited:levels_solved, dr:new:solved, dr:new:levels_solved)")
     ap.add_argument("--csv", type=Path, default=None, help="write every pooled row here")
     args = ap.parse_args()
     try:
         rows = pool(read_tables(args.tables))
     except (OSError, ValueError, KeyError) as exc:
         sys.exit(f"pool.py: {exc}")
-    for spec in args.measure or ["replay:levels_solved", "replay:first_solved", "edited:levels_solved"]:
-        chapter, _, measure = spec.partition(":")
-        print_measure(rows, chapter, measure)
+    specs = args.measure or ["accel:replay:levels_solved", "accel:replay:first_solved", "accel:edited:levels_solved",
+                             "dr:new:solved", "dr:new:levels_solved"]
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) != 3:
+            sys.exit(f"pool.py: --measure {spec!r} is not algo:chapter:measure (e.g. accel:replay:levels_solved)")
+        print_measure(rows, *parts)
     if args.csv is not None:
         with args.csv.open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds",
