@@ -19,7 +19,9 @@ was scored on (edited = JaxUED's mutate branch; new = generated):
 - ``solved``: per episode, the fraction of complete episodes that reached the goal (biased towards
   easy levels, which complete many short episodes in a rollout);
 - ``levels_solved``: per level, the fraction of the rollout's levels solved at least once;
-- ``first_solved``: per level, the fraction of envs whose first episode reached the goal;
+- ``first_solved``: per level, the fraction of envs whose first episode reached the goal (JaxUED's DR:
+  every episode, each a fresh level's only one). Every such episode completes inside its rollout, so
+  this is the one rate free of the episode-length bias under every semantics;
 - ``return``: mean return of complete episodes; ``walls`` and ``path`` (shortest path, solvable levels).
 """
 
@@ -80,11 +82,12 @@ def read_jaxued(path: Path) -> dict:
             walls, sp = _path_stats(r["levels"])
             eps = r["episodes"]
             solved = r["solved_episodes"] / eps if eps else math.nan
-            # maze_dr.py plays a fresh level per episode, so there a level is an episode; elsewhere an
-            # env replays one level for the whole rollout.
+            # maze_dr.py plays a fresh level per episode, so there a level is an episode, solved at
+            # least once or at its first episode alike; elsewhere an env replays one level for the whole rollout.
+            dr = r["branch"] == "dr"
             rows.append({"chapter": CHAPTER[r["branch"]], "updates": grads, "solved": solved,
-                         "levels_solved": solved if r["branch"] == "dr" else float(np.mean(r["env_any_solved"])),
-                         "first_solved": float(np.mean(r["env_first_solved"])) if r["branch"] != "dr" else math.nan,
+                         "levels_solved": solved if dr else float(np.mean(r["env_any_solved"])),
+                         "first_solved": solved if dr else float(np.mean(r["env_first_solved"])),
                          "return": r["return_sum"] / eps if eps else math.nan, "walls": walls, "path": sp})
         elif r["kind"] == "eval":
             at = steps_to_grads.get(int(r["num_updates"]), grads)
