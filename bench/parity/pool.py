@@ -2,7 +2,7 @@
 against each evo-ued group with an exact permutation test.
 
     python bench/parity/pool.py docs/parity-table.csv docs/parity-table-2.csv \\
-        [--measure accel:replay:levels_solved] [--csv pooled.csv]
+        [--measure accel:replay:levels_solved] [--csv pooled.csv] [--figure pooled.png]
 
 The tables are compare.py's ``--csv`` output. A row's per-seed values are its ``values`` column; a
 table written before that column existed holds them only for groups of one or two seeds (the mean,
@@ -108,6 +108,34 @@ def print_measure(rows: list[dict], algo: str, chapter: str, measure: str) -> No
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
+def figure(rows: list[dict], specs: list[tuple[str, str, str]], path: Path) -> None:
+    """One panel per ``(algo, chapter, measure)``: each group's pooled mean per bin, its seeds' range as
+    a band, the seeds in the legend (JaxUED solid, evo-ued dashed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(specs), figsize=(4.4 * len(specs), 3.6), squeeze=False)
+    for ax, (algo, chapter, measure) in zip(axes[0], specs):
+        mine = [r for r in rows if r["algo"] == algo and r["chapter"] == chapter and r["measure"] == measure]
+        for i, g in enumerate(sorted({(r["side"], r["variant"]) for r in mine})):
+            pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"], r["seeds"]) for r in mine
+                         if (r["side"], r["variant"]) == g)
+            x, mean, lo, hi, n = map(np.array, zip(*pts))
+            name = f"{g[0]} {algo}" + (f" ({g[1]})" if g[1] else "")
+            seeds = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
+            line, = ax.plot(x, mean, "-" if g[0] == "jaxued" else "--", marker="o", ms=3, color=f"C{i}",
+                            label=f"{name}, {seeds} seeds")
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+        ax.set(title=f"{algo}, {chapter}: {measure.replace('_', ' ')}", xlabel="gradient updates (bin end)",
+               ylabel="fraction", ylim=(0, 1))
+        ax.legend(fontsize=6)
+    fig.suptitle("Pooled benches: mean over seeds per 100 updates, band = the seeds' range", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("tables", type=Path, nargs="+")
@@ -115,18 +143,29 @@ def main() -> None:
                     help="algo:chapter:measure to print (repeatable; default accel:replay:levels_solved, "
                          "accel:replay:first_solved, accel:edited:levels_solved, dr:new:solved, dr:new:levels_solved)")
     ap.add_argument("--csv", type=Path, default=None, help="write every pooled row here")
+    ap.add_argument("--figure", type=Path, default=None, help="draw the printed measures here (PNG)")
+    ap.add_argument("--variants", default=None,
+                    help="comma-separated evo-ued variants to show ('' = the preset itself, e.g. ',full,relu'; "
+                         "default every one); JaxUED is always shown")
     args = ap.parse_args()
     try:
         rows = pool(read_tables(args.tables))
     except (OSError, ValueError, KeyError) as exc:
         sys.exit(f"pool.py: {exc}")
+    if args.variants is not None:
+        shown = set(args.variants.split(","))
+        rows = [r for r in rows if r["side"] == "jaxued" or r["variant"] in shown]
     specs = args.measure or ["accel:replay:levels_solved", "accel:replay:first_solved", "accel:edited:levels_solved",
                              "dr:new:solved", "dr:new:levels_solved"]
+    parsed = []
     for spec in specs:
         parts = spec.split(":")
         if len(parts) != 3:
             sys.exit(f"pool.py: --measure {spec!r} is not algo:chapter:measure (e.g. accel:replay:levels_solved)")
+        parsed.append((parts[0], parts[1], parts[2]))
         print_measure(rows, *parts)
+    if args.figure is not None:
+        figure(rows, parsed, args.figure)
     if args.csv is not None:
         with args.csv.open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=["side", "algo", "variant", "chapter", "measure", "bin_end", "seeds",
