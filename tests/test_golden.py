@@ -1,14 +1,16 @@
 """Golden runs: a fixed small run per preset must give bit-identical metrics, population and
-checkpoint state to the recording in ``tests/golden/loop.json``.
+checkpoint state to a recording in ``tests/golden/loop-<cpu capability>.json``.
 
-The recording is older than the code's present architecture, so a refactor that claims "behaviour
-unchanged" is checked against what the code did before it. Floats are compared
-exactly (JSON keeps Python's round-tripping repr); arrays and tensors through SHA-256 of their bytes.
-Float results depend on the CPU's vector unit and the torch/numpy builds, so the comparison runs only
-where the recording's platform matches; elsewhere it is skipped with the reason.
+The recordings are older than the code they check, so a refactor that claims "behaviour unchanged"
+is checked against what the code did before it: ``loop-avx2.json`` predates the present architecture,
+``loop-avx512.json`` was made at c242dc1 (2026-12-18's main) when the project's machines turned
+AVX-512. Floats are compared exactly (JSON keeps Python's round-tripping repr); arrays and tensors
+through SHA-256 of their bytes. Float results depend on the CPU's vector unit and the torch/numpy
+builds, so a recording is compared only where its platform matches; with none matching, the test is
+skipped with the reason.
 
-Re-record (only when a behaviour change is intended, and say so in the commit):
-``python tests/test_golden.py --record``.
+Record this platform's (only when a behaviour change is intended, or for a new platform, from a
+checkout of the code before the change; say so in the commit): ``python tests/test_golden.py --record``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from evo_ued.config import apply_overrides, preset_config
 from evo_ued.algorithms.loop import Loop
 from evo_ued.evolution.records import flat_records
 
-GOLDEN = Path(__file__).parent / "golden" / "loop.json"
+GOLDEN_DIR = Path(__file__).parent / "golden"
 PRESETS = ("accel", "plr-robust", "plr", "dr", "lava-accel")
 UPDATES = 20
 # Metrics added after the recording (pure additions: every recorded metric must still match exactly).
@@ -95,18 +97,27 @@ def snapshot(preset: str) -> dict:
             "top_levels": [lv.to_text() for lv in loop.top_levels(3)]}
 
 
-def record() -> None:
+def golden_path() -> Path:
+    """This platform's recording (one file per CPU capability)."""
+    return GOLDEN_DIR / f"loop-{platform_key()['cpu_capability'].lower()}.json"
+
+
+def record() -> Path:
     data = {"platform": platform_key(), "updates": UPDATES, "settings": SMALL,
             "presets": {p: snapshot(p) for p in PRESETS}}
-    GOLDEN.parent.mkdir(exist_ok=True)
-    GOLDEN.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    path = golden_path()
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return path
 
 
 def _golden() -> dict:
-    data = json.loads(GOLDEN.read_text(encoding="utf-8"))
-    if data["platform"] != platform_key():
-        pytest.skip(f"golden recorded on {data['platform']}, this is {platform_key()}: float results differ across these")
-    return data
+    recorded = [json.loads(p.read_text(encoding="utf-8")) for p in sorted(GOLDEN_DIR.glob("loop-*.json"))]
+    for data in recorded:
+        if data["platform"] == platform_key():
+            return data
+    pytest.skip(f"golden recorded on {[d['platform'] for d in recorded]}, this is {platform_key()}: float results "
+                "differ across these")
 
 
 @pytest.mark.parametrize("preset", PRESETS)
@@ -137,5 +148,4 @@ def test_digest_tells_apart_what_a_checkpoint_must_keep():
 if __name__ == "__main__":
     if sys.argv[1:] != ["--record"]:
         sys.exit("usage: python tests/test_golden.py --record")
-    record()
-    print(f"recorded {GOLDEN}")
+    print(f"recorded {record()}")
