@@ -54,7 +54,7 @@ def test_kept_runs_bin_as_the_raw_runs_and_pool_with_new_seeds(compare, tmp_path
     runs = compare.load(raw)
     kept = tmp_path / "kept.json"
     compare.save_kept(runs, kept)
-    assert kept.stat().st_size < 40_000  # a few kB a run, small enough to commit
+    assert kept.stat().st_size < 40_000  # tens of kB a run, small enough to commit
     # A later session has only seed 2's raw file, and the kept file of seeds 0 and 1.
     later = tmp_path / "later"
     later.mkdir()

@@ -187,7 +187,7 @@ def summarise(run: dict) -> dict:
 
 
 def save_kept(runs: dict, path: Path) -> None:
-    """Every run summarised (:func:`summarise`) as JSON (~10 kB a run): what the tables and figures
+    """Every run summarised (:func:`summarise`) as JSON (~30 kB a run): what the tables and figures
     need, kept beside them so that a later comparison can pool new seeds with these."""
     data = {"/".join(group): {str(seed): summarise(run) for seed, run in sorted(seeds.items())}
             for group, seeds in sorted(runs.items())}
