@@ -162,26 +162,32 @@ def load(out: Path, kept: Path | None = None) -> dict[tuple[str, str, str], dict
 KEPT_BIN = 10
 
 
+def _bin(updates: int, width: int) -> int:
+    """Bin b holds updates (b*width, (b+1)*width]; cycles before the first update go in bin 0."""
+    return max(updates - 1, 0) // width
+
+
 def summarise(run: dict) -> dict:
     """``run`` with its cycle rows reduced to one row per chapter and KEPT_BIN-update bin: per measure
     the mean of its finite values and their count (``n_<measure>``), which :func:`binned` weighs by."""
-    acc: dict[tuple[str, int], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    acc: dict[tuple[str, int], dict[str, list[float]]] = defaultdict(lambda: defaultdict(lambda: [0.0, 0]))
     last: dict[tuple[str, int], int] = {}
     for r in run["rows"]:
-        key = (r["chapter"], max(r["updates"] - 1, 0) // KEPT_BIN)
-        cell = acc[key]
+        key = (r["chapter"], _bin(r["updates"], KEPT_BIN))
         last[key] = max(last.get(key, 0), int(r["updates"]))
         for m in MEASURES:
             if np.isfinite(r[m]):
-                cell[m].extend([r[m]] * int(r.get(f"n_{m}", 1)))
+                n = int(r.get(f"n_{m}", 1))
+                acc[key][m][0] += r[m] * n
+                acc[key][m][1] += n
     rows = []
-    for (chapter, b), cell in sorted(acc.items()):
+    for key, cell in sorted(acc.items()):
         # The bin's last update: it falls in the same 50- and 100-update bins as every cycle it stands for.
-        row: dict = {"chapter": chapter, "updates": last[(chapter, b)]}
+        row: dict = {"chapter": key[0], "updates": last[key]}
         for m in MEASURES:
-            vals = cell.get(m, [])
-            row[m] = round(float(np.mean(vals)), 6) if vals else math.nan
-            row[f"n_{m}"] = len(vals)
+            total, n = cell[m] if m in cell else (0.0, 0)
+            row[m] = round(total / n, 6) if n else math.nan
+            row[f"n_{m}"] = n
         rows.append(row)
     return {**{k: v for k, v in run.items() if k != "rows"}, "rows": rows}
 
@@ -195,17 +201,16 @@ def save_kept(runs: dict, path: Path) -> None:
 
 
 def binned(run: dict, chapter: str, measure: str, width: int) -> dict[int, float]:
-    """Mean of ``measure`` over the cycles of ``chapter`` per bin of gradient updates (bin b holds
-    updates (b*width, (b+1)*width]; cycles before the first update go in bin 0). A kept run's row
-    stands for ``n_<measure>`` cycles."""
-    acc: dict[int, list[float]] = defaultdict(list)
-    wts: dict[int, list[float]] = defaultdict(list)
+    """Mean of ``measure`` over the cycles of ``chapter`` per bin of gradient updates (:func:`_bin`).
+    A kept run's row stands for ``n_<measure>`` cycles."""
+    acc: dict[int, list[float]] = defaultdict(lambda: [0.0, 0.0])
     for r in run["rows"]:
         if r["chapter"] == chapter and np.isfinite(r[measure]):
-            b = max(r["updates"] - 1, 0) // width
-            acc[b].append(r[measure])
-            wts[b].append(r.get(f"n_{measure}", 1))
-    return {b: float(np.average(v, weights=wts[b])) for b, v in acc.items()}
+            n = r.get(f"n_{measure}", 1)
+            cell = acc[_bin(r["updates"], width)]
+            cell[0] += r[measure] * n
+            cell[1] += n
+    return {b: total / n for b, (total, n) in acc.items()}
 
 
 def group_table(runs: dict, width: int) -> list[dict]:

@@ -26,6 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare import band  # noqa: E402  (the bench's own plot, beside this file)
+
 Key = tuple[str, str, str, str, str, int]  # side, algo, variant, chapter, measure, bin_end
 
 
@@ -109,8 +112,8 @@ def print_measure(rows: list[dict], algo: str, chapter: str, measure: str) -> No
 
 
 def figure(rows: list[dict], specs: list[tuple[str, str, str]], path: Path) -> None:
-    """One panel per ``(algo, chapter, measure)``: each group's pooled mean per bin, its seeds' range as
-    a band, the seeds in the legend (JaxUED solid, evo-ued dashed)."""
+    """One panel per ``(algo, chapter, measure)``: each group's pooled mean per bin and its seeds'
+    range as a band (compare.py's :func:`band`), the seeds in the legend."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -118,15 +121,11 @@ def figure(rows: list[dict], specs: list[tuple[str, str, str]], path: Path) -> N
     fig, axes = plt.subplots(1, len(specs), figsize=(4.4 * len(specs), 3.6), squeeze=False)
     for ax, (algo, chapter, measure) in zip(axes[0], specs):
         mine = [r for r in rows if r["algo"] == algo and r["chapter"] == chapter and r["measure"] == measure]
-        for i, g in enumerate(sorted({(r["side"], r["variant"]) for r in mine})):
-            pts = sorted((r["bin_end"], r["mean"], r["min"], r["max"], r["seeds"]) for r in mine
-                         if (r["side"], r["variant"]) == g)
-            x, mean, lo, hi, n = map(np.array, zip(*pts))
-            name = f"{g[0]} {algo}" + (f" ({g[1]})" if g[1] else "")
-            seeds = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
-            line, = ax.plot(x, mean, "-" if g[0] == "jaxued" else "--", marker="o", ms=3, color=f"C{i}",
-                            label=f"{name}, {seeds} seeds")
-            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+        for i, g in enumerate(sorted({(r["side"], r["algo"], r["variant"]) for r in mine})):
+            n = sorted({r["seeds"] for r in mine if (r["side"], r["algo"], r["variant"]) == g})
+            seeds = f"{n[0]}" if len(n) == 1 else f"{n[0]}-{n[-1]}"
+            band(ax, mine, g, chapter, measure, f"C{i}", f"{g[0]} {algo}" + (f" ({g[2]})" if g[2] else "")
+                 + f", {seeds} seeds")
         ax.set(title=f"{algo}, {chapter}: {measure.replace('_', ' ')}", xlabel="gradient updates (bin end)",
                ylabel="fraction", ylim=(0, 1))
         ax.legend(fontsize=6)
