@@ -16,6 +16,7 @@ import torch
 
 from evo_ued.common.device import backend_for
 from evo_ued.common.device import resolve as resolve_device
+from evo_ued.common.precision import for_student as precision_for
 from evo_ued.common.threads import torch_threads
 from evo_ued.config import RunConfig
 from evo_ued.envs.rollout import Rollout
@@ -38,7 +39,8 @@ def make_student(cfg: RunConfig) -> Student:
     initial weights are the same on every device."""
     device = resolve_device(cfg.device)
     backend = backend_for(cfg.backend, device)
-    net = dict(backend=backend, head_activation=cfg.head_activation, init=cfg.student_init)
+    net = dict(backend=backend, head_activation=cfg.head_activation, init=cfg.student_init,
+               precision=precision_for(cfg.precision, backend, device))
     if cfg.observation in ("full", "centred"):
         student = Student(observation=cfg.observation, grid_shape=(cfg.grid_size, cfg.grid_size), **net)
     else:

@@ -14,6 +14,7 @@ from typing import Any, Literal, get_args, get_type_hints
 from evo_ued.common.device import backend_for
 from evo_ued.common.device import resolve as resolve_device
 from evo_ued.common.plugins import split_list
+from evo_ued.common.precision import for_student as precision_for
 from evo_ued.config.ppo import PPOConfig
 
 
@@ -95,6 +96,8 @@ class RunConfig:
     """The student's initialisation: original (the paper's code: Xavier conv, orthogonal LSTM, head gains sqrt 2) or jaxued (flax's defaults as JaxUED's maze network: LeCun-normal conv and LSTM input, orthogonal recurrent per gate, head gains 2)."""
     backend: Literal["auto", "fast", "reference"] = "auto"
     """How the student is computed: auto (fast on the CPU, reference on CUDA), fast (fused acting, a masked LSTM with a hand-written backward, numba kernels; CPU only) or reference (nn.LSTM steps for acting and one cuDNN-style LSTM call over a rollout's episodes for PPO: the device path). Equal to float round-off."""
+    precision: Literal["fp32", "bf16", "auto"] = "fp32"
+    """Precision of the student's matrix products (LSTM input projection and recurrent products, forward and backward, acting and PPO): fp32, bf16 (operands rounded to bfloat16, float32 accumulation; weights, Adam, the cell state, nonlinearities, losses and scores stay float32; emulated at fp32's speed on a CPU without native bf16) or auto (bf16 where the device multiplies bf16 natively: AVX512_BF16 or AMX, a bf16 CUDA GPU; else fp32). docs/precision.md."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings."""
     threads: int = 2
@@ -133,7 +136,7 @@ class RunConfig:
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count", "episode_gifs",
     "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
-    "checkpoint_dir", "status_every", "device", "backend",
+    "checkpoint_dir", "status_every", "device", "backend", "precision",
 })
 # Not the experiment: an MLflow run cannot move to another one.
 
@@ -335,7 +338,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError("'replay_prob' 0 with 'train_on_new' off never trains the student; "
                           "use --train-on-new (DR) or a replay_prob > 0")
     try:
-        backend_for(cfg.backend, resolve_device(cfg.device))
+        device = resolve_device(cfg.device)
+        precision_for(cfg.precision, backend_for(cfg.backend, device), device)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     for key, allowed in choices(RunConfig).items():

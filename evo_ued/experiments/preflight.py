@@ -30,6 +30,8 @@ class Plan:
     state: dict[str, Any] | None
     tracking_uri: str
     experiment: str
+    notice: str | None = None
+    """A line to print before the run starts (a resume in another precision)."""
 
 
 def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
@@ -52,13 +54,34 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
             raise ckpt.CheckpointError(f"config differs from the checkpoint's in {', '.join(changed)}; "
                                        f"only {', '.join(sorted(RESUMABLE_KEYS))} may change on resume")
     validate(cfg)
+    notice = resume_precision(cfg, saved, state) if state is not None else None
     dry_run(cfg)
     if state is not None:  # the run's store must exist already: nothing is created to find out
         _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], cfg.experiment)
     uri = resolve_tracking_uri(cfg.tracking_uri)
     _check_writable(sqlite_path(uri), "tracking store")
     _check_writable(str(Path(cfg.checkpoint_dir) / "x"), "checkpoint")
-    return Plan(cfg, state, uri, cfg.experiment)
+    return Plan(cfg, state, uri, cfg.experiment, notice)
+
+
+def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) -> str | None:
+    """The line a resume in another precision prints; CheckpointError when the precision would change
+    without being asked for (``auto`` resolving differently on this machine). A checkpoint from before
+    precisions existed trained in fp32."""
+    from evo_ued.common.device import backend_for
+    from evo_ued.common.device import resolve as resolve_device
+    from evo_ued.common.precision import for_student
+
+    trained = state.get("precision", "fp32")
+    device = resolve_device(cfg.device)
+    now = for_student(cfg.precision, backend_for(cfg.backend, device), device)
+    if now == trained:
+        return None
+    run = state.get("run_id", "?")
+    if cfg.precision == saved.precision:
+        raise ckpt.CheckpointError(f"run {run} trained in {trained}, but --precision {cfg.precision} is {now} on this "
+                                   f"machine; resume with an explicit --precision {trained} or --precision {now}")
+    return f"resuming run {run} in {now}: it trained in {trained} until this checkpoint"
 
 
 def dry_run(cfg: RunConfig) -> None:

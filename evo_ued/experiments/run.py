@@ -90,6 +90,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     tags = standard_tags(algorithm_name(cfg), ops, cfg.fitness, cfg.generator)
     tags["editor"] = cfg.editor if cfg.edit_levels else ""
     tags["preset"] = cfg.preset
+    tags["precision"] = loop.student.precision  # what --precision resolved to here (params keep the flag)
     tags.update(extra_tags or {})
     params = to_dict(cfg)
     if state is not None:
@@ -106,8 +107,10 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         tracker.log_dict(to_dict(cfg), "config.json")
     folder = Path(cfg.checkpoint_dir) / run_id
     steps = _StepMetrics(tracker, state.get("metrics_pending") if state is not None else None)
-    print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None),
-          file=sys.stderr, flush=True)
+    if plan.notice:
+        print(plan.notice, file=sys.stderr, flush=True)
+    print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None,
+                 loop.student), file=sys.stderr, flush=True)
     bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every)
     last_ckpt: Path | None = None
     status = "FINISHED"
@@ -120,7 +123,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     def write_checkpoint() -> Path:
         tracker.flush()  # metrics up to the checkpoint are durable before it is
         payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict(),
-                   "metrics_pending": steps.pending()}
+                   "metrics_pending": steps.pending(), "precision": loop.student.precision}
         path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
         removed = ckpt.rotate(folder, cfg.keep_checkpoints)
         tracker.log_artifact(str(path), "checkpoints")

@@ -46,8 +46,10 @@ def ui_url(experiment_id: str, run_id: str, port: int = 5000) -> str:
     return f"http://127.0.0.1:{port}/#/experiments/{experiment_id}/runs/{run_id}"
 
 
-def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_at: int | None = None) -> str:
-    """The lines a run prints at its start: what it is, where it is recorded, how to look at it."""
+def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_at: int | None = None,
+           student: Any = None) -> str:
+    """The lines a run prints at its start: what it is, where it is recorded, how to look at it, and
+    (given the ``student``) where and in which precision it computes."""
     diff = config_changes(cfg)
     shown = ", ".join(f"{k}={v}" for k, v in diff.items()) or "none"
     start = f"resumed at update {resumed_at}" if resumed_at is not None else "new run"
@@ -58,6 +60,11 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
         f"  open in UI   evo-ued ui --tracking-uri '{cfg.tracking_uri}'  then  {ui_url(experiment_id, run_id)}",
         f"  config       preset {cfg.preset}, {cfg.updates} updates; differs from the preset in: {shown}",
     ]
+    if student is not None:
+        from evo_ued.common.precision import describe
+
+        lines.append(f"  student      {student.backend} backend on {student.device}, precision "
+                     f"{describe(student.precision, student.device)} (--precision {cfg.precision})")
     if resumed_at is None and cfg.replay_prob > 0 and not cfg.train_on_new:
         # A method that trains on replayed levels only is silent until replay starts; at a small
         # --num-envs with the paper's capacity that is hundreds of cycles.

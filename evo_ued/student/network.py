@@ -21,9 +21,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from evo_ued.envs.batched import OBSERVATIONS, centred_view_size
+from evo_ued.common.precision import native_bf16
 from evo_ued.student.fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
+from evo_ued.student.products import Products
 
 BACKENDS = ("fast", "reference")
+PRECISIONS = ("fp32", "bf16")
 HEAD_ACTIVATIONS = ("tanh", "relu")
 INITS = ("original", "jaxued")
 
@@ -65,13 +68,15 @@ class Student(nn.Module):
 
     def __init__(self, view_size: int = 5, hidden: int = 256, observation: str = "view",
                  grid_shape: tuple[int, int] | None = None, backend: str = "fast", head_activation: str = "tanh",
-                 init: str = "original") -> None:
+                 init: str = "original", precision: str = "fp32") -> None:
         super().__init__()
         for name, value, allowed in (("backend", backend, BACKENDS), ("head_activation", head_activation,
-                                     HEAD_ACTIVATIONS), ("init", init, INITS)):
+                                     HEAD_ACTIVATIONS), ("init", init, INITS), ("precision", precision, PRECISIONS)):
             if value not in allowed:
                 raise ValueError(f"{name} {value!r} is not one of {', '.join(allowed)}")
         self.backend = backend
+        self.precision = precision
+        self._products: tuple[str, Products] | None = None
         self.head_activation = head_activation
         self.init = init
         if observation not in OBSERVATIONS:
@@ -147,6 +152,20 @@ class Student(nn.Module):
         """Where the student computes; every tensor of its hot path is made here (evo_ued.common.device)."""
         return self.conv.weight.device
 
+    @property
+    def products(self) -> Products:
+        """The fast backend's matrix products in the student's precision on its current device
+        (:mod:`evo_ued.student.products`): native bf16 where the device has it, else emulated."""
+        where = str(self.device)
+        if self._products is None or self._products[0] != where:
+            self._products = (where, Products(self.precision, self.precision == "bf16" and native_bf16(self.device)))
+        return self._products[1]
+
+    def autocast(self) -> torch.autocast:
+        """The reference backend's bf16: ``torch.autocast`` on the student's device (cuDNN's or
+        oneDNN's bf16 LSTM, conv and linear layers); disabled in fp32."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+
     def initial_state(self, batch: int) -> State:
         z = torch.zeros(batch, self.hidden, device=self.device)
         return z, z.clone()
@@ -191,7 +210,14 @@ class Student(nn.Module):
         return torch.cat([conv, emb], dim=1).reshape(*lead, -1)
 
     def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(logits [..., 7], value [...]) from LSTM outputs [..., hidden]."""
+        """(logits [..., 7], value [...]) from LSTM outputs [..., hidden], in float32 in every
+        precision (under 3 % of the FLOPs; the log-probabilities PPO's ratio compares stay exact)."""
+        if self.precision == "bf16":
+            with torch.autocast(self.device.type, enabled=False):
+                return self._heads(h.float())
+        return self._heads(h)
+
+    def _heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         act = torch.relu if self.head_activation == "relu" else torch.tanh
         logits = self.actor_out(act(self.actor_hidden(h)))
         value = self.critic_out(act(self.critic_hidden(h))).squeeze(-1)
@@ -201,11 +227,13 @@ class Student(nn.Module):
     def step(self, image: torch.Tensor, direction: torch.Tensor,
              state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
         """One step for a batch: (logits [N, 7], value [N], new state). The caller zeroes ``state``
-        for envs that start a new episode."""
-        x = self.features(image, direction)
-        out, (h, c) = self.lstm(x.unsqueeze(0), (state[0].unsqueeze(0), state[1].unsqueeze(0)))
+        for envs that start a new episode. In bf16 the conv and the LSTM run under :meth:`autocast`;
+        the state between steps stays float32."""
+        with self.autocast():
+            x = self.features(image, direction)
+            out, (h, c) = self.lstm(x.unsqueeze(0), (state[0].unsqueeze(0), state[1].unsqueeze(0)))
         logits, value = self.heads(out[0])
-        return logits, value, (h[0], c[0])
+        return logits, value, (h[0].float(), c[0].float())
 
     forward = step
 
@@ -215,13 +243,15 @@ class Student(nn.Module):
         (logits [T, N, 7], values [T, N]). Exact BPTT with the state zeroed at every start (and at t=0).
         ``record``: the acting pass's LSTM activations on these inputs at the current parameters,
         used instead of recomputing the recurrent forward (the caller checks that they match)."""
-        x = self.features(images, directions)
         if self.backend == "reference":
             from evo_ued.student.sequences import lstm_episodes
 
-            h = lstm_episodes(self.lstm, x, starts)
-        elif record is None:
-            h = lstm_masked(self.lstm, x, starts)
+            with self.autocast():
+                h = lstm_episodes(self.lstm, self.features(images, directions), starts)
+            return self.heads(h)
+        x = self.features(images, directions)
+        if record is None:
+            h = lstm_masked(self.lstm, x, starts, self.products)
         else:
-            h = lstm_recorded(self.lstm, x, starts, record)
+            h = lstm_recorded(self.lstm, x, starts, record, self.products)
         return self.heads(h)

@@ -35,7 +35,9 @@ class LeanActor:
             self.conv_w, self.conv_b = (t.contiguous() for t in s.dense_conv_matrix())
         emb = s.dir_embed.weight.t() + s.dir_embed.bias          # [4, 5]
         self.gate_offset = (emb @ w_ih[:, s.conv_out:].t() + b).contiguous()   # [4, 4H]
-        self.w_gates = torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous()
+        self.products = s.products
+        # Cast once per parameter change: every acting step reuses it.
+        self.w_gates = self.products.cast(torch.cat([w_ih[:, :s.conv_out], w_hh], dim=1).t().contiguous())
         # Both heads as one pair: hidden = act(h @ w1.T + b1) [64], [logits, value] = hidden @ w2 + b2.
         w1 = torch.cat([s.actor_hidden.weight, s.critic_hidden.weight], 0).contiguous()     # [64, H]
         b1 = torch.cat([s.actor_hidden.bias, s.critic_hidden.bias]).contiguous()
@@ -71,7 +73,8 @@ class LeanActor:
             g_out, c_new, tanh_c, h_new = None, torch.empty(N, H), torch.empty(N, H), torch.empty(N, H)
         else:
             g_out, c_new, tanh_c, h_new = out
-        gates = torch.addmm(self.gate_offset.index_select(0, direction), xh, self.w_gates, out=g_out)
+        gates = self.products.addmm(self.gate_offset.index_select(0, direction), self.products.cast(xh),
+                                    self.w_gates, out=g_out)
         res = torch.empty(N, NUM_ACTIONS + 1)
         cell_and_heads(gates.numpy(), c.detach().contiguous().numpy(), c_new.numpy(), tanh_c.numpy(), h_new.numpy(),
                        *self._heads_np, self._relu, hidden.numpy(), res.numpy())
