@@ -7,7 +7,8 @@ Prints, each on the GPU (``cuda``) and on the CPU in the same run:
 
 1. seconds per student update for ACCEL, DR and PAIRED at the paper's settings (32 envs x 256 steps,
    5 epochs; the population pre-filled with generated levels at random scores so replay starts at
-   once), the ratio, and the GPU memory each run held at its peak;
+   once), the ratio, and the GPU memory each run held at its peak; on the GPU in fp32 and in bf16
+   (``--precision bf16``: torch.autocast on the device) side by side, with their ratio;
 2. the aggregate updates per second of N concurrent ACCEL runs on the one GPU (separate processes,
    1 CPU thread each), for each N of ``--concurrent``;
 3. a learning check: DR for ``--learn-updates`` updates from the same seed on cuda and on the CPU,
@@ -47,21 +48,22 @@ SETTINGS = dict(PAPER)
 GPU = "cuda"
 
 
-def make(preset: str, device: str, threads: int, seed: int = 0):
+def make(preset: str, device: str, threads: int, seed: int = 0, precision: str = "fp32"):
     cfg = validate(apply_overrides(preset_config(preset), {**SETTINGS, "device": device, "threads": threads,
-                                                           "act_threads": threads, "seed": seed}, "gpu_check"))
+                                                           "act_threads": threads, "seed": seed,
+                                                           "precision": precision}, "gpu_check"))
     algo = make_algorithm(cfg)
     if algo.population is not None and cfg.replay_prob > 0:
         fill_fast(algo, seed)
     return algo
 
 
-def s_per_update(preset: str, device: str, threads: int, updates: int) -> dict:
+def s_per_update(preset: str, device: str, threads: int, updates: int, precision: str = "fp32") -> dict:
     """Median seconds per update over ``updates`` timed updates after one untimed one."""
     device = GPU if device == "cuda" else device
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
-    loop = make(preset, device, threads)
+    loop = make(preset, device, threads, precision=precision)
     times = []
     start = loop.updates
     while loop.updates < start + 1 + updates:
@@ -69,7 +71,8 @@ def s_per_update(preset: str, device: str, threads: int, updates: int) -> dict:
         loop.cycle()
         if loop.updates > u0 and loop.updates > start + 1:
             times.append((time.perf_counter() - t0) / (loop.updates - u0))
-    out = {"preset": preset, "device": device, "s_per_update": statistics.median(times), "n": len(times)}
+    out = {"preset": preset, "device": device, "precision": precision, "s_per_update": statistics.median(times),
+           "n": len(times)}
     out["peak_gpu_mib"] = torch.cuda.max_memory_allocated() / 2**20 if device.startswith("cuda") else float("nan")
     return out
 
@@ -164,13 +167,17 @@ def main() -> None:
     name = torch.cuda.get_device_name(0) if GPU == "cuda" else "cpu (rehearsal)"
     print(f"# {name}, torch {torch.__version__}, {os.cpu_count()} CPUs", flush=True)
     out: dict = {"device": name, "speed": [], "concurrent": []}
-    print("| preset | cuda s/update | cpu s/update | cpu / cuda | peak GPU MiB |\n|---|---|---|---|---|", flush=True)
+    print("| preset | cuda fp32 s/update | cuda bf16 s/update | bf16 / fp32 | cpu fp32 s/update | cpu / cuda fp32 "
+          "| peak GPU MiB (fp32, bf16) |\n|---|---|---|---|---|---|---|", flush=True)
     for preset in args.presets.split(","):
         g = s_per_update(preset, "cuda", 1, args.updates)
+        b = s_per_update(preset, "cuda", 1, args.updates, precision="bf16") if GPU == "cuda" else None
         c = s_per_update(preset, "cpu", args.cpu_threads, max(2, args.updates // 2))
-        out["speed"] += [g, c]
-        print(f"| {preset} | {g['s_per_update']:.3f} | {c['s_per_update']:.3f} ({args.cpu_threads} threads) | "
-              f"{c['s_per_update'] / g['s_per_update']:.2f}x | {g['peak_gpu_mib']:.0f} |", flush=True)
+        out["speed"] += [r for r in (g, b, c) if r is not None]
+        bf = (f"{b['s_per_update']:.3f} | {b['s_per_update'] / g['s_per_update']:.2f}x" if b else "- | -")
+        print(f"| {preset} | {g['s_per_update']:.3f} | {bf} | {c['s_per_update']:.3f} ({args.cpu_threads} threads) | "
+              f"{c['s_per_update'] / g['s_per_update']:.2f}x | {g['peak_gpu_mib']:.0f}, "
+              f"{b['peak_gpu_mib'] if b else float('nan'):.0f} |", flush=True)
     print("\n| concurrent ACCEL runs | aggregate updates/s | median s/update | wall s |\n|---|---|---|---|", flush=True)
     for n in (int(v) for v in args.concurrent.split(",") if v):
         r = concurrent(n, args.updates)

@@ -38,6 +38,11 @@ the loop achieves.
 
     python bench/train_throughput.py [--presets accel plr-robust dr] [--threads 1 2] [--updates 10]
         [--warmup 2] [--repeats 3] [--num-envs 32] [--num-steps 256] [--capacity 4000]
+        [--precision fp32 bf16]
+
+``--precision`` runs each preset in each precision in the same process and, given both, prints the
+bf16 / fp32 ratio of the median seconds per update (on a CPU without native bf16 the bf16 run is
+emulated: it measures the emulation's cost, not what a bf16 CPU gains).
         [--fill-fast | --no-fill-fast] [--tracked] [--json out.json]
 
 The machine is shared: quote medians, and compare CPU seconds when wall time is disturbed.
@@ -303,6 +308,7 @@ class Result:
     threads: int
     fill: str
     fill_seconds: float
+    precision: str = "fp32"
     windows: list[Window] = field(default_factory=list)
     floor_update_s: float = float("nan")
     floor_act_step_s: float = float("nan")
@@ -317,9 +323,9 @@ class Result:
     num_envs: int = 32
 
 
-def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
+def run_preset(name: str, args: argparse.Namespace, threads: int, precision: str = "fp32") -> Result:
     over = {"num_envs": args.num_envs, "num_steps": args.num_steps, "capacity": args.capacity,
-            "threads": threads, "act_threads": threads, "seed": args.seed}
+            "threads": threads, "act_threads": threads, "seed": args.seed, "precision": precision}
     cfg = apply_overrides(preset_config(name), over, "bench")
     loop = loop_mod.Loop(cfg)
     timers = Timers()
@@ -330,7 +336,7 @@ def run_preset(name: str, args: argparse.Namespace, threads: int) -> Result:
         fill, fill_s = "natural (real cycles)", fill_natural(loop, args.max_fill_cycles)
     if not loop.population.full and cfg.replay_prob > 0:
         print(f"  warning: population {len(loop.population)}/{cfg.capacity} not full after filling", file=sys.stderr)
-    res = Result(name, threads, fill, fill_s, checkpoint_interval=cfg.checkpoint_interval,
+    res = Result(name, threads, fill, fill_s, precision=precision, checkpoint_interval=cfg.checkpoint_interval,
                  epochs=cfg.ppo.epochs, num_envs=cfg.num_envs)
 
     tracker = None
@@ -413,7 +419,8 @@ def report(res: Result, num_steps: int) -> dict:
     floor_cpu = res.floor_update_cpu + res.floor_act_step_cpu * num_steps * rpu
     med = statistics.median(spu)
     shares = {k: statistics.median([x.shares[k] for x in w]) for k in (*CATEGORIES, "tracking")}
-    print(f"\n== {res.preset}  threads={res.threads}  fill={res.fill} ({res.fill_seconds:.1f} s)")
+    print(f"\n== {res.preset}  threads={res.threads}  precision={res.precision}  fill={res.fill} "
+          f"({res.fill_seconds:.1f} s)")
     print(f"   windows: {len(w)} x {w[0].updates} updates; cycles/update {cpu_per_update:.2f}, "
           f"rollouts/update {rpu:.2f}, episodes in last trained rollout {res.episodes_per_update:.0f}")
     print(f"   s/update (wall) {med_range(spu)}   s/update (cpu, all threads) {med_range(cpu)}   "
@@ -435,7 +442,8 @@ def report(res: Result, num_steps: int) -> dict:
         print(f"   tracking: log_metrics+flush {1e3 * statistics.median([x.tracking_s / x.cycles for x in w]):.2f} ms/cycle;"
               f" one checkpoint {res.checkpoint_s:.3f} s = {res.checkpoint_s / res.checkpoint_interval:.4f} s/update "
               f"amortised over {res.checkpoint_interval}")
-    return {"preset": res.preset, "threads": res.threads, "fill": res.fill, "s_per_update": spu,
+    return {"preset": res.preset, "threads": res.threads, "precision": res.precision, "fill": res.fill,
+            "s_per_update": spu,
             "cpu_s_per_update": cpu, "env_steps_per_s": sps, "shares": shares, "floor_s": floor,
             "floor_update_s": res.floor_update_s, "floor_act_step_s": res.floor_act_step_s,
             "rollouts_per_update": rpu, "cycles_per_update": cpu_per_update,
@@ -462,6 +470,7 @@ def main() -> None:
     ap.add_argument("--floor-repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=str, default=None, help="also write the results here")
+    ap.add_argument("--precision", nargs="+", default=["fp32"], choices=["fp32", "bf16"])
     args = ap.parse_args()
     for k in ("updates", "repeats", "num_envs", "num_steps", "capacity"):
         if getattr(args, k) < 1:
@@ -475,9 +484,14 @@ def main() -> None:
     out = []
     for threads in args.threads:
         for name in args.presets:
-            res = run_preset(name, args, threads)
-            out.append(report(res, args.num_steps))
-            sys.stdout.flush()
+            medians = {}
+            for precision in args.precision:
+                res = run_preset(name, args, threads, precision)
+                out.append(report(res, args.num_steps))
+                medians[precision] = statistics.median(out[-1]["s_per_update"])
+                sys.stdout.flush()
+            if len(medians) == 2:
+                print(f"   {name} threads={threads}: bf16 / fp32 s/update {medians['bf16'] / medians['fp32']:.3f}")
     print(f"\nload average at the end {os.getloadavg()[0]:.2f} (a shared machine: medians; compare cpu s/update)")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))

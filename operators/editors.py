@@ -95,6 +95,49 @@ def edit_original(individual: Level, rng: np.random.Generator, num_edits: int = 
     return (individual,)
 
 
+# What a paper-editor action puts on its cell: the setting's block (a wall; lava on lava levels), floor, the goal.
+BLOCK, FLOOR, GOAL = _WALL, _EMPTY, _GOAL
+
+
+def paper_step(walls: np.ndarray, lava: np.ndarray, goal: tuple[int, int] | None, agent: tuple[int, int] | None,
+               cell: tuple[int, int], action: int, step: int, num_edits: int, rng: np.random.Generator,
+               block: str = "wall") -> tuple[tuple[int, int] | None, tuple[int, int] | None]:
+    """One step of the paper's editing process (appendix B.2) on ``walls`` / ``lava`` in place: put
+    ``action`` (:data:`BLOCK`, :data:`FLOOR` or :data:`GOAL`) on ``cell`` at step ``step`` of
+    ``num_edits``; returns the new (goal, agent), None for one that is lost. ``block`` is what BLOCK
+    places: ``wall`` or ``lava``. The rules are :func:`edit_paper`'s; the learned editor
+    (:mod:`evo_ued.operators.editor_env`) applies them to the cells and actions its policy chooses."""
+    x, y = cell
+    final = step >= num_edits - 2
+    lost = (goal is None) + (agent is None)
+    if final and lost:
+        other = agent if goal is None else goal
+        if walls[y, x] or lava[y, x] or cell == other:
+            cell = _place_free(walls, lava, other, rng)
+        return (cell, agent) if goal is None else (goal, cell)
+    hits = [obj for obj in (goal, agent) if obj == cell]
+    if action == _GOAL:
+        hits = [] if cell == goal else hits
+    if hits:
+        relocations_left = min(2, num_edits - 1 - step)
+        if (final and action == _EMPTY) or lost + len(hits) > relocations_left:
+            return goal, agent  # void
+    if action == _WALL:
+        if block == "lava":
+            lava[y, x], walls[y, x] = True, False
+        else:
+            walls[y, x], lava[y, x] = True, False
+    else:
+        walls[y, x] = lava[y, x] = False
+    if cell == agent:
+        agent = None
+    if action == _GOAL:
+        goal = cell
+    elif cell == goal:
+        goal = None
+    return goal, agent
+
+
 @EDITORS.register("paper")
 def edit_paper(individual: Level, rng: np.random.Generator, num_edits: int = 5, **kw) -> tuple[Level]:
     """The paper's editor (appendix B.2): ``num_edits`` steps, each a uniformly random interior cell
@@ -116,40 +159,11 @@ def edit_paper(individual: Level, rng: np.random.Generator, num_edits: int = 5, 
     iw = w - 2
     locs = rng.integers(iw * (h - 2), size=num_edits)
     actions = rng.integers(3, size=num_edits)
-    walls, lava = individual.walls, individual.lava
     goal: tuple[int, int] | None = individual.goal
     agent: tuple[int, int] | None = individual.agent
     for step, (loc, action) in enumerate(zip(locs.tolist(), actions.tolist())):
-        cell = (loc % iw + 1, loc // iw + 1)
-        x, y = cell
-        final = step >= num_edits - 2
-        lost = (goal is None) + (agent is None)
-        if final and lost:
-            other = agent if goal is None else goal
-            if walls[y, x] or lava[y, x] or cell == other:
-                cell = _place_free(walls, lava, other, rng)
-            if goal is None:
-                goal = cell
-            else:
-                agent = cell
-            continue
-        hits = [obj for obj in (goal, agent) if obj == cell]
-        if action == _GOAL:
-            hits = [] if cell == goal else hits
-        if hits:
-            relocations_left = min(2, num_edits - 1 - step)
-            if (final and action == _EMPTY) or lost + len(hits) > relocations_left:
-                continue  # void
-        if action == _WALL:
-            walls[y, x], lava[y, x] = True, False
-        else:
-            walls[y, x] = lava[y, x] = False
-        if cell == agent:
-            agent = None
-        if action == _GOAL:
-            goal = cell
-        elif cell == goal:
-            goal = None
+        goal, agent = paper_step(individual.walls, individual.lava, goal, agent, (loc % iw + 1, loc // iw + 1),
+                                 action, step, num_edits, rng)
     # The void rule guarantees nothing is still lost: a loss needs a later final step to relocate it.
     individual.goal, individual.agent = goal, agent
     return (individual,)

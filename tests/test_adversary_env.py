@@ -67,3 +67,16 @@ def test_observation_shows_the_grid_being_built_time_and_fresh_noise():
     assert obs["time_step"].tolist() == [3, 3]
     z = np.stack(z)
     assert z.shape == (4, 2, 7) and (0 <= z).all() and (z < 1).all() and len({zz.tobytes() for zz in z}) == 4
+
+
+def test_the_lava_adversary_places_lava_tiles():
+    env = AdversaryEnv(1, size=6, n_blocks=3, rng=np.random.default_rng(0), block="lava")
+    obs = None
+    for a in [5, 0, 15, 5, 10]:          # goal (2, 2), agent (1, 1), lava (4, 4), wasted on the goal, lava (3, 3)
+        obs, _, _ = env.step(np.array([a]))
+    (lv,) = env.levels()
+    assert lv.goal == (2, 2) and lv.agent == (1, 1) and not _interior_walls(lv)
+    assert {(int(x), int(y)) for y, x in np.argwhere(lv.lava)} == {(4, 4), (3, 3)}
+    assert obs["image"][0, 4, 4, 0] == 9 and obs["image"][0, 3, 3, 0] == 9   # lava's MiniGrid type, [x, y]
+    with pytest.raises(ValueError, match="block 'sand' is not one of wall, lava"):
+        AdversaryEnv(1, block="sand")

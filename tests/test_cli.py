@@ -340,8 +340,9 @@ def test_start_banner_and_status_lines_without_a_terminal(finished_run):
     assert f"evo-ued ui --tracking-uri '{uri}'" in head[3] and f"/runs/{run_id}" in head[3]
     assert head[4].startswith("  config       preset accel, 2 updates; differs from the preset in: ")
     assert "num_envs=4" in head[4] and "seed=1" in head[4] and "tracking_uri" not in head[4]
+    assert lines[first + 5] == "  student      fast backend on cpu, precision fp32 (--precision fp32)"
     # ACCEL trains on replayed levels only: the banner says how long it stays silent (4 of 8 levels, 4 a cycle).
-    assert lines[first + 5] == ("  warm-up      no update before the population holds 4 levels (--min-fill 0.5 x "
+    assert lines[first + 6] == ("  warm-up      no update before the population holds 4 levels (--min-fill 0.5 x "
                                 "--capacity 8): at least 1 cycle of 4 new levels")
     # Output piped (no terminal): one-line status reports, the last at the end of the run.
     status = [ln for ln in lines if ln.startswith("[evo-ued] ")]

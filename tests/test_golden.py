@@ -37,6 +37,9 @@ UPDATES = 20
 ADDED_SINCE_RECORDING = ("_levels_solved", "_first_solved")
 # Copies of a chapter's level statistics under the name of the levels the student trained on.
 ADDED_PREFIXES = ("levels/train/",)
+# The recordings' settings where a preset changed after them (an intended change): lava-accel's
+# random lava editor and default staleness, before it took the paper's learned editor and Table 6's 0.5.
+RECORDED_AS = {"lava-accel": dict(editor="random_ops", operators="add_lava,remove_lava", staleness_coef=0.3)}
 SMALL = dict(num_envs=4, num_steps=48, capacity=12, grid_size=9, max_steps=30, threads=1, act_threads=1,
              eval_interval=0, image_interval=0, seed=3)
 
@@ -82,7 +85,7 @@ def _json_float(v: float):
 def snapshot(preset: str) -> dict:
     """Run ``preset`` for UPDATES student updates at SMALL settings; every cycle's metrics (timings
     excluded) and digests of each part of the checkpoint state."""
-    loop = Loop(apply_overrides(preset_config(preset), SMALL, "golden"))
+    loop = Loop(apply_overrides(preset_config(preset), {**RECORDED_AS.get(preset, {}), **SMALL}, "golden"))
     cycles = []
     while loop.updates < UPDATES:
         st = loop.cycle()

@@ -221,7 +221,8 @@ def test_lava_names_and_settings():
     assert heldout.get("minigrid-lavacrossings9n1-v0").name == "LavaCrossingS9N1"
     assert heldout.get("10tiles").name == "Lava10Tiles"
     # the lava presets' eval sets resolve (config.validate looks them up)
-    for preset in ("lava-accel", "lava-plr", "lava-dr", "lava-dr-uniform"):
+    for preset in ("lava-accel", "lava-accel-random", "lava-plr", "lava-plr-binomial", "lava-dr", "lava-dr-uniform",
+                   "lava-paired", "lava-minimax"):
         validate(preset_config(preset))
 
 
@@ -339,8 +340,9 @@ def test_full_view_student_on_a_lava_batch(observation):
 
 
 # ----------------------------------------------------------------------------- acceptance (slow)
+# The measured run's settings (docs/lava.md), staleness included: it predates Table 6's 0.5 in the presets.
 ACCEPT = dict(num_envs=16, num_steps=128, capacity=200, threads=1, act_threads=1, seed=0, eval_interval=0,
-              image_interval=0, ppo={"lr": 1e-3})
+              image_interval=0, staleness_coef=0.3, ppo={"lr": 1e-3})
 ACCEPT_UPDATES = 100
 HIGH_FROM = 80       # updates after which the student's return must stay high
 PROBE_EVERY = 20     # updates between probes of the population
@@ -371,14 +373,14 @@ def probe_population(loop, seed: int) -> tuple[float, float, float]:
 
 @pytest.mark.slow
 def test_lava_accel_grows_lava_while_the_student_keeps_solving():
-    """lava-accel, scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4), 100 updates:
+    """lava-accel-random (the random lava editor), scaled down (16 envs x 128 steps, K = 200, lr 1e-3 instead of 1e-4), 100 updates:
     the population's mean lava count rises from 0 past 1.5 tiles, and from update 80 on, while it
     keeps rising, the student solves at least 80 % of whole episodes on levels drawn from the
     population with a return of at least 0.7, and solves held-out empty rooms. Figures: docs/lava.md."""
     from evo_ued.config import apply_overrides
     from evo_ued.algorithms.loop import Loop
 
-    loop = Loop(apply_overrides(preset_config("lava-accel"), ACCEPT, "test"))
+    loop = Loop(apply_overrides(preset_config("lava-accel-random"), ACCEPT, "test"))
     assert loop.cfg.observation == "centred"
     sets = ["LavaEmpty", "Lava10Tiles"]
     before = evaluate(loop.student, sets, episodes=64, seed=1, reward="lava_paper")

@@ -182,3 +182,18 @@ def test_the_adversary_learns_its_objective_against_fixed_students(objective, cy
     first, last = reward[:10].mean(), reward[-10:].mean()
     # Measured (seeds 0, 1): minimax -0.24 -> -0.04 / -0.26 -> -0.11; paired 0.14 -> 0.20 at 80 cycles.
     assert last > first + {"minimax": 0.08, "paired": 0.03}[objective], (first, last)
+
+
+@pytest.mark.parametrize("preset", ["lava-paired", "lava-minimax"])
+def test_the_lava_presets_build_lava_levels_for_the_lava_student(preset):
+    from evo_ued.algorithms.registry import make_algorithm
+    from evo_ued.config import apply_overrides, preset_config, validate
+
+    cfg = validate(apply_overrides(preset_config(preset), dict(num_envs=2, num_steps=16, threads=1, act_threads=1,
+                                                               eval_interval=0, image_interval=0), "test"))
+    assert (cfg.observation, cfg.reward, cfg.max_steps, cfg.adversary_blocks) == ("centred", "lava_paper", 100, 20)
+    loop = make_algorithm(cfg)
+    m = loop.cycle().metrics
+    assert loop.updates == 1 and np.isfinite(m["adversary/reward"])
+    assert all(lv.num_walls() == 0 and 0 <= lv.num_lava() <= 20 for lv in loop.last_levels)
+    assert m["levels/new/walls"] == 0 and m["levels/new/lava"] == np.mean([lv.num_lava() for lv in loop.last_levels])

@@ -128,3 +128,15 @@ def test_tables_pool_per_seed_and_refuse_what_they_cannot_recover(pool, tmp_path
                         bin_end=100, seeds=3, mean=0.5, min=0.4, max=0.6, agree=""))
     with pytest.raises(ValueError, match="3-seed row without a values column"):
         pool.read_tables([bad])
+
+
+def test_pool_tests_against_another_variant_when_asked(pool):
+    key = ("accel", "replay", "levels_solved", 400)
+    pooled = {("evo", "accel", "fp32", *key[1:]): [0.5, 0.6], ("evo", "accel", "bf16", *key[1:]): [0.7, 0.8],
+              ("jaxued", "accel", "", *key[1:]): [0.1, 0.2]}
+    rows = {r["variant"]: r for r in pool.pool(pooled, ("evo", "fp32"))}
+    assert "p" not in rows["fp32"] and "p" not in rows[""]          # the baseline and JaxUED: no test
+    assert rows["bf16"]["p"] == pytest.approx(pool.permutation_p([0.7, 0.8], [0.5, 0.6]))
+    assert not rows["bf16"]["agree"]
+    default = {r["variant"]: r for r in pool.pool(pooled)}
+    assert default["bf16"]["p"] == pytest.approx(pool.permutation_p([0.7, 0.8], [0.1, 0.2]))

@@ -3,6 +3,7 @@ against each evo-ued group with an exact permutation test.
 
     python bench/parity/pool.py docs/parity-table.csv docs/parity-table-2.csv \\
         [--measure accel:replay:levels_solved] [--csv pooled.csv] [--figure pooled.png]
+        [--baseline evo:fp32]
 
 The tables are compare.py's ``--csv`` output. A row's per-seed values are its ``values`` column; a
 table written before that column existed holds them only for groups of one or two seeds (the mean,
@@ -12,6 +13,8 @@ runs (different seeds): pooling the same run twice would count it twice.
 Per evo-ued group and bin it prints the mean over every seed [min, max], the seeds, whether the range
 overlaps JaxUED's pooled range (the two implementations' combined seed spread), and the two-sided
 p-value of the difference in means under an exact permutation test (every split of the pooled seeds).
+``--baseline SIDE:VARIANT`` tests against another group instead of JaxUED (e.g. ``evo:fp32``, the
+bf16 equivalence runs of docs/precision.md).
 """
 
 from __future__ import annotations
@@ -72,16 +75,17 @@ def permutation_p(a: list[float], b: list[float]) -> float:
     return hits / count
 
 
-def pool(pooled: dict[Key, list[float]]) -> list[dict]:
-    """One row per group and bin: mean, min, max, seeds; evo-ued rows also ``agree`` and ``p`` against
-    JaxUED's pooled seeds of the same algorithm, chapter, measure and bin."""
+def pool(pooled: dict[Key, list[float]], baseline: tuple[str, str] = ("jaxued", "")) -> list[dict]:
+    """One row per group and bin: mean, min, max, seeds; evo-ued rows other than the baseline's also
+    ``agree`` and ``p`` against the ``baseline`` group's (side, variant; JaxUED's preset by default)
+    pooled seeds of the same algorithm, chapter, measure and bin."""
     rows = []
     for key, vals in sorted(pooled.items()):
         side, algo, variant, chapter, measure, end = key
         row = {"side": side, "algo": algo, "variant": variant, "chapter": chapter, "measure": measure,
                "bin_end": end, "seeds": len(vals), "mean": float(np.mean(vals)), "min": min(vals), "max": max(vals)}
-        ref = pooled.get(("jaxued", algo, "", chapter, measure, end))
-        if side == "evo" and ref:
+        ref = pooled.get((*baseline[:1], algo, baseline[1], chapter, measure, end))
+        if side == "evo" and ref and (side, variant) != baseline:
             row["agree"] = bool(row["min"] <= max(ref) and min(ref) <= row["max"])
             row["p"] = permutation_p(vals, ref)
         rows.append(row)
@@ -93,7 +97,8 @@ def print_measure(rows: list[dict], algo: str, chapter: str, measure: str) -> No
     groups = sorted({(r["side"], r["algo"], r["variant"]) for r in mine})
     ends = sorted({r["bin_end"] for r in mine})
     keep = {(r["side"], r["algo"], r["variant"], r["bin_end"]): r for r in mine}
-    print(f"\n### {algo}, {chapter} {measure}: mean [min, max] (seeds), agreement, permutation p against JaxUED\n")
+    print(f"\n### {algo}, {chapter} {measure}: mean [min, max] (seeds), agreement, permutation p against the "
+          "baseline\n")
     print("| run | " + " | ".join(f"update {e}" for e in ends) + " |")
     print("|---|" + "---|" * len(ends))
     for g in groups:
@@ -146,9 +151,15 @@ def main() -> None:
     ap.add_argument("--variants", default=None,
                     help="comma-separated evo-ued variants to show ('' = the preset itself, e.g. ',full,relu'; "
                          "default every one); JaxUED is always shown")
+    ap.add_argument("--baseline", default="jaxued:",
+                    help="SIDE:VARIANT every evo-ued group is tested against (default jaxued:, JaxUED's preset; "
+                         "e.g. evo:fp32)")
     args = ap.parse_args()
+    side, sep, variant = args.baseline.partition(":")
+    if not sep or side not in ("jaxued", "evo"):
+        sys.exit(f"pool.py: --baseline {args.baseline!r} is not SIDE:VARIANT with SIDE jaxued or evo (e.g. evo:fp32)")
     try:
-        rows = pool(read_tables(args.tables))
+        rows = pool(read_tables(args.tables), (side, variant))
     except (OSError, ValueError, KeyError) as exc:
         sys.exit(f"pool.py: {exc}")
     if args.variants is not None:

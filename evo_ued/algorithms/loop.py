@@ -33,7 +33,7 @@ from evo_ued.algorithms.checkpoint import (
 )
 from evo_ued.algorithms.contract import CycleStats
 from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.config import RunConfig, replay_needs, split_list
+from evo_ued.config import RunConfig, block_tile, replay_needs, split_list
 from evo_ued.envs import BatchedMaze
 from evo_ued.envs.rollout import Rollout
 from evo_ued.evolution.population import Population
@@ -62,6 +62,7 @@ from evo_ued.levels.plugin_checks import (
 )
 from evo_ued.operators import EDITORS, get_operator
 from evo_ued.student.collect import Refill
+from evo_ued.student.learned_editor import LearnedEditor
 
 # Cycles without a student update in which the population did not grow, below min_fill, before the
 # loop gives up: a sound run grows the population every few cycles until replay starts.
@@ -95,6 +96,9 @@ class Loop:
                                      replay_prob=cfg.replay_prob, schedule=cfg.replay_schedule)
         self._stall = {"cycles": 0, "size": 0, "scored": False}
         self.toolbox = self._toolbox()
+        # After the student: its initial weights do not depend on the editor.
+        self.editor = (LearnedEditor(cfg.grid_size, cfg.num_edits, block_tile(cfg), cfg.ppo, self.rng,
+                                     self.student.device) if cfg.edit_levels and cfg.editor == "learned" else None)
         self.updates = 0
         self.cycles = 0
         self.env_steps = 0
@@ -123,6 +127,8 @@ class Loop:
             if cfg.edit_levels:
                 children, record["edited"] = self.edit(tb.select_parents(played, scores, rollout, cfg.num_envs))
                 nevals += len(children)
+                if self.editor is not None:
+                    record["editor"] = self.editor.stats
         else:
             rollout, played = self.play([self.individual() for _ in range(cfg.num_envs)], replay=False,
                                         for_training=cfg.train_on_new, new=True)
@@ -148,9 +154,19 @@ class Loop:
 
     def edit(self, parents: list[Level]) -> tuple[list[Level], dict[str, float]]:
         """ACCEL's editing step: mutate clones of ``parents``, play the children with the gradient
-        stopped, score and curate them; returns the children and their ``edited`` record."""
-        rollout, children = self.play([self.mutate(self.clone(p)) for p in parents], replay=False)
+        stopped, score and curate them; returns the children and their ``edited`` record. The learned
+        editor edits the whole batch in one episode and learns from the children's scores (its
+        statistics: ``self.editor.stats``)."""
+        if self.editor is None:
+            rollout, children = self.play([self.mutate(self.clone(p)) for p in parents], replay=False)
+        else:
+            batch = [self.clone(p) for p in parents]
+            self.editor.edit(batch, self.torch_gen)
+            rollout, children = self.play([self._checked_child(c, "learned") for c in batch], replay=False)
         scores, max_returns = self.evaluate(rollout, children, replayed=False)
+        if self.editor is not None:
+            score_of = {id(c): s for c, s in zip(children, scores)}
+            self.editor.learn(np.array([score_of.get(id(c), -np.inf) for c in batch]))
         accepted = self.curate(children, scores, max_returns)
         self.halloffame.update([c for c in children if c.fitness.valid])
         return children, level_record(rollout, children, scores, accepted)
@@ -160,12 +176,11 @@ class Loop:
         cfg = self.cfg
         tb = base.Toolbox()
         tb.register("generate", _plugin(get_generator, cfg.generator, checked_generator), self.rng, size=cfg.grid_size)
-        editor = EDITORS[cfg.editor]
         if cfg.editor == "random_ops":
             ops = [_plugin(get_operator, o, checked_operator) for o in split_list(cfg.operators)]
-            tb.register("edit_level", editor, rng=self.rng, operators=ops, num_edits=cfg.num_edits)
-        else:
-            tb.register("edit_level", editor, rng=self.rng, num_edits=cfg.num_edits)
+            tb.register("edit_level", EDITORS[cfg.editor], rng=self.rng, operators=ops, num_edits=cfg.num_edits)
+        elif cfg.editor != "learned":  # the learned editor edits a whole batch (self.editor)
+            tb.register("edit_level", EDITORS[cfg.editor], rng=self.rng, num_edits=cfg.num_edits)
         tb.register("select", _plugin(get_selection, cfg.selection, checked_selection), rng=self.rng)
         tb.register("select_parents", _plugin(get_parents, cfg.parents, checked_parents))
         tb.register("fitness", _plugin(get_fitness, cfg.fitness, checked_fitness))
@@ -187,11 +202,14 @@ class Loop:
     def mutate(self, child: Level) -> Level:
         """Edit ``child`` in place with the configured editor; the result must be a valid level."""
         self.toolbox.edit_level(child)
+        return self._checked_child(child, f"{self.cfg.editor!r} (operators {self.cfg.operators!r})")
+
+    def _checked_child(self, child: Level, editor: str) -> Level:
+        """``child`` after an edit, validated (PluginError naming ``editor``), its metrics cached."""
         try:
             child.validate()
         except ValueError as exc:
-            raise PluginError(f"editor {self.cfg.editor!r} (operators {self.cfg.operators!r}) made an invalid "
-                              f"level: {exc}") from None
+            raise PluginError(f"editor {editor} made an invalid level: {exc}") from None
         child.metrics = level_metrics(child)
         return child
 
@@ -368,6 +386,7 @@ class Loop:
                          "next_uid": self.next_uid},
             "logbook": logbook_state(self.logbook),
             "halloffame": halloffame_state(self.halloffame),
+            **({"editor": self.editor.state_dict()} if self.editor is not None else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -382,6 +401,8 @@ class Loop:
             int(c["updates"]), int(c["cycles"]), int(c["env_steps"]), int(c["next_uid"]))
         self.logbook = restore_logbook(state["logbook"])
         restore_halloffame(self.halloffame, state["halloffame"])
+        if self.editor is not None:
+            self.editor.load_state_dict(state["editor"])
 
 
 def _plugin(lookup: Callable, spec: str, wrap: Callable) -> Callable:

@@ -22,7 +22,7 @@ import torch
 from evo_ued.algorithms.checkpoint import capture_rng, restore_rng
 from evo_ued.algorithms.contract import CycleStats
 from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.config import RunConfig
+from evo_ued.config import RunConfig, block_tile
 from evo_ued.envs import BatchedMaze
 from evo_ued.envs.adversary import AdversaryEnv
 from evo_ued.envs.rollout import Rollout
@@ -90,7 +90,8 @@ class PairedLoop:
         # Fused: one pass over PAIRED's 22.5 M parameters instead of several (15 ms a step, not 114).
         self.adversary_optimizer = torch.optim.Adam(self.adversary.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps,
                                                     fused=True)
-        self.adversary_env = AdversaryEnv(cfg.num_envs, cfg.grid_size, n_blocks, z_dim, rng=self.rng)
+        self.adversary_env = AdversaryEnv(cfg.num_envs, cfg.grid_size, n_blocks, z_dim, rng=self.rng,
+                                          block=block_tile(cfg))
         self.env = BatchedMaze([Level.empty(cfg.grid_size)] * cfg.num_envs, view_size=cfg.view_size,
                                max_steps=cfg.max_steps, seed=cfg.seed, observation=cfg.observation, reward=cfg.reward)
         self.updates = self.cycles = self.env_steps = 0
@@ -149,6 +150,7 @@ class PairedLoop:
         out.update({"levels/new/walls": float(m[:, 0].mean()),
                     "levels/new/shortest_path": finite_mean(m[:, 1]),
                     "levels/new/solvable": float(m[:, 2].mean()),
+                    "levels/new/lava": float(m[:, 3].mean()),
                     "levels/new/score": float(reward.mean())})
         out.update(training_levels(out, "new"))
         self.updates += 1

@@ -27,7 +27,7 @@ class RunConfig:
     """An ACCEL / Robust PLR / PLR / DR training run. Defaults are ACCEL with the paper's settings."""
 
     preset: str = "accel"
-    """Algorithm preset: accel, plr-robust, plr, dr, the learned generators paired and minimax, the lava setting's lava-accel, lava-plr, lava-dr, lava-dr-uniform (the paper's Table 6 settings), or jaxued-accel, jaxued-plr, jaxued-dr (JaxUED's maze examples' settings, docs/parity.md); flags override them."""
+    """Algorithm preset: accel, plr-robust, plr, dr, the learned generators paired and minimax, the lava setting's lava-accel (learned editor), lava-accel-random, lava-plr (uniform levels), lava-plr-binomial, lava-dr (binomial), lava-dr-uniform, lava-paired, lava-minimax (the paper's Table 2 columns at Table 6's settings), or jaxued-accel, jaxued-plr, jaxued-dr (JaxUED's maze examples' settings, docs/parity.md); flags override them."""
     updates: int = 20000
     """Budget in student gradient updates (one update = one PPO update of 5 epochs; the paper's 20k)."""
     seed: int = 0
@@ -41,7 +41,7 @@ class RunConfig:
     operators: str = "add,remove,move_goal"
     """Comma-separated mutation operators the editor draws from (add, remove, add_cell, remove_cell, move_goal, move_agent, add_lava, remove_lava, or module:function); used by --editor random_ops, which giving --operators without --editor selects."""
     editor: str = "paper"
-    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators), original (the original code's random cells set to wall/floor/goal) or flip (JaxUED's and minimax's: each edit a no-op, a wall flip or a goal move, 1/3 each)."""
+    """Editor: paper (the default: the paper's appendix B.2, num_edits random cells set to wall/floor/goal, goal and agent relocated in the last two steps; docs/editors.md), random_ops (num_edits operators drawn from --operators), original (the original code's random cells set to wall/floor/goal), flip (JaxUED's and minimax's: each edit a no-op, a wall flip or a goal move, 1/3 each) or learned (the paper's learned editor: a policy that picks num_edits (cell, wall/floor/goal) steps under the same rules, lava/floor on lava levels, trained by PPO on the children's scores; Table 6's MiniHack ACCEL)."""
     num_edits: int = 5
     """Edits applied to make one child."""
     edit_levels: bool = True
@@ -145,6 +145,8 @@ RESUMABLE_KEYS = frozenset({
 _LAVA: dict[str, Any] = dict(grid_size=9, observation="centred", reward="lava_paper", max_steps=100,
                              eval_mazes="LavaEmpty,Lava10Tiles,Lava20Tiles,LavaCrossingS9N1")
 
+_LAVA_BUFFER: dict[str, Any] = dict(capacity=10000, staleness_coef=0.5)
+
 _JAXUED: dict[str, Any] = dict(ppo={"gae_lambda": 0.98, "entropy_coef": 1e-3})
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -161,13 +163,26 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paired": dict(adversary="paired", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True),
     "minimax": dict(adversary="minimax", generator="dr", edit_levels=False, replay_prob=0.0, train_on_new=True,
                     ppo={"entropy_coef": 0.01}),
-    # The lava setting (section 4.1, Table 6 left column): a 7x7 room (9x9 with its wall), global view.
+    # The lava setting (section 4.1; Table 6's MiniHack column: buffer 10000, staleness 0.5, ACCEL's
+    # replay p 0.9 with batch parents and the learned editor, PLR's p 0.5): a 7x7 room (9x9 with its
+    # wall), global view. One preset per column of Table 2, plus ACCEL with a random editor.
     "lava-accel": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
-                       operators="add_lava,remove_lava", parents="batch", capacity=10000, **_LAVA),
-    "lava-plr": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.9, train_on_new=False,
-                     capacity=10000, **_LAVA),
+                       editor="learned", parents="batch", **_LAVA_BUFFER, **_LAVA),
+    "lava-accel-random": dict(generator="lava_empty", edit_levels=True, replay_prob=0.9, train_on_new=False,
+                              editor="random_ops", operators="add_lava,remove_lava", parents="batch",
+                              **_LAVA_BUFFER, **_LAVA),
+    "lava-plr": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.5, train_on_new=False,
+                     **_LAVA_BUFFER, **_LAVA),
+    "lava-plr-binomial": dict(generator="lava_binomial", edit_levels=False, replay_prob=0.5, train_on_new=False,
+                              **_LAVA_BUFFER, **_LAVA),
     "lava-dr": dict(generator="lava_binomial", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
     "lava-dr-uniform": dict(generator="lava_uniform", edit_levels=False, replay_prob=0.0, train_on_new=True, **_LAVA),
+    # The learned generators on lava: the goal, the agent, then up to 20 lava tiles (the Binomial
+    # generator's 20 placements); Table 6's student entropy 0 for both.
+    "lava-paired": dict(adversary="paired", generator="lava_binomial", edit_levels=False, replay_prob=0.0,
+                        train_on_new=True, adversary_blocks=20, **_LAVA),
+    "lava-minimax": dict(adversary="minimax", generator="lava_binomial", edit_levels=False, replay_prob=0.0,
+                         train_on_new=True, adversary_blocks=20, **_LAVA),
     # JaxUED's maze examples (maze_plr.py, maze_dr.py at their defaults; docs/parity.md): its generator and
     # mutator, MaxMC, every replayed level a parent, each level replayed for the whole rollout, a
     # constant replay probability once the buffer is half full, GAE lambda 0.98, an entropy bonus of 1e-3;
@@ -183,6 +198,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 _OPTIONAL = frozenset(f.name for f in dataclasses.fields(RunConfig) if "None" in str(f.type))
+
+
+def block_tile(cfg: RunConfig) -> str:
+    """What a level-building policy (the learned editor, the PAIRED / Minimax adversary) places as an
+    obstacle in a run of ``cfg``: lava in the lava setting (the centred observation), walls on the maze."""
+    return "lava" if cfg.observation == "centred" else "wall"
 
 
 def field_names(cls: type = RunConfig) -> list[str]:
@@ -347,8 +368,10 @@ def validate(cfg: RunConfig) -> RunConfig:
             raise ConfigError(f"unknown {key} '{getattr(cfg, key)}'; allowed: {', '.join(allowed)}")
     get_parents(cfg.parents)
     get_selection(cfg.selection)
-    if cfg.editor not in EDITORS:
-        raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}")
+    if cfg.editor not in EDITORS and cfg.editor != "learned":
+        raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}, learned")
+    if cfg.editor == "learned" and cfg.edit_levels and cfg.num_edits < 1:
+        raise ConfigError(f"'num_edits' must be >= 1 with --editor learned (an episode of edits), got {cfg.num_edits}")
     ops = split_list(cfg.operators)
     if cfg.edit_levels and cfg.editor == "random_ops" and not ops:
         raise ConfigError("'operators' is empty; give at least one, e.g. add,remove,move_goal")

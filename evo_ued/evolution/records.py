@@ -157,6 +157,8 @@ def metrics(record: dict) -> dict[str, float]:
             out[name] = float(v)
     for k, v in record.get("student", {}).items():
         out[f"student/{k}"] = float(v)
+    for k, v in record.get("editor", {}).items():   # the learned editor's PPO update and reward
+        out[f"editor/{k}"] = float(v)
     if "student" in record:
         out.update(training_levels(out, "replay" if "replay" in record else "new"))
     for k, v in record.get("population", {}).items():

@@ -54,10 +54,12 @@ class AdversaryNetwork(nn.Module):
     heads (Minimax)."""
 
     def __init__(self, size: int = 15, max_steps: int = 52, z_dim: int = 50, hidden: int = 256,
-                 recurrent: bool = True) -> None:
+                 recurrent: bool = True, cell_actions: int = 1) -> None:
         super().__init__()
         self.size, self.max_steps, self.z_dim, self.hidden, self.recurrent = size, max_steps, z_dim, hidden, recurrent
-        self.num_actions = self.windows = (size - 2) ** 2   # one action per interior cell = conv window
+        self.windows = (size - 2) ** 2                      # one conv window per interior cell
+        # ``cell_actions`` actions per interior cell (the learned editor's wall / floor / goal).
+        self.num_actions = self.windows * int(cell_actions)
         self.conv = nn.Conv2d(3, CONV_FILTERS, 3)
         self.time_embed = nn.Linear(max_steps + 1, TIME_FEATURES)
         self.split = CONV_FILTERS * self.windows
