@@ -21,6 +21,17 @@ def evo(args, cwd, timeout=300):
                           text=True, timeout=timeout)
 
 
+
+def _run_name(args: list[str]) -> str:
+    from evo_ued.experiments.run_args import parse_run_args
+    from evo_ued.tracking.locate import default_run_name
+
+    return default_run_name(parse_run_args(args)[0])
+
+
+RUN_NAME = _run_name(["--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", *SMALL])
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     # Started in one folder, recorded in a store in another: nothing may depend on the start folder.
@@ -67,7 +78,9 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     # The package's own checkout (this project's editable install), although the run started in a plain folder.
     head = subprocess.run(["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"], capture_output=True, text=True)
     assert t["git.commit"] == head.stdout.strip() and t["git.dirty"] in ("true", "false")
-    assert p["experiment"] == "evo-ued" and p["run_name"] == "accel-s1"  # resolved names, never None
+    assert p["experiment"] == "evo-ued" and p["run_name"] == RUN_NAME  # resolved names, never None
+    # The name is the variant (the preset and what differs from it) and the seed.
+    assert RUN_NAME == f"{t['variant']}-s1" and t["variant"].startswith("accel+") and "editor=random_ops" in t["variant"]
     assert p["tracking_uri"] == uri and p["checkpoint_dir"] == str(tmp / "store" / "checkpoints")
     exp = client.get_experiment(run.info.experiment_id)
     assert exp.name == "evo-ued" and exp.tags["mlflow.experimentKind"] == "custom_model_development"
@@ -160,6 +173,25 @@ def test_eval_of_several_runs_prints_method_statistics(finished_run):
     proc = evo(["eval", str(ck[0]), str(ck[-1]), "--mazes", "Maze", "--episodes", "2", "--no-log"], cwd=tmp)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "ACCEL (2 runs)" in proc.stdout and "IQM" in proc.stdout
+    assert f"warning: ACCEL has seed 1 2 times (runs {run_id[:8]}, {run_id[:8]})" in proc.stdout
+
+
+def test_eval_keeps_variants_apart(finished_run, tmp_path):
+    from evo_ued.algorithms import checkpoint as ckpt
+    from evo_ued.config import from_dict, variant
+
+    tmp, uri, run_id, _ = finished_run
+    last = checkpoints_of(tmp, run_id)[-1]
+    state = ckpt.load(last)
+    state["config"]["fitness"] = "maxmc"           # the same student under another fitness: another variant
+    other = ckpt.save(state, tmp_path / "ckpt-maxmc.pt")
+    proc = evo(["eval", str(last), str(other), "--mazes", "Maze", "--episodes", "2", "--no-log"], cwd=tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    names = {variant(from_dict(ckpt.load(p)["config"])) for p in (last, other)}
+    assert len(names) == 2 and all(n.startswith("accel+") for n in names)
+    for n in names:
+        assert f"ACCEL [{n}] run {run_id}" in proc.stdout
+    assert "runs)" not in proc.stdout           # two methods of one run each: no statistics over runs
 
 
 def test_a_run_logs_one_episode_gif_per_held_out_maze(finished_run):
@@ -334,7 +366,7 @@ def test_start_banner_and_status_lines_without_a_terminal(finished_run):
     lines = stderr.splitlines()
     first = next(i for i, ln in enumerate(lines) if ln.startswith("evo-ued run "))
     head = lines[first:first + 5]
-    assert head[0] == f"evo-ued run {run_id} (accel-s1, new run) in experiment 'evo-ued'"
+    assert head[0] == f"evo-ued run {run_id} ({RUN_NAME}, new run) in experiment 'evo-ued'"
     assert head[1].split() == ["store", uri]
     assert head[2].split() == ["checkpoints", str(tmp / "store" / "checkpoints" / run_id)]
     assert f"evo-ued ui --tracking-uri '{uri}'" in head[3] and f"/runs/{run_id}" in head[3]
@@ -385,7 +417,7 @@ def test_resume_by_run_id_from_another_directory_falls_back_to_the_artifact(fini
         (tmp / "other").mkdir(exist_ok=True)
         proc = evo(["run", "--resume", run_id, "--updates", "3", "--tracking-uri", uri], cwd=tmp / "other")
         assert proc.returncode == 0, proc.stderr[-3000:]
-        assert f"evo-ued run {run_id} (accel-s1, resumed at update 2)" in proc.stderr
+        assert f"evo-ued run {run_id} ({RUN_NAME}, resumed at update 2)" in proc.stderr
         assert (folder / "ckpt-3.pt").is_file() and (folder / "ckpt-2.pt").is_file()  # downloaded, then continued
         assert MlflowClient(uri).get_run(run_id).data.tags["resume.updates"] == "3"
         assert not (tmp / "other" / "runs").exists()

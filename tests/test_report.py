@@ -164,7 +164,7 @@ def built(report, tmp_path_factory):
     client = MlflowClient(uri)
     runs, parent = R.collect(client, [sweep_id])
     out = tmp_path_factory.mktemp("built")
-    ns = Namespace(episodes=10, seed=0, reps=300, baseline="ACCEL", levels=4, paper=False)
+    ns = Namespace(episodes=10, seed=0, reps=300, baseline="ACCEL", levels=4, paper=False, group_by=None, label=[])
     _, figs = build(client, uri, runs, parent, list(MAZES), ns, out, ["report", sweep_id])
     return out, figs
 
@@ -327,7 +327,7 @@ def test_one_algorithm_on_two_generators_is_two_methods_with_their_own_paper_col
     recs += _records("ACCEL", "lava_empty", [{m: 0.5 for m in lava}] * 2)
     for r in recs:
         r.algorithm = r.method
-    R.label_generators(recs)
+    assert R.label_methods(recs) == []
     assert [r.method for r in recs[::2]] == ["DR (lava_binomial)", "DR (lava_uniform)", "ACCEL"]
     rows = R.table(recs, lava, reps=20)
     means = {r.method: r.value for r in rows if r.row == "LavaEmpty"}
@@ -378,3 +378,43 @@ def test_complexity_follows_the_levels_each_method_trains_on(report):
         assert walls and walls == R.metric_curve(client, run.info.run_id, "levels/train/walls")
         if run.data.tags["preset"] == "dr":
             assert walls == R.metric_curve(client, run.info.run_id, "levels/new/walls")
+
+
+def _variant_records(variants_seeds_budgets):
+    from evo_ued.experiments import report as R
+
+    return [R.RunRecord(f"run{i:02d}abcdef", "ACCEL", "accel", seed, "FINISHED", budget, {}, generator="empty",
+                        algorithm="ACCEL", variant=variant, budget=budget, tags={"variant": variant, "fitness": variant[6:]})
+            for i, (variant, seed, budget) in enumerate(variants_seeds_budgets)]
+
+
+def test_variants_of_one_algorithm_are_separate_methods_and_a_repeated_seed_is_named():
+    from evo_ued.experiments import report as R
+
+    recs = _variant_records([("accel", 0, 100), ("accel+fitness=maxmc", 0, 100), ("accel+fitness=oracle_regret", 0, 100),
+                             ("accel+fitness=maxmc", 0, 100)])
+    warnings = R.label_methods(recs)
+    assert [r.method for r in recs] == ["ACCEL [accel]", "ACCEL [accel+fitness=maxmc]",
+                                        "ACCEL [accel+fitness=oracle_regret]", "ACCEL [accel+fitness=maxmc]"]
+    assert len({r.method for r in recs}) == 3
+    assert warnings == ["ACCEL [accel+fitness=maxmc] has seed 0 2 times (runs run01abc, run03abc): they count as "
+                        "separate seeds"]
+    # One variant alone keeps the plain name (and so its paper column).
+    solo = _variant_records([("accel", 0, 100), ("accel", 1, 100)])
+    assert R.label_methods(solo) == [] and {r.method for r in solo} == {"ACCEL"}
+
+
+def test_runs_of_different_budgets_are_not_averaged_unless_grouped_on_purpose():
+    from evo_ued.experiments import report as R
+
+    recs = _variant_records([("accel", 0, 20000), ("accel", 1, 3)])
+    with pytest.raises(R.ReportError, match=r"^the runs of ACCEL have different budgets \(3, 20000 updates\); report "
+                                            r"them apart, or say how to group them with --group-by TAG or --label RUN=NAME$"):
+        R.label_methods(recs)
+    R.label_methods(recs, labels={"run00": "ACCEL 20k", "run01": "ACCEL smoke"})
+    assert [r.method for r in recs] == ["ACCEL 20k", "ACCEL smoke"]
+    mixed = _variant_records([("accel+fitness=maxmc", 0, 100), ("accel+fitness=l1", 0, 100)])
+    R.label_methods(mixed, group_by="variant")
+    assert [r.method for r in mixed] == ["variant=accel+fitness=maxmc", "variant=accel+fitness=l1"]
+    with pytest.raises(R.ReportError, match="--label names runs that are not in the report: nope"):
+        R.label_methods(mixed, labels={"nope": "x"})

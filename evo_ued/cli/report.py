@@ -44,10 +44,25 @@ def _parser():
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replicates (default: 2000)")
     p.add_argument("--baseline", default="ACCEL", help="method whose probability of improvement is reported (default: ACCEL)")
     p.add_argument("--levels", type=int, default=8, help="fittest levels shown per method (default: 8)")
+    p.add_argument("--group-by", default=None, metavar="TAG",
+                   help="average runs by this tag's (or param's) value instead of by variant, e.g. preset")
+    p.add_argument("--label", action="append", default=[], metavar="RUN=NAME",
+                   help="put run RUN (an id or its prefix) in the method NAME (repeatable)")
     p.add_argument("--paper", action="store_true",
                    help="put the ACCEL paper's published solved rates (Table 3 for mazes, Table 2 for lava sets) "
                         "beside ours in the table, with ours minus the paper's, and as markers in figure 3")
     return p
+
+
+def labels(pairs: Sequence[str]) -> dict[str, str]:
+    """``RUN=NAME`` pairs as a dict; ValueError naming a malformed one."""
+    out = {}
+    for pair in pairs:
+        run, sep, name = pair.partition("=")
+        if not sep or not run.strip() or not name.strip():
+            raise ValueError(f"--label {pair!r} is not RUN=NAME (a run id or its prefix, then the method's name)")
+        out[run.strip()] = name.strip()
+    return out
 
 
 def main(argv: Sequence[str]) -> int:
@@ -63,6 +78,7 @@ def main(argv: Sequence[str]) -> int:
     try:
         if ns.episodes < 1 or ns.reps < 1 or ns.levels < 0:
             raise ValueError("--episodes and --reps must be >= 1, --levels >= 0")
+        labels(ns.label)  # a malformed --label before any work
         mazes = maze_list(ns.mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
         client = client_for(uri)
@@ -98,7 +114,8 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
         print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
         records.append(rec)
-    R.label_generators(records)
+    for warning in R.label_methods(records, ns.group_by, labels(ns.label)):
+        print(f"evo-ued report: warning: {warning}", file=sys.stderr, flush=True)
     print("[report] tables and figures ...", file=sys.stderr, flush=True)
     from evo_ued.student.evaluate import resolve_maze
 

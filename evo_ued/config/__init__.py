@@ -200,6 +200,35 @@ PRESETS: dict[str, dict[str, Any]] = {
 _OPTIONAL = frozenset(f.name for f in dataclasses.fields(RunConfig) if "None" in str(f.type))
 
 
+# Keys that are not part of what a run *is*: budgets, intervals, where and how fast it computes (numbers
+# equal to round-off), where it is recorded, its seed. Everything else that differs from the preset,
+# the plugins and --precision included, makes another variant.
+NOT_VARIANT_KEYS = (RESUMABLE_KEYS - {"precision"}) | {"seed", "preset", "experiment"}
+VARIANT_MAX = 60
+
+
+def variant(cfg: RunConfig) -> str:
+    """What the run is: its preset plus every setting that differs from the preset's (not budgets,
+    locations or the seed), e.g. ``accel+fitness=maxmc``; a long one keeps its first characters and a
+    stable hash of all its settings (``accel+editor=learned+num_edits=...~1a2b3c4d``)."""
+    import hashlib
+    import json
+
+    ch = {k: v for k, v in changes(preset_config(cfg.preset), cfg).items() if k.split(".")[0] not in NOT_VARIANT_KEYS}
+    if not ch:
+        return cfg.preset
+    parts = [cfg.preset, *(f"{k}={v}" for k, v in ch.items())]
+    if len("+".join(parts)) <= VARIANT_MAX:
+        return "+".join(parts)
+    digest = hashlib.sha256(json.dumps(ch, sort_keys=True, default=str).encode()).hexdigest()[:8]
+    kept = [parts[0]]
+    for part in parts[1:]:  # whole settings only, while they fit beside the hash
+        if len("+".join([*kept, part])) + 9 > VARIANT_MAX:
+            break
+        kept.append(part)
+    return f"{'+'.join(kept)}~{digest}"
+
+
 def block_tile(cfg: RunConfig) -> str:
     """What a level-building policy (the learned editor, the PAIRED / Minimax adversary) places as an
     obstacle in a run of ``cfg``: lava in the lava setting (the centred observation), walls on the maze."""

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from evo_ued.config import from_dict
+from evo_ued.config import from_dict, variant
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
@@ -69,28 +69,42 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     from evo_ued.experiments.stats import iqm_ci, mean_stderr
     from evo_ued.student.evaluate import evaluate, results_metrics
 
-    by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
-    lines = []
     failures: list[str] = []
+    done = []   # (algorithm, variant, seed, run id, path, updates, results)
     for target, path, state in loaded:
         cfg = from_dict(state["config"])
         mazes = maze_list(mazes_spec, "maze" if cfg.observation == "view" else "lava")
         with torch_threads(cfg.act_threads):
             results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)
-        method = algorithm_name(cfg)
-        by_method[method].append(results)
         updates = int(state["loop"]["counters"]["updates"])
         if log and state.get("run_id"):
             try:
                 log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
             except Exception as exc:  # noqa: BLE001 - any store failure; the results must survive it
                 failures.append(f"run {state['run_id']}: {' '.join(str(exc).split())[:300]}")
-        lines.append(f"{method} run {state.get('run_id', '?')} ({path}, {updates} updates)")
+        done.append((algorithm_name(cfg), variant(cfg), cfg.seed, state.get("run_id", "?"), path, updates, results))
+    # A method is a variant: named by its algorithm, and by the variant where one algorithm has several.
+    variants: dict[str, set[str]] = defaultdict(set)
+    for algo, var, *_ in done:
+        variants[algo].add(var)
+    by_method: dict[str, list[list[MazeResult]]] = defaultdict(list)
+    seeds: dict[str, list[tuple[int, str]]] = defaultdict(list)
+    lines = []
+    for algo, var, run_seed, run_id, path, updates, results in done:
+        method = f"{algo} [{var}]" if len(variants[algo]) > 1 else algo
+        by_method[method].append(results)
+        seeds[method].append((run_seed, run_id))
+        lines.append(f"{method} run {run_id} ({path}, {updates} updates)")
         lines.append(f"  {'maze':<22} {'solved':>7} {'return':>7}")
         for r in results:
             lines.append(f"  {r.name:<22} {r.solved_rate:>7.2f} {r.mean_return:>7.3f}")
         lines.append(f"  {'mean':<22} {np.mean([r.solved_rate for r in results]):>7.2f} "
                      f"{np.mean([r.mean_return for r in results]):>7.3f}")
+    for method, pairs in seeds.items():
+        for s_, n in sorted(Counter(s_ for s_, _ in pairs).items()):
+            if n > 1:
+                ids = ", ".join(rid[:8] for x, rid in pairs if x == s_)
+                lines.append(f"warning: {method} has seed {s_} {n} times (runs {ids}): they count as separate runs")
     # Statistics over runs only where a method has several: one run has no standard error.
     several = {method: runs for method, runs in by_method.items() if len(runs) > 1}
     if several:

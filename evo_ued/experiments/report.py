@@ -45,6 +45,10 @@ class RunRecord:
     final: dict[str, float] = field(default_factory=dict)  # maze -> solved rate at `updates`
     generator: str = ""  # which paper column a method matches depends on its levels' generator
     algorithm: str = ""  # the run's algorithm tag (ACCEL, DR, ...)
+    variant: str = ""  # what the run is (evo_ued.config.variant; the preset for runs before the tag)
+    budget: int = 0  # the updates it was configured for
+    tags: dict[str, str] = field(default_factory=dict)
+    params: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -97,21 +101,65 @@ def record(client, run: Any) -> RunRecord:
         updates = int(m["perf/updates"])
     else:  # a run from before perf/updates was logged: the step of its last cycle
         updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
-    algorithm = run.data.tags.get("algorithm", p.get("preset", "?"))
+    tags = dict(run.data.tags)
+    algorithm = tags.get("algorithm", p.get("preset", "?"))
+    budget = int(p["updates"]) if str(p.get("updates", "")).isdigit() else updates
     return RunRecord(run.info.run_id, algorithm, p.get("preset", "?"), int(p.get("seed", 0)), run.info.status, updates,
-                     generator=run.data.tags.get("generator", p.get("generator", "")), algorithm=algorithm)
+                     generator=tags.get("generator", p.get("generator", "")), algorithm=algorithm,
+                     variant=tags.get("variant", p.get("preset", "?")), budget=budget, tags=tags, params=dict(p))
 
 
-def label_generators(records: Sequence[RunRecord]) -> None:
-    """Name a method by algorithm and generator, e.g. ``DR (lava_uniform)``, where runs of one algorithm
-    used several generators (lava-dr and lava-dr-uniform are both DR): they are different methods,
-    with different paper columns, and averaging them would hide that."""
+def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
+                  labels: dict[str, str] | None = None) -> list[str]:
+    """Set each record's ``method``, the column it is averaged in; returns warnings to print.
+
+    By default a method is one variant (:func:`evo_ued.config.variant`), named by its algorithm, plus
+    its generator where runs of one algorithm used several (``DR (lava_uniform)``), plus the variant
+    where several variants would share that name (``ACCEL [accel+fitness=maxmc]``). ``group_by`` a tag
+    or param names the methods by its values instead; ``labels`` (run id or its prefix -> name) name
+    single runs. Runs of different budgets in one default method are refused (ReportError): an
+    average over 3 and 20,000 updates means nothing. A seed twice in a method is a warning."""
+    labels = labels or {}
+    unknown = [k for k in labels if not any(r.run_id.startswith(k) for r in records)]
+    if unknown:
+        raise ReportError(f"--label names runs that are not in the report: {', '.join(unknown)}")
     gens: dict[str, set[str]] = {}
     for r in records:
         gens.setdefault(r.algorithm or r.method, set()).add(r.generator)
+    base = {}
     for r in records:
-        if len(gens[r.algorithm or r.method]) > 1:
-            r.method = f"{r.algorithm or r.method} ({r.generator or '?'})"
+        a = r.algorithm or r.method
+        base[id(r)] = f"{a} ({r.generator or '?'})" if len(gens[a]) > 1 else a
+    variants: dict[str, set[str]] = {}
+    for r in records:
+        variants.setdefault(base[id(r)], set()).add(r.variant)
+    chosen = set()
+    for r in records:
+        named = next((v for k, v in labels.items() if r.run_id.startswith(k)), None)
+        if named is not None:
+            r.method = named
+            chosen.add(id(r))
+        elif group_by:
+            r.method = f"{group_by}={r.tags.get(group_by, r.params.get(group_by, '?'))}"
+            chosen.add(id(r))
+        else:
+            b = base[id(r)]
+            r.method = f"{b} [{r.variant}]" if len(variants[b]) > 1 else b
+    groups: dict[str, list[RunRecord]] = {}
+    for r in records:
+        groups.setdefault(r.method, []).append(r)
+    out = []
+    for method, runs in groups.items():
+        budgets = sorted({r.budget for r in runs})
+        if len(budgets) > 1 and not any(id(r) in chosen for r in runs):
+            raise ReportError(f"the runs of {method} have different budgets ({', '.join(map(str, budgets))} updates); "
+                              "report them apart, or say how to group them with --group-by TAG or --label RUN=NAME")
+        seeds: dict[int, list[str]] = {}
+        for r in runs:
+            seeds.setdefault(r.seed, []).append(r.run_id[:8])
+        out += [f"{method} has seed {s} {len(ids)} times (runs {', '.join(ids)}): they count as separate seeds"
+                for s, ids in sorted(seeds.items()) if len(ids) > 1]
+    return out
 
 
 def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,

@@ -29,7 +29,7 @@ from evo_ued.algorithms.loop import LivelockError
 from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
-from evo_ued.config import RunConfig, changes, from_dict, to_dict
+from evo_ued.config import RunConfig, changes, from_dict, to_dict, variant
 from evo_ued.experiments.preflight import prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
@@ -90,6 +90,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     tags = standard_tags(algorithm_name(cfg), ops, cfg.fitness, cfg.generator)
     tags["editor"] = cfg.editor if cfg.edit_levels else ""
     tags["preset"] = cfg.preset
+    tags["variant"] = variant(cfg)  # what the run is: report and eval group by it
     tags["precision"] = loop.student.precision  # what --precision resolved to here (params keep the flag)
     tags.update(extra_tags or {})
     params = to_dict(cfg)

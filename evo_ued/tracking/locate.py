@@ -52,7 +52,18 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
     uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
-                               run_name=cfg.run_name or f"{cfg.preset}-s{cfg.seed}", checkpoint_dir=str(folder))
+                               run_name=cfg.run_name or default_run_name(cfg), checkpoint_dir=str(folder))
+
+
+def default_run_name(cfg: "RunConfig") -> str:
+    """``<variant>-s<seed>`` (:func:`evo_ued.config.variant`), e.g. ``accel+fitness=maxmc-s0``: runs of
+    different settings never share a name."""
+    from evo_ued.config import ConfigError, variant
+
+    try:
+        return f"{variant(cfg)}-s{cfg.seed}"
+    except ConfigError:  # an unknown preset: validation names it next
+        return f"{cfg.preset}-s{cfg.seed}"
 
 
 def default_checkpoint_root(tracking_uri: str) -> Path:
