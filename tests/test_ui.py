@@ -102,9 +102,9 @@ def _check_view(tag_value: str) -> None:
     assert lines["eval/mean/solved_rate"]["range"] == {"yMin": 0, "yMax": 1.05}
     assert lines["eval/mean/return"]["range"] == {"yMin": 0, "yMax": 1.05}  # a return is in [0, 1] too
     assert lines["levels/train/walls"]["range"] == {}  # counts autorange
-    # MLflow's RunsGroupByConfig: the mean over each algorithm's seeds (the chart adds the min-max band).
+    # MLflow's RunsGroupByConfig: the mean over each variant's seeds (the chart adds the min-max band).
     assert state["groupBy"] == GROUP_BY == {"aggregateFunction": "average",
-                                            "groupByKeys": [{"mode": "tag", "groupByData": "algorithm"}]}
+                                            "groupByKeys": [{"mode": "tag", "groupByData": "variant"}]}
     assert state["useGroupedValuesInCharts"] is True
 
 

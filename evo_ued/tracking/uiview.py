@@ -5,7 +5,7 @@ envelope ``{name, createdAt, updatedAt, state}`` whose ``state`` is the page's J
 (chart cards, chart sections, table columns); ``?viewStateShareKey=<id>`` opens one, and the
 "Views" menu lists them. evo-ued writes two. "evo-ued curves" opens the charts on the training
 curves that matter (held-out solved rate and return, student return, the training levels' walls and
-shortest path), the runs grouped by algorithm; every other metric still gets MLflow's own generated
+shortest path), the runs grouped by variant; every other metric still gets MLflow's own generated
 charts below. Run colours are MLflow's ``mlflow.runColor``
 tag, which the UI reads before its hash-of-the-run-id palette.
 
@@ -52,12 +52,13 @@ CURVES: tuple[str, ...] = tuple(TITLES)
 UNIT_RANGE: frozenset[str] = frozenset({"eval/mean/solved_rate", "eval/mean/return", "student/replay_return",
                                         "student/new_return"})
 IMAGE_TITLE = "Fittest levels (number above each level: its score; click an image for full size)"
-# Runs grouped by their algorithm tag: one line per method, the mean over its seeds with a min-max band.
-GROUP_BY: dict[str, Any] = {"aggregateFunction": "average", "groupByKeys": [{"mode": "tag", "groupByData": "algorithm"}]}
+# Runs grouped by their variant tag (evo_ued.config.variant: the preset and what differs from it): one
+# line per variant, the mean over its seeds with a min-max band; two fitness functions never share one.
+GROUP_BY: dict[str, Any] = {"aggregateFunction": "average", "groupByKeys": [{"mode": "tag", "groupByData": "variant"}]}
 
 # Runs table columns, as (kind, name): MLflow's column ids are kind.`name`.
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("attributes", "Duration"), ("tags", "algorithm"), ("tags", "preset"), ("params", "seed"),
+    ("attributes", "Duration"), ("tags", "variant"), ("tags", "algorithm"), ("params", "seed"),
     ("params", "updates"), ("metrics", "eval/mean/solved_rate"), ("metrics", "eval/final/mean/solved_rate"),
     ("metrics", "levels/train/walls"), ("metrics", "levels/train/shortest_path"),
 )
@@ -115,7 +116,7 @@ def _state(name: str, charts_of: Callable[[str], list[dict[str, Any]]], grouped:
 
 
 def view_state() -> dict[str, Any]:
-    """The runs page state of the "evo-ued curves" view: the curves with the runs grouped by algorithm
+    """The runs page state of the "evo-ued curves" view: the curves with the runs grouped by variant
     (the level images are in the levels view: MLflow draws none while runs are grouped)."""
     return _state(SECTION, lambda s: [_line(key, s) for key in CURVES], grouped=True)
 
