@@ -266,3 +266,36 @@ def test_per_level_yardsticks_by_hand():
     assert rec["levels_solved"] == len(won) / len(played)
     assert rec["first_solved"] == np.mean(first)
     assert 0 < rec["levels_solved"] < 1  # the small student solves some levels, not all
+
+
+def test_progress_leaves_the_warm_up_out_of_the_rate_and_shows_it(monkeypatch):
+    """A scripted clock: 300 s of warm-up without an update, then 10 s per update. The rate, and so the
+    ETA, is the 10 s; the line shows the warm-up's levels and cycles until the first update."""
+    import io
+
+    from evo_ued.experiments import status as S
+
+    now = [1000.0]
+    monkeypatch.setattr(S.time, "perf_counter", lambda: now[0])
+    out = io.StringIO()
+    st = S.Status(total=100, initial=0, mode="lines", every=0, stream=out, warmup=2000)
+    for cycle in range(1, 31):       # warm-up: 30 cycles of new levels, 10 s each
+        now[0] += 10.0
+        st.update(0, {"population/size": 40.0 * cycle, "loop/cycles": float(cycle)})
+    assert "warm-up: 1200/2000 levels, 30 cycles" in st.line() and "ETA" not in st.line()
+    for u in range(1, 4):            # then one update every 10 s
+        now[0] += 10.0
+        st.update(u, {"population/size": 2000.0, "loop/cycles": 30.0 + u})
+    assert st.seconds_per_update() == pytest.approx(10.0)
+    assert "10.00 s/update" in st.line() and "ETA 16m10s" in st.line() and "warm-up" not in st.line()
+    resumed = S.Status(total=100, initial=50, mode="lines", every=0, stream=out, warmup=2000)
+    assert resumed.warmup_text() is None   # a resumed run's population is already full
+
+
+def test_the_summary_gives_the_true_reason_for_no_held_out_score():
+    from evo_ued.experiments.status import summary
+
+    never = summary("r1", "FINISHED", 3, 10.0, None, None, "sqlite:///x.db", "1", eval_interval=0)
+    assert "not measured (--eval-interval 0)" in never
+    early = summary("r1", "FINISHED", 3, 10.0, None, None, "sqlite:///x.db", "1", eval_interval=250)
+    assert "not measured (--eval-interval 250: the run stopped at update 3, before the first evaluation)" in early

@@ -13,6 +13,7 @@ checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at th
 from __future__ import annotations
 
 import contextlib
+import math
 import re
 import signal
 import sys
@@ -29,9 +30,9 @@ from evo_ued.algorithms.loop import LivelockError
 from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
-from evo_ued.config import RunConfig, changes, from_dict, to_dict, variant
+from evo_ued.config import RunConfig, changes, from_dict, replay_needs, to_dict, variant
 from evo_ued.experiments.preflight import prepare
-from evo_ued.experiments.status import Status, banner, status_mode, summary
+from evo_ued.experiments.status import Status, UpdateRate, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
 from evo_ued.levels.plugin_checks import PluginError
 from evo_ued.student.evaluate import evaluate, results_metrics
@@ -56,10 +57,11 @@ class RunResult:
     held_out: tuple[int, float] | None = None   # (update, mean solved rate) of the last training-time evaluation
     experiment_id: str = ""
     tracking_uri: str = ""
+    eval_interval: int = 0
 
     def summary(self) -> str:
         return summary(self.run_id, self.status, self.updates, self.wall_s, self.held_out, self.checkpoint,
-                       self.tracking_uri, self.experiment_id)
+                       self.tracking_uri, self.experiment_id, self.eval_interval)
 
 
 def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
@@ -112,12 +114,15 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         print(plan.notice, file=sys.stderr, flush=True)
     print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None,
                  loop.student), file=sys.stderr, flush=True)
-    bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every)
+    waits = cfg.replay_prob > 0 and not cfg.train_on_new and cfg.adversary == "none"
+    bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every,
+                 warmup=replay_needs(cfg) if waits else None)
     last_ckpt: Path | None = None
     status = "FINISHED"
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
-    t_start, u_start = time.perf_counter(), loop.updates
+    t_start = time.perf_counter()
+    rate = UpdateRate(loop.updates)  # perf/seconds_per_update leaves the warm-up out, as the bar's ETA does
     held_out: tuple[int, float] | None = None
     gifs_at = -1  # the update whose episode GIFs are logged: the end does not log them twice
 
@@ -140,8 +145,10 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                 stats = loop.cycle()
                 m = stats.metrics
                 m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
-                if loop.updates > u_start:
-                    m["perf/seconds_per_update"] = (time.perf_counter() - t_start) / (loop.updates - u_start)
+                rate.observe(loop.updates)
+                spu = rate.seconds_per_update(loop.updates)
+                if math.isfinite(spu):
+                    m["perf/seconds_per_update"] = spu
                 # A cycle without an update joins the next update's point (no pile-up at step 0).
                 steps.add(m, loop.updates if loop.updates > before else loop.updates + 1)
                 bar.update(loop.updates, m)
@@ -197,7 +204,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
               f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
-                     tracker.experiment_id, cfg.tracking_uri)
+                     tracker.experiment_id, cfg.tracking_uri, cfg.eval_interval)
 
 
 class _StepMetrics:

@@ -79,10 +79,15 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
 
 
 def summary(run_id: str, status: str, updates: int, wall_s: float, held_out: tuple[int, float] | None,
-            checkpoint: Any, tracking_uri: str, experiment_id: str) -> str:
+            checkpoint: Any, tracking_uri: str, experiment_id: str, eval_interval: int = 0) -> str:
     """The lines a run prints at its end: how far it got, how the student transfers, where to look."""
-    ho = (f"{held_out[1]:.3f} (mean over the training-time mazes, at update {held_out[0]})" if held_out
-          else "not measured (--eval-interval 0); evo-ued eval " + run_id)
+    if held_out:
+        ho = f"{held_out[1]:.3f} (mean over the training-time mazes, at update {held_out[0]})"
+    elif eval_interval > 0:
+        ho = (f"not measured (--eval-interval {eval_interval}: the run stopped at update {updates}, before the "
+              f"first evaluation); evo-ued eval {run_id}")
+    else:
+        ho = "not measured (--eval-interval 0); evo-ued eval " + run_id
     return "\n".join([
         f"run {run_id}: {status.lower()} at {updates} updates in {_duration(wall_s)}",
         f"  held-out solved  {ho}",
@@ -108,15 +113,41 @@ def _num(values: Mapping[str, float], *keys: str, fmt: str = ".3f") -> str:
     return "-"
 
 
-class Status:
-    """Progress of one run: a bar, or a line every ``every`` seconds (0: no lines)."""
+class UpdateRate:
+    """Seconds per update from the end of this session's first update: the warm-up before it (filling
+    the population, numba's compilation, a resume's loading) is not averaged into the rate."""
 
-    def __init__(self, total: int, initial: int, mode: str, every: float = 60.0, stream: IO | None = None) -> None:
+    def __init__(self, initial: int) -> None:
+        self.u0 = initial
+        self.base: tuple[float, int] | None = None
+
+    def observe(self, updates: int) -> None:
+        if self.base is None and updates > self.u0:
+            self.base = (time.perf_counter(), updates)
+
+    @property
+    def warming_up(self) -> bool:
+        return self.base is None
+
+    def seconds_per_update(self, updates: int) -> float:
+        """NaN until a second update has ended (the first one's time includes the warm-up)."""
+        if self.base is None or updates <= self.base[1]:
+            return math.nan
+        return (time.perf_counter() - self.base[0]) / (updates - self.base[1])
+
+
+class Status:
+    """Progress of one run: a bar, or a line every ``every`` seconds (0: no lines). ``warmup``: the
+    levels the population must hold before the first update (ACCEL, Robust PLR), shown until then."""
+
+    def __init__(self, total: int, initial: int, mode: str, every: float = 60.0, stream: IO | None = None,
+                 warmup: int | None = None) -> None:
         self.total, self.mode, self.every = total, mode, float(every)
         self.stream = sys.stderr if stream is None else stream
         self.latest: dict[str, float] = {}
         self.eval_step: int | None = None
-        self.t0, self.u0 = time.perf_counter(), initial
+        self.rate = UpdateRate(initial)
+        self.warmup = warmup
         self.updates = initial
         self.last_line = -math.inf
         self.bar = None
@@ -126,8 +157,16 @@ class Status:
             self.bar = tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, file=self.stream)
 
     def seconds_per_update(self) -> float:
-        done = self.updates - self.u0
-        return (time.perf_counter() - self.t0) / done if done > 0 else math.nan
+        return self.rate.seconds_per_update(self.updates)
+
+    def warmup_text(self) -> str | None:
+        """``warm-up: 120/2000 levels, 4 cycles`` before the first update of a run that waits for its
+        population; None after it."""
+        if not (self.warmup and self.rate.warming_up and self.rate.u0 == 0):
+            return None
+        size = self.latest.get("population/size", 0.0)
+        cycles = self.latest.get("loop/cycles", 0.0)
+        return f"warm-up: {int(size)}/{self.warmup} levels, {int(cycles)} cycles"
 
     def fields(self) -> dict[str, str]:
         """The status values shown by both the bar (postfix) and the line."""
@@ -143,19 +182,22 @@ class Status:
     def line(self) -> str:
         spu = self.seconds_per_update()
         eta = spu * (self.total - self.updates)
-        parts = [f"{self.updates}/{self.total} updates", f"{_num({'s': spu}, 's', fmt='.2f')} s/update",
-                 f"ETA {_duration(eta)}"]
+        warm = self.warmup_text()
+        parts = [f"{self.updates}/{self.total} updates"]
+        parts += [warm] if warm else [f"{_num({'s': spu}, 's', fmt='.2f')} s/update", f"ETA {_duration(eta)}"]
         parts += [f"{k} {v}" for k, v in self.fields().items()]
         return "[evo-ued] " + "  ".join(parts)
 
     def update(self, updates: int, metrics: Mapping[str, float], eval_step: int | None = None) -> None:
         """Record a cycle's (or an evaluation's) metrics; draw the bar or print a line when due."""
         self.updates = updates
+        self.rate.observe(updates)
         self.latest.update(metrics)
         if eval_step is not None:
             self.eval_step = eval_step
         if self.bar is not None:
             self.bar.n = updates
+            self.bar.set_description(self.warmup_text() or "", refresh=False)
             self.bar.set_postfix(self.fields(), refresh=True)
         elif self.every > 0 and time.perf_counter() - self.last_line >= self.every:
             self.last_line = time.perf_counter()
