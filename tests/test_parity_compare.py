@@ -140,3 +140,25 @@ def test_pool_tests_against_another_variant_when_asked(pool):
     assert not rows["bf16"]["agree"]
     default = {r["variant"]: r for r in pool.pool(pooled)}
     assert default["bf16"]["p"] == pytest.approx(pool.permutation_p([0.7, 0.8], [0.1, 0.2]))
+
+
+def test_precision_compares_two_variants_seed_by_seed(tmp_path, capsys, monkeypatch, pool):
+    precision = bench_module("parity/precision.py")
+    compare = bench_module("parity/compare.py")
+    for seed in (0, 1):
+        _evo_csv(tmp_path / f"evo-accel-bf16-s{seed}.csv", seed)
+        _evo_csv(tmp_path / f"evo-accel-fp32-s{seed}.csv", 10 + seed)
+    monkeypatch.setattr("sys.argv", ["precision.py", str(tmp_path)])
+    precision.main()
+    out = capsys.readouterr().out
+    runs = compare.load(tmp_path)
+    finals = {v: [float(np.mean([f["solved_rate"] for f in r["finals"]])) for r in runs[("evo", "accel", v)].values()]
+              for v in ("bf16", "fp32")}
+    row = next(ln for ln in out.splitlines() if ln.startswith("| all mazes |"))
+    assert row.endswith(f"| {np.mean(finals['bf16']) - np.mean(finals['fp32']):+.3f} | "
+                        f"{pool.permutation_p(finals['bf16'], finals['fp32']):.3f} |")
+    bins = [compare.binned(r, "replay", "levels_solved", 100)[0] for r in runs[("evo", "accel", "bf16")].values()]
+    assert f"| replay levels_solved, updates 1-100 | {np.mean(bins):.3f} " in out
+    monkeypatch.setattr("sys.argv", ["precision.py", str(tmp_path), "--a", "fp16"])
+    with pytest.raises(SystemExit, match="need runs of both evo-accel-fp16 and evo-accel-fp32"):
+        precision.main()
