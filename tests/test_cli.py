@@ -424,3 +424,23 @@ def test_resume_by_run_id_from_another_directory_falls_back_to_the_artifact(fini
     finally:
         shutil.rmtree(folder, ignore_errors=True)
         kept.rename(folder)
+
+
+def test_a_run_resumes_twice_with_a_growing_budget_and_in_another_precision(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/m.db"
+    quick = [*SMALL, "--eval-interval", "0", "--image-interval", "0", "--episode-gifs", "off", "--tracking-uri", uri]
+    proc = evo(["run", "--preset", "dr", "--updates", "1", *quick], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_id = proc.stdout.split("run ")[1].split(":")[0]
+    proc = evo(["run", "--resume", run_id, "--updates", "2", "--tracking-uri", uri], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    # The second resume: its checkpoint holds the budget the first one raised.
+    proc = evo(["run", "--resume", run_id, "--updates", "3", "--precision", "bf16", "--tracking-uri", uri], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"resuming run {run_id} in bf16: it trained in fp32 until this checkpoint" in proc.stderr
+    assert "precision bf16 (emulated" in proc.stderr or "precision bf16 (--precision" in proc.stderr
+    run = MlflowClient(uri).get_run(run_id)
+    assert run.data.params["updates"] == "1" and run.data.tags["resume.updates"] == "3"
+    assert run.data.tags["precision"] == "bf16" and run.data.metrics["perf/updates"] == 3

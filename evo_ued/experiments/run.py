@@ -30,7 +30,7 @@ from evo_ued.algorithms.loop import LivelockError
 from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
-from evo_ued.config import RunConfig, changes, from_dict, replay_needs, to_dict, variant
+from evo_ued.config import RESUMABLE_KEYS, RunConfig, changes, from_dict, replay_needs, to_dict, variant
 from evo_ued.experiments.preflight import prepare
 from evo_ued.experiments.status import Status, UpdateRate, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
@@ -98,8 +98,10 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     params = to_dict(cfg)
     if state is not None:
         # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
-        params = state["config"]
-        tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(params), cfg).items()})
+        # The keys a resume may change are left out of the check, or a second resume of a run whose
+        # budget a first one raised would be refused (its checkpoint holds the raised budget).
+        params = {k: v for k, v in state["config"].items() if k not in RESUMABLE_KEYS}
+        tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(state["config"]), cfg).items()})
     else:
         tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
     tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
