@@ -109,7 +109,12 @@ def test_ctrl_c_stops_cleanly_and_marks_the_run_killed(tmp_path):
     from mlflow.tracking import MlflowClient
 
     (run_dir,) = list((tmp_path / "checkpoints").iterdir())
-    assert MlflowClient(uri).get_run(run_dir.name).info.status == "KILLED"
+    run = MlflowClient(uri).get_run(run_dir.name)
+    assert run.info.status == "KILLED"
+    # MLflow draws KILLED as a failure: the tag and the run's note say it stopped on request.
+    assert run.data.tags["evo_ued.stopped"] == "resumable"
+    assert run.data.tags["mlflow.note.content"].startswith("Stopped at update ")
+    assert f"evo-ued run --resume {run_dir.name}" in run.data.tags["mlflow.note.content"]
     state = ckpt.load(ckpt.latest(run_dir))
     assert 1 <= state["loop"]["counters"]["updates"] < 200
 
@@ -212,3 +217,16 @@ def _mutate(text: str, edits) -> str:
     for i, c in edits:
         chars[i] = c
     return "".join(chars)
+
+
+def test_the_resume_hint_names_a_command_that_runs(monkeypatch, tmp_path):
+    from evo_ued.experiments import run as R
+
+    venv = tmp_path / "my venv" / "bin" / "evo-ued"
+    monkeypatch.setattr(R.sys, "argv", [str(venv), "run"])
+    monkeypatch.setattr("shutil.which", lambda name: None)          # the venv is not activated
+    assert R.resume_hint("abc", "sqlite:///s.db") == f"'{venv}' run --resume abc --tracking-uri 'sqlite:///s.db'"
+    monkeypatch.setattr("shutil.which", lambda name: str(venv))     # activated: the plain name works
+    assert R.command_name() == "evo-ued"
+    monkeypatch.setattr(R.sys, "argv", ["notebook.py"])            # the API: the installed command
+    assert R.command_name() == "evo-ued"

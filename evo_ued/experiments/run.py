@@ -199,11 +199,14 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
             if not stop.requested and cfg.episode_gifs != "off" and gifs_at != loop.updates:
                 _log_episodes(tracker, loop.student, cfg, loop.updates)  # a stop asked for is not kept waiting
         steps.write(upto=loop.updates)
+        if status == "KILLED":  # MLflow has no "stopped" state: the tag and the note say it is not a failure
+            tracker.set_tags({"evo_ued.stopped": "resumable" if not aborted else "cut mid-cycle, resumable from "
+                              "the last checkpoint", "mlflow.note.content": f"Stopped at update {loop.updates} on "
+                              f"request, not failed. Resume: `{resume_hint(run_id, cfg.tracking_uri)}`"})
     finally:
         tracker.finish(status)
     if status == "KILLED":
-        print(f"stopped at update {loop.updates}; resume with: evo-ued run --resume {run_id} "
-              f"--tracking-uri '{cfg.tracking_uri}'", file=sys.stderr)
+        print(f"stopped at update {loop.updates}; resume with: {resume_hint(run_id, cfg.tracking_uri)}", file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
                      tracker.experiment_id, cfg.tracking_uri, cfg.eval_interval)
@@ -261,6 +264,23 @@ class _StopRequest:
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
+
+
+def command_name() -> str:
+    """How to call evo-ued again from this shell: ``evo-ued`` where that name finds this program, else
+    the path it was started by (a venv that is not activated)."""
+    import shlex
+    import shutil
+
+    argv0 = sys.argv[0] if sys.argv else ""
+    if Path(argv0).name != "evo-ued":
+        return "evo-ued"  # the API or `python -m`: the installed command is the one to suggest
+    found = shutil.which("evo-ued")
+    return "evo-ued" if found and Path(found).resolve() == Path(argv0).resolve() else shlex.quote(argv0)
+
+
+def resume_hint(run_id: str, tracking_uri: str) -> str:
+    return f"{command_name()} run --resume {run_id} --tracking-uri '{tracking_uri}'"
 
 
 def _next_mark(updates: int, interval: int) -> int:
