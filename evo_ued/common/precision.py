@@ -14,9 +14,8 @@ import functools
 import platform
 
 PRECISIONS = ("fp32", "bf16", "auto")
-
-# /proc/cpuinfo flags of CPUs that multiply bf16 natively: x86's AVX512_BF16 and AMX, Arm's BF16.
-_NATIVE_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
+# /proc/cpuinfo flags of x86 CPUs that multiply bf16 natively (Arm's is "bf16").
+X86_BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})
 
 
 class PrecisionError(ValueError):
@@ -53,7 +52,7 @@ def native_bf16(device) -> bool:
         return False
     flags = cpu_flags()
     if platform.machine().lower() in ("x86_64", "amd64"):
-        return bool(flags & {"avx512_bf16", "amx_bf16"})
+        return bool(flags & X86_BF16_FLAGS)
     return "bf16" in flags
 
 

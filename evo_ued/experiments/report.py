@@ -103,7 +103,9 @@ def record(client, run: Any) -> RunRecord:
         updates = max((x.step for x in client.get_metric_history(run.info.run_id, "population/size")), default=0)
     tags = dict(run.data.tags)
     algorithm = tags.get("algorithm", p.get("preset", "?"))
-    budget = int(p["updates"]) if str(p.get("updates", "")).isdigit() else updates
+    # The budget as last set: a resume that raised it records the new one as a tag (params are immutable).
+    raw = tags.get("resume.updates", p.get("updates", ""))
+    budget = int(raw) if str(raw).isdigit() else updates
     return RunRecord(run.info.run_id, algorithm, p.get("preset", "?"), int(p.get("seed", 0)), run.info.status, updates,
                      generator=tags.get("generator", p.get("generator", "")), algorithm=algorithm,
                      variant=tags.get("variant", p.get("preset", "?")), budget=budget, tags=tags, params=dict(p))
