@@ -26,7 +26,7 @@ from evo_ued.student.fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
 from evo_ued.student.products import Products
 
 BACKENDS = ("fast", "reference")
-PRECISIONS = ("fp32", "bf16")
+COMPUTE_PRECISIONS = ("fp32", "bf16")  # what --precision resolves to (evo_ued.common.precision)
 HEAD_ACTIVATIONS = ("tanh", "relu")
 INITS = ("original", "jaxued")
 
@@ -71,7 +71,8 @@ class Student(nn.Module):
                  init: str = "original", precision: str = "fp32") -> None:
         super().__init__()
         for name, value, allowed in (("backend", backend, BACKENDS), ("head_activation", head_activation,
-                                     HEAD_ACTIVATIONS), ("init", init, INITS), ("precision", precision, PRECISIONS)):
+                                     HEAD_ACTIVATIONS), ("init", init, INITS),
+                                     ("precision", precision, COMPUTE_PRECISIONS)):
             if value not in allowed:
                 raise ValueError(f"{name} {value!r} is not one of {', '.join(allowed)}")
         self.backend = backend
