@@ -148,6 +148,28 @@ def test_torn_or_foreign_files_are_clear_errors(tmp_path):
     assert np.array_equal(ckpt.load(good)["a"], np.arange(5))
 
 
+def test_a_bit_flipped_checkpoint_is_refused_and_the_previous_good_one_used(tmp_path, capsys):
+    from evo_ued.student import Student
+
+    folder = tmp_path / "run"
+    payload = {"loop": {"student": Student().state_dict(), "scores": np.linspace(0, 1, 4000)}}
+    ckpt.save(payload, folder / "ckpt-1.pt")
+    newest = ckpt.save(payload, folder / "ckpt-2.pt")
+    raw = bytearray(newest.read_bytes())
+    for frac in (0.35, 0.6, 0.85):           # bits flipped in stored weights: the file still unpickles
+        raw[int(len(raw) * frac)] ^= 0x04
+    newest.write_bytes(raw)
+    with pytest.raises(ckpt.CheckpointError, match="ckpt-2.pt is corrupted: its contents do not match the checksum"):
+        ckpt.load(newest)
+    path, state = ckpt.load_newest(folder)
+    assert path.name == "ckpt-1.pt" and np.array_equal(state["loop"]["scores"], payload["loop"]["scores"])
+    assert "warning: skipping" in capsys.readouterr().err
+    # A checkpoint written before checksums existed (none stored) still loads.
+    legacy = tmp_path / "legacy.pt"
+    torch.save({"format": ckpt.FORMAT_VERSION, **ckpt.pack({"a": np.arange(3)})}, legacy)
+    assert np.array_equal(ckpt.load(legacy)["a"], np.arange(3))
+
+
 def test_full_disk_keeps_the_previous_checkpoint(tmp_path):
     path = tmp_path / "ckpt-1.pt"
     ckpt.save({"n": 1}, path)

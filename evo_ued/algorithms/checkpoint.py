@@ -9,6 +9,7 @@ from elsewhere cannot execute code. numpy arrays travel as tensors (the safe loa
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import random
@@ -25,6 +26,7 @@ from evo_ued.common.errors import (
 )
 
 FORMAT_VERSION = 1
+CHECKSUM = "sha256"  # the payload's checksum (:func:`checksum`), verified by :func:`load`
 _ND = "__ndarray__"
 # Local checkpoints of a run: runs/checkpoints/<run_id>/ckpt-<updates>.pt (relative to the current folder).
 TMP_MARK = ".tmp-"  # ".ckpt-12.pt.tmp-<pid>": a write in progress by process <pid>
@@ -141,8 +143,9 @@ def save(payload: dict[str, Any], path: str | os.PathLike) -> Path:
     tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        packed = pack(payload)
         with open(tmp, "wb") as fh:
-            torch.save({"format": FORMAT_VERSION, **pack(payload)}, fh)
+            torch.save({"format": FORMAT_VERSION, **packed, CHECKSUM: checksum(packed)}, fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -172,7 +175,39 @@ def load(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{path} is not a readable evo-ued checkpoint ({type(exc).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT_VERSION:
         raise CheckpointError(f"{path} is not an evo-ued checkpoint of format {FORMAT_VERSION}")
+    stored = data.pop(CHECKSUM, None)   # checkpoints from before checksums have none to verify
+    data.pop("format")
+    if stored is not None and stored != checksum(data):
+        raise CheckpointError(f"{path} is corrupted: its contents do not match the checksum written with them")
     return unpack(data)
+
+
+def checksum(packed: Any) -> str:
+    """SHA-256 of a packed payload: every tensor's dtype, shape and bytes and every other value, in
+    key order, so that a flipped bit anywhere in the stored state is found on load."""
+    h = hashlib.sha256()
+
+    def feed(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            flat = x.detach().reshape(-1).contiguous()
+            h.update(f"T{x.dtype}{tuple(x.shape)}".encode())
+            h.update(flat.view(torch.uint8).numpy().tobytes() if flat.numel() else b"")
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=str):
+                h.update(repr(k).encode())
+                feed(x[k])
+            h.update(b"}")
+        elif isinstance(x, (list, tuple)):
+            h.update(b"(" if isinstance(x, tuple) else b"[")
+            for v in x:
+                feed(v)
+            h.update(b")")
+        else:
+            h.update(f"{type(x).__name__}:{x!r};".encode())
+
+    feed(packed)
+    return h.hexdigest()
 
 
 def _step(p: Path) -> int:
