@@ -117,6 +117,13 @@ def _checkpoint(root: Path, run_id: str, config: dict) -> None:
 CASES = [
     # (command line with the placeholders of the module docstring, fragment of the one-line message)
     (["run", "--ppo.max-grad-norm", "0"], "'ppo.max_grad_norm' must be > 0"),
+    (["run", "--pre", "dr"], "unrecognized arguments: --pre dr"),        # no abbreviated flags
+    (["sweep", "--pre", "accel", "--seeds", "0", "--tracking-uri", "{store}"], "give --presets and --seeds"),
+    (["run", "--precision", "fp16"], "argument --precision: invalid choice: 'fp16'"),
+    (["run", "--editor", "learnt"], "unknown editor 'learnt'; allowed: flip, original, paper, random_ops, learned"),
+    (["run", "--editor", "learned", "--num-edits", "0"], "'num_edits' must be >= 1 with --editor learned"),
+    (["run", "--backend", "reference", "--precision", "bf16", "--device", "cpu"],
+     "--precision bf16 with --backend reference needs a CPU with native bf16"),
     (["run", "--ppo.value-clip", "0"], "'ppo.value_clip' must be > 0"),
     (["run", "--ppo.adam-eps", "0"], "'ppo.adam_eps' must be > 0"),
     (["run", "--ppo.adam-eps", "-1"], "'ppo.adam_eps' must be > 0"),

@@ -17,7 +17,12 @@ from evo_ued import config as C
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors that name what is allowed."""
+    """argparse with one-line errors that name what is allowed, and no abbreviated flags: ``--pre``
+    is an error, not ``--preset`` (or, passed through a sweep, a silent other setting)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         if message.startswith("unrecognized arguments"):
