@@ -333,7 +333,8 @@ def figures(rows: list[dict], runs: dict, folder: Path) -> list[Path]:
             ax.set_xlabel("gradient updates", fontsize=8)
             ax.tick_params(labelsize=7)
         axes[0, 0].legend(fontsize=7)
-        fig.suptitle(f"{algo}: JaxUED and evo-ued, mean over seeds, band = seeds' range", fontsize=10)
+        sides = " and ".join(n for side, n in (("jaxued", "JaxUED"), ("evo", "evo-ued")) if any(g[0] == side for g in groups))
+        fig.suptitle(f"{algo}: {sides}, mean over seeds, band = seeds' range", fontsize=10)
         fig.tight_layout()
         path = folder / f"parity-{algo}.png"
         fig.savefig(path, dpi=110)
