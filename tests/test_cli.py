@@ -426,21 +426,24 @@ def test_resume_by_run_id_from_another_directory_falls_back_to_the_artifact(fini
         kept.rename(folder)
 
 
-def test_a_run_resumes_twice_with_a_growing_budget_and_in_another_precision(tmp_path):
+def test_a_run_resumes_twice_with_a_growing_budget_and_in_another_precision(tmp_path, capsys, monkeypatch):
     from mlflow.tracking import MlflowClient
 
+    from evo_ued.cli import main
+
+    monkeypatch.chdir(tmp_path)   # in-process: three interpreter starts would cost the suite ~20 s
     uri = f"sqlite:///{tmp_path}/m.db"
-    quick = [*SMALL, "--eval-interval", "0", "--image-interval", "0", "--episode-gifs", "off", "--tracking-uri", uri]
-    proc = evo(["run", "--preset", "dr", "--updates", "1", *quick], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    run_id = proc.stdout.split("run ")[1].split(":")[0]
-    proc = evo(["run", "--resume", run_id, "--updates", "2", "--tracking-uri", uri], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    quick = [*SMALL, "--eval-interval", "0", "--image-interval", "0", "--episode-gifs", "off", "--tracking-uri", uri,
+             "--no-progress"]
+    assert main(["run", "--preset", "dr", "--updates", "1", *quick]) == 0
+    run_id = capsys.readouterr().out.split("run ")[1].split(":")[0]
+    assert main(["run", "--resume", run_id, "--updates", "2", "--tracking-uri", uri, "--no-progress"]) == 0
     # The second resume: its checkpoint holds the budget the first one raised.
-    proc = evo(["run", "--resume", run_id, "--updates", "3", "--precision", "bf16", "--tracking-uri", uri], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert f"resuming run {run_id} in bf16: it trained in fp32 until this checkpoint" in proc.stderr
-    assert "precision bf16 (emulated" in proc.stderr or "precision bf16 (--precision" in proc.stderr
+    assert main(["run", "--resume", run_id, "--updates", "3", "--precision", "bf16", "--tracking-uri", uri,
+                 "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert f"resuming run {run_id} in bf16: it trained in fp32 until this checkpoint" in err
+    assert "precision bf16 (emulated" in err or "precision bf16 (--precision" in err
     run = MlflowClient(uri).get_run(run_id)
     assert run.data.params["updates"] == "1" and run.data.tags["resume.updates"] == "3"
     assert run.data.tags["precision"] == "bf16" and run.data.metrics["perf/updates"] == 3
