@@ -32,7 +32,7 @@ from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, changes, from_dict, replay_needs, to_dict, variant
 from evo_ued.experiments.preflight import prepare
-from evo_ued.experiments.status import Status, UpdateRate, banner, status_mode, summary
+from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
 from evo_ued.levels.plugin_checks import PluginError
 from evo_ued.student.evaluate import evaluate, results_metrics
@@ -124,7 +124,6 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
     t_start = time.perf_counter()
-    rate = UpdateRate(loop.updates)  # perf/seconds_per_update leaves the warm-up out, as the bar's ETA does
     held_out: tuple[int, float] | None = None
     gifs_at = -1  # the update whose episode GIFs are logged: the end does not log them twice
 
@@ -147,8 +146,9 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                 stats = loop.cycle()
                 m = stats.metrics
                 m["perf/updates"] = float(loop.updates)  # lets a sweep's driver read progress from the latest metrics
-                rate.observe(loop.updates)
-                spu = rate.seconds_per_update(loop.updates)
+                # The bar's rate, which leaves the warm-up out, is the one perf/seconds_per_update logs.
+                bar.rate.observe(loop.updates)
+                spu = bar.rate.seconds_per_update(loop.updates)
                 if math.isfinite(spu):
                     m["perf/seconds_per_update"] = spu
                 # A cycle without an update joins the next update's point (no pile-up at step 0).

@@ -13,6 +13,7 @@ the path a CUDA student takes).
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -162,10 +163,12 @@ class Student(nn.Module):
             self._products = (where, Products(self.precision, self.precision == "bf16" and native_bf16(self.device)))
         return self._products[1]
 
-    def autocast(self) -> torch.autocast:
+    def autocast(self) -> contextlib.AbstractContextManager:
         """The reference backend's bf16: ``torch.autocast`` on the student's device (cuDNN's or
-        oneDNN's bf16 LSTM, conv and linear layers); disabled in fp32."""
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+        oneDNN's bf16 LSTM, conv and linear layers); nothing in fp32 (no context per acting step)."""
+        if self.precision != "bf16":
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
     def initial_state(self, batch: int) -> State:
         z = torch.zeros(batch, self.hidden, device=self.device)
