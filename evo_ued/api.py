@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
-from evo_ued.config import RunConfig, apply_overrides, from_dict, preset_config
+from evo_ued.config import RunConfig, apply_overrides, check_reads, from_dict, preset_config
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -31,7 +31,11 @@ def make_config(preset: str = "accel", **values: Any) -> RunConfig:
 
     Unknown keys and wrong types are a one-line ``ConfigError`` naming the allowed keys.
     """
-    return apply_overrides(preset_config(preset), values, "make_config")
+    if not isinstance(preset, str):
+        raise ValueError(f"preset must be a preset name (str), got {type(preset).__name__}")
+    cfg = apply_overrides(preset_config(preset), values, "make_config")
+    check_reads(cfg, values)
+    return cfg
 
 
 def train(config: RunConfig, resume: str | None = None, progress: bool | None = False) -> "RunResult":

@@ -22,7 +22,20 @@ def algorithm_class(cfg: RunConfig) -> type:
     ``cfg.adversary`` names one; otherwise ``cfg.algorithm`` (a name above or ``module:Class``)."""
     if cfg.algorithm == "auto":
         return ALGORITHMS.get("population" if cfg.adversary == "none" else "learned_generator")
-    return ALGORITHMS.get(cfg.algorithm)
+    cls = ALGORITHMS.get(cfg.algorithm)
+    if not isinstance(cls, type):
+        raise ValueError(f"algorithm {cfg.algorithm!r} is a {type(cls).__name__}, not a class; --algorithm names a "
+                         "class meeting evo_ued/algorithms/contract.py (e.g. a subclass of evo_ued.algorithms.loop.Loop)")
+    missing = [m for m in CLASS_METHODS + INSTANCE_METHODS if not callable(getattr(cls, m, None))]
+    if missing:
+        raise ValueError(f"algorithm {cfg.algorithm!r} has no {', '.join(missing)}; an algorithm meets "
+                         "evo_ued/algorithms/contract.py (e.g. a subclass of evo_ued.algorithms.loop.Loop)")
+    return cls
+
+
+# What run, the dry run and reports call on an algorithm's class and its instances (the contract's methods).
+CLASS_METHODS = ("display_name", "dry_run")
+INSTANCE_METHODS = ("cycle", "state_dict", "load_state_dict", "top_levels", "final_artifacts")
 
 
 def make_algorithm(cfg: RunConfig) -> Algorithm:

@@ -138,6 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Every bad input (values, names, files, stores, checkpoints) from any command: one line, status 2.
         print(f"evo-ued {argv[0]}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C (or plugin code) before a run exists, or outside one: one line
+        print(f"evo-ued {argv[0]}: interrupted{': ' + str(exc) if str(exc) else ''}", file=sys.stderr)
+        return 130
 
 
 def _one_line(exc: BaseException) -> str:

@@ -9,12 +9,14 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args, get_type_hints
+from typing import Any, Iterable, Literal, get_args, get_type_hints
 
 from evo_ued.common.device import backend_for
+from evo_ued.common.files import UserFileError, read_user_file
 from evo_ued.common.device import resolve as resolve_device
 from evo_ued.common.plugins import split_list
 from evo_ued.common.precision import for_student as precision_for
+from evo_ued.config import limits
 from evo_ued.config.ppo import PPOConfig
 
 
@@ -302,12 +304,17 @@ def preset_config(name: str) -> RunConfig:
     return apply_overrides(RunConfig(preset=name), PRESETS[name], f"preset {name}")
 
 
+MAX_CONFIG_BYTES = 1 << 20  # a config is a few hundred bytes; more is the wrong file
+
+
 def load_toml(path: str) -> dict[str, Any]:
+    """The TOML file ``path`` (a regular file of at most MAX_CONFIG_BYTES); ConfigError naming it."""
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+        data = read_user_file(path, "config file", MAX_CONFIG_BYTES)
+    except UserFileError as exc:
+        raise ConfigError(str(exc)) from None
+    try:
+        return tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError as exc:  # a binary file: tomllib's codec message alone names no file
@@ -341,44 +348,12 @@ def validate(cfg: RunConfig) -> RunConfig:
     from evo_ued.fitness import get_fitness
     from evo_ued.levels import heldout
     from evo_ued.levels.generators import get_generator
-    from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE
     from evo_ued.operators import EDITORS, get_operator
 
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
-    positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
-                "act_threads", "image_count", "keep_checkpoints", "adversary_blocks")
-    for key in positive:
-        if getattr(cfg, key) < 1:
-            raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
-    # num_edits 0 makes each child a copy of its parent, as the editors allow: an ablation.
-    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every", "num_edits"):
-        if getattr(cfg, key) < 0:
-            raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
-    if not 0 <= cfg.seed <= MAX_SEED:
-        raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
-    for key in ("replay_prob", "min_fill", "staleness_coef", "rank_temperature"):
-        if not math.isfinite(getattr(cfg, key)):
-            raise ConfigError(f"'{key}' must be a finite number, got {getattr(cfg, key)}")
-    for key in ("replay_prob", "min_fill", "staleness_coef"):
-        v = getattr(cfg, key)
-        if not 0.0 <= v <= 1.0:
-            raise ConfigError(f"'{key}' must be in [0, 1], got {v}")
-    if cfg.rank_temperature <= 0:
-        raise ConfigError(f"'rank_temperature' must be > 0, got {cfg.rank_temperature}")
-    if cfg.view_size % 2 == 0 or cfg.view_size < 3:
-        raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
-    # A view larger than the training grid is allowed: the same student is evaluated on held-out mazes
-    # up to 101x101, and cells beyond a level read as wall. Past 2 * MAX_SIZE - 1 a view sees all of
-    # the largest level from any cell, so more is only cost.
-    if cfg.view_size > 2 * MAX_SIZE - 1:
-        raise ConfigError(f"'view_size' must be <= {2 * MAX_SIZE - 1} (a view that large sees all of the largest "
-                          f"level, {MAX_SIZE}x{MAX_SIZE}, from any cell), got {cfg.view_size}")
-    if not 4 <= cfg.grid_size <= MAX_SIZE:
-        raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
-    if cfg.max_steps > MAX_EPISODE_STEPS:
-        raise ConfigError(f"'max_steps' must be <= {MAX_EPISODE_STEPS}, got {cfg.max_steps}")
-    _check_maxima(cfg)  # after the keys with bounds of their own, which say more
+    check_values(cfg)
+    check_reads(cfg)
     if cfg.capacity < cfg.num_envs:
         raise ConfigError(f"'capacity' ({cfg.capacity}) must be >= 'num_envs' ({cfg.num_envs}): the population "
                           "holds at least one batch of levels")
@@ -414,10 +389,6 @@ def validate(cfg: RunConfig) -> RunConfig:
                           "SixteenRooms,Maze) or all, or --eval-interval 0 to turn evaluation off")
     for name in mazes:
         heldout.get(name)
-    try:
-        cfg.ppo.validate()
-    except ValueError as exc:
-        raise ConfigError(str(exc).replace("'", "'ppo.", 1)) from None
     if cfg.num_envs % cfg.ppo.minibatches:
         raise ConfigError(f"'ppo.minibatches' ({cfg.ppo.minibatches}) must divide 'num_envs' ({cfg.num_envs})")
     inner = cfg.grid_size - 2
@@ -426,6 +397,110 @@ def validate(cfg: RunConfig) -> RunConfig:
                           f"{cfg.capacity}) but generator '{cfg.generator}' makes only {inner**2 * (inner**2 - 1) * 4} "
                           f"on a {cfg.grid_size}x{cfg.grid_size} grid; lower --capacity or --min-fill, or raise --grid-size")
     return cfg
+
+
+def check_values(cfg: RunConfig) -> RunConfig:
+    """Every number of ``cfg`` inside its stated range (finite, positive where it must be, the floats'
+    ranges in :data:`evo_ued.config.limits.FLOAT_RANGES`, the counts' :data:`MAXIMA`) and a rollout
+    that fits this machine's memory. Imports no plugin and nothing heavy: `evo-ued run` calls it at parse
+    time, before a checkpoint, a store or a plugin is touched; :func:`validate` calls it again.
+    ConfigError, one line."""
+    from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE
+
+    positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
+                "act_threads", "image_count", "keep_checkpoints", "adversary_blocks")
+    for key in positive:
+        if getattr(cfg, key) < 1:
+            raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
+    # num_edits 0 makes each child a copy of its parent, as the editors allow: an ablation.
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every", "num_edits"):
+        if getattr(cfg, key) < 0:
+            raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise ConfigError(f"'seed' must be in [0, {MAX_SEED}], got {cfg.seed}")
+    for key in limits.FLOAT_RANGES:
+        problem = limits.float_problem(key, getattr(cfg, key))
+        if problem:
+            raise ConfigError(problem)
+    if cfg.view_size % 2 == 0 or cfg.view_size < 3:
+        raise ConfigError(f"'view_size' must be odd and >= 3, got {cfg.view_size}")
+    # A view larger than the training grid is allowed: the same student is evaluated on held-out mazes
+    # up to 101x101, and cells beyond a level read as wall. Past 2 * MAX_SIZE - 1 a view sees all of
+    # the largest level from any cell, so more is only cost.
+    if cfg.view_size > 2 * MAX_SIZE - 1:
+        raise ConfigError(f"'view_size' must be <= {2 * MAX_SIZE - 1} (a view that large sees all of the largest "
+                          f"level, {MAX_SIZE}x{MAX_SIZE}, from any cell), got {cfg.view_size}")
+    if not 4 <= cfg.grid_size <= MAX_SIZE:
+        raise ConfigError(f"'grid_size' must be in [4, {MAX_SIZE}], got {cfg.grid_size}")
+    if cfg.max_steps > MAX_EPISODE_STEPS:
+        raise ConfigError(f"'max_steps' must be <= {MAX_EPISODE_STEPS}, got {cfg.max_steps}")
+    _check_maxima(cfg)  # after the keys with bounds of their own, which say more
+    try:
+        cfg.ppo.validate()
+    except ValueError as exc:
+        raise ConfigError(str(exc).replace("'", "'ppo.", 1)) from None
+    inner = (cfg.grid_size - 2) ** 2
+    if cfg.adversary != "none" and cfg.adversary_blocks > inner:
+        raise ConfigError(f"'adversary_blocks' must be <= {inner} (the {cfg.grid_size - 2}x{cfg.grid_size - 2} "
+                          f"interior of a {cfg.grid_size}x{cfg.grid_size} grid), got {cfg.adversary_blocks:,}")
+    problem = limits.memory_problem(
+        limits.rollout_bytes(cfg.num_envs, cfg.num_steps, _observed_cells(cfg)),
+        f"a rollout of --num-envs {cfg.num_envs:,} x --num-steps {cfg.num_steps:,} steps and its PPO update",
+        "lower --num-envs or --num-steps")
+    if problem:
+        raise ConfigError(problem)
+    return cfg
+
+
+# What the learned generators' loop never reads: the population, its replay and its editing.
+POPULATION_KEYS = ("generator", "editor", "operators", "num_edits", "edit_levels", "parents", "selection", "fitness",
+                   "capacity", "min_fill", "rank_temperature", "staleness_coef", "replay_prob", "replay_schedule",
+                   "replay_refill", "new_refill", "start_direction", "train_on_new")
+EDIT_KEYS = ("editor", "operators", "num_edits", "parents")
+REPLAY_KEYS = ("selection", "replay_schedule", "replay_refill", "min_fill", "rank_temperature", "staleness_coef")
+
+
+def check_reads(cfg: RunConfig, given: Iterable[str] = ()) -> None:
+    """ConfigError when ``cfg``'s algorithm would silently ignore part of it: an ``--algorithm`` that
+    contradicts ``--adversary`` (``--preset paired --algorithm population`` would train DR under
+    PAIRED's name), or a key in ``given`` (what the user set: flags, a config file's keys, the API's
+    values) that the chosen algorithm does not read. A user's ``module:Class`` reads what it likes."""
+    if cfg.algorithm == "population" and cfg.adversary != "none":
+        raise ConfigError(f"--algorithm population ignores --adversary {cfg.adversary} (set by "
+                          f"{'preset ' + cfg.preset if PRESETS.get(cfg.preset, {}).get('adversary') == cfg.adversary else 'you'}); "
+                          "use --algorithm auto or learned_generator, or --adversary none")
+    if cfg.algorithm == "learned_generator" and cfg.adversary == "none":
+        raise ConfigError("--algorithm learned_generator needs --adversary paired or minimax")
+    if cfg.algorithm not in ("auto", "population", "learned_generator"):
+        return
+    given = {k.split(".")[0] for k in given}
+
+    def refuse(keys: Iterable[str], why: str) -> None:
+        unread = [k for k in keys if k in given]
+        if unread:
+            one = len(unread) == 1
+            flags = ", ".join("--" + k.replace("_", "-") for k in unread)
+            raise ConfigError(f"{flags} {'is' if one else 'are'} not read by {why}; remove {'it' if one else 'them'}")
+
+    if cfg.adversary != "none":
+        refuse(POPULATION_KEYS, f"the learned generator (--adversary {cfg.adversary}, preset {cfg.preset}), "
+                                "which has no population, replay or editing")
+        return
+    refuse(("adversary_blocks",), f"the population loop (preset {cfg.preset}); only --adversary paired or minimax "
+                                  "places blocks")
+    if not cfg.edit_levels:
+        refuse(EDIT_KEYS, f"preset {cfg.preset} without --edit-levels (it edits no level)")
+    elif cfg.editor != "random_ops":
+        refuse(("operators",), f"--editor {cfg.editor} (only --editor random_ops draws --operators)")
+    if cfg.replay_prob == 0:
+        refuse(REPLAY_KEYS, f"preset {cfg.preset} with --replay-prob 0 (it never replays)")
+
+
+def _observed_cells(cfg: RunConfig) -> int:
+    if cfg.observation == "view":
+        return cfg.view_size ** 2
+    side = 2 * cfg.grid_size - 1 if cfg.observation == "centred" else cfg.grid_size
+    return side ** 2
 
 
 def _check_maxima(cfg: RunConfig) -> None:

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from evo_ued.config.limits import PPO_FLOAT_RANGES, float_problem
 
 
 @dataclass
@@ -50,18 +51,7 @@ class PPOConfig:
                 raise ValueError(f"'{name}' must be >= 1, got {getattr(self, name)}")
         if self.lr_anneal_updates < 0:
             raise ValueError(f"'lr_anneal_updates' must be >= 0 (0: a constant learning rate), got {self.lr_anneal_updates}")
-        for name in ("gamma", "gae_lambda", "clip", "value_clip", "value_coef", "entropy_coef", "lr", "adam_eps",
-                     "max_grad_norm"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"'{name}' must be a finite number, got {getattr(self, name)}")
-        # A zero clip, epsilon or gradient-norm cap divides by zero or freezes training in the first update.
-        for name in ("clip", "value_clip", "lr", "adam_eps", "max_grad_norm"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"'{name}' must be > 0, got {getattr(self, name)}")
-        for name in ("value_coef", "entropy_coef"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"'{name}' must be >= 0 (a negative weight rewards the loss), got {getattr(self, name)}")
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"'gamma' must be in (0, 1], got {self.gamma}")
-        if not 0 <= self.gae_lambda <= 1:
-            raise ValueError(f"'gae_lambda' must be in [0, 1], got {self.gae_lambda}")
+        for name in PPO_FLOAT_RANGES:  # every float setting has its stated range (evo_ued.config.limits)
+            problem = float_problem(name, getattr(self, name), PPO_FLOAT_RANGES)
+            if problem:
+                raise ValueError(problem)

@@ -88,8 +88,17 @@ def dry_run(cfg: RunConfig) -> None:
     """The algorithm's own dry run: every plugin the configuration names called once on a tiny batch,
     so a broken one fails now, by name (an unknown ``--algorithm`` is one line too)."""
     from evo_ued.algorithms.registry import algorithm_class
+    from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
 
-    algorithm_class(cfg).dry_run(cfg)
+    cls = algorithm_class(cfg)
+    try:
+        cls.dry_run(cfg)
+    except PluginInterrupt as exc:  # a plugin that exits is broken: bad input, found before any run exists
+        raise PluginError(f"{exc} in the dry run; a plugin returns its result or raises an error, it does not "
+                          "exit") from None
+    except SystemExit as exc:  # a user's algorithm class, which is not wrapped
+        raise PluginError(f"algorithm {cfg.algorithm!r} raised SystemExit({exc.code!r}) in its dry run; an "
+                          "algorithm returns or raises an error, it does not exit") from None
 
 
 def _check_writable(path: str | None, what: str) -> None:

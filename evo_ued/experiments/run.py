@@ -34,7 +34,7 @@ from evo_ued.config import RESUMABLE_KEYS, RunConfig, changes, from_dict, replay
 from evo_ued.experiments.preflight import prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
-from evo_ued.levels.plugin_checks import PluginError
+from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
 from evo_ued.student.evaluate import evaluate, results_metrics
 from evo_ued.tracking.tags import standard_tags
 from evo_ued.tracking.tracker import Tracker, TrackingError
@@ -139,6 +139,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
 
     stop = _StopRequest()
     aborted = False
+    cut_by = ""  # plugin code that ended the run by raising SystemExit
     try:
         with stop.installed():
             while loop.updates < cfg.updates and not stop.requested:
@@ -173,8 +174,13 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                 if due["ckpt"] and loop.updates >= due["ckpt"]:
                     last_ckpt = write_checkpoint()
                     due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
+        if isinstance(exc, PluginInterrupt):
+            cut_by = str(exc)
+    except SystemExit as exc:  # from plugin code that is not wrapped (a user's algorithm): an interruption too
+        aborted = True
+        cut_by = f"the algorithm {cfg.algorithm!r} raised SystemExit({exc.code!r})"
     except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
         bar.close()
         # An OSError here is a write beside the checkpoint (rotation, artifact copies): say what it means.
@@ -201,12 +207,15 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         steps.write(upto=loop.updates)
         if status == "KILLED":  # MLflow has no "stopped" state: the tag and the note say it is not a failure
             tracker.set_tags({"evo_ued.stopped": "resumable" if not aborted else "cut mid-cycle, resumable from "
-                              "the last checkpoint", "mlflow.note.content": f"Stopped at update {loop.updates} on "
-                              f"request, not failed. Resume: `{resume_hint(run_id, cfg.tracking_uri)}`"})
+                              "the last checkpoint", "mlflow.note.content": f"Stopped at update {loop.updates} "
+                              f"{'by plugin code: ' + cut_by if cut_by else 'on request, not failed'}. "
+                              f"Resume: `{resume_hint(run_id, cfg.tracking_uri)}`"})
     finally:
         tracker.finish(status)
     if status == "KILLED":
-        print(f"stopped at update {loop.updates}; resume with: {resume_hint(run_id, cfg.tracking_uri)}", file=sys.stderr)
+        why = f" ({cut_by}; the cycle it cut is not checkpointed)" if cut_by else ""
+        print(f"stopped at update {loop.updates}{why}; resume with: {resume_hint(run_id, cfg.tracking_uri)}",
+              file=sys.stderr)
     return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
                      tracker.experiment_id, cfg.tracking_uri, cfg.eval_interval)

@@ -123,6 +123,9 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     cfg = C.apply_overrides(base, flags, "flags")
     if resume_path is not None and not ns.trust_plugins:
         refuse_stored_plugins(base, {**file_values, **flags}, "the checkpoint's config", "a checkpoint")
+    C.check_values(cfg)  # at parse time: a bad number is refused before a store, a plugin or a run is touched
+    if resume_path is None:  # a resume may change only keys every algorithm reads (budgets, intervals)
+        C.check_reads(cfg, [*file_values, *flags])
     return cfg, resume_path, ns.progress
 
 

@@ -11,11 +11,15 @@ from typing import Iterable
 
 import numpy as np
 
+from evo_ued.common.files import UserFileError, read_user_file
+
 MIN_SIZE = 4
 MAX_SIZE = 256
 # The longest episode horizon accepted anywhere (config, level files): ~4x the largest grid's cells
 # would already be absurd; beyond this an evaluation runs for days.
 MAX_EPISODE_STEPS = 100_000
+# The largest level's map is 256 x 257 characters: a level file past 1 MiB is not a level.
+MAX_LEVEL_FILE_BYTES = 1 << 20
 
 DIR_NAMES = ("east", "south", "west", "north")
 DIR_ARROWS = (">", "v", "<", "^")
@@ -38,6 +42,21 @@ def _parse_direction(value: str, where: str) -> int:
     raise LevelError(f"{where}: agent_dir {value!r} is not one of east, south, west, north or 0-3")
 
 
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_xy(what: str, xy: object) -> None:
+    if (isinstance(xy, (str, bytes)) or not hasattr(xy, "__len__") or len(xy) != 2  # type: ignore[arg-type]
+            or not all(_is_int(c) for c in xy)):  # type: ignore[union-attr]
+        raise LevelError(f"{what} must be a tuple (x, y) of two ints, got {type(xy).__name__} {xy!r:.60}")
+
+
+def _check_dir(agent_dir: object) -> None:
+    if not _is_int(agent_dir):
+        raise LevelError(f"agent_dir must be an int 0-3, got {type(agent_dir).__name__} {agent_dir!r:.60}")
+
+
 class Level:
     """A W x H grid level. ``walls`` and ``lava`` are bool arrays ``[y, x]`` with the border included.
 
@@ -54,6 +73,9 @@ class Level:
         lava: np.ndarray | None = None,
         meta: dict[str, str] | None = None,
     ) -> None:
+        _check_xy("goal", goal)  # int() below would truncate a goal of (2.5, 1) to (2, 1) without a word
+        _check_xy("agent", agent)
+        _check_dir(agent_dir)
         self.walls = np.array(walls, dtype=bool)
         self.lava = np.zeros_like(self.walls) if lava is None else np.array(lava, dtype=bool)
         self.goal = (int(goal[0]), int(goal[1]))
@@ -65,13 +87,17 @@ class Level:
     @classmethod
     def empty(cls, width: int, height: int | None = None, goal: tuple[int, int] | None = None,
               agent: tuple[int, int] = (1, 1), agent_dir: int = 0) -> "Level":
-        """An empty walled room; the goal defaults to the bottom-right interior corner."""
+        """An empty walled room; the goal defaults to the bottom-right interior corner. LevelError
+        (one line naming the argument) for a size, goal, agent or direction that makes no valid level."""
         height = width if height is None else height
+        for what, n in (("width", width), ("height", height)):
+            if not _is_int(n) or not MIN_SIZE <= n <= MAX_SIZE:
+                raise LevelError(f"{what} must be an int in [{MIN_SIZE}, {MAX_SIZE}] (outer wall included), got {n!r:.60}")
         walls = np.zeros((height, width), dtype=bool)
         walls[0, :] = walls[-1, :] = walls[:, 0] = walls[:, -1] = True
         if goal is None:
             goal = (width - 2, height - 2)
-        return cls(walls, goal, agent, agent_dir)
+        return cls(walls, goal, agent, agent_dir).validate()
 
     @classmethod
     def from_text(cls, text: str) -> "Level":
@@ -139,10 +165,11 @@ class Level:
     def from_file(cls, path: str) -> "Level":
         """Read one level file; errors name the file."""
         try:
-            with open(path, encoding="utf-8") as fh:
-                text = fh.read()
-        except OSError as exc:
-            raise LevelError(f"{path}: cannot read level file ({exc.strerror})") from None
+            data = read_user_file(path, "level file", MAX_LEVEL_FILE_BYTES)
+        except UserFileError as exc:
+            raise LevelError(str(exc)) from None
+        try:
+            text = data.decode("utf-8")
         except UnicodeDecodeError:
             raise LevelError(f"{path}: not a text file (level files are UTF-8 ASCII maps)") from None
         try:
@@ -169,6 +196,7 @@ class Level:
     # ----------------------------------------------------------------- validity
     def validate(self) -> "Level":
         """Raise :class:`LevelError` (one line, naming the cell) if the level is not playable."""
+        self._check_types()
         h, w = self.walls.shape if self.walls.ndim == 2 else (0, 0)
         if self.walls.ndim != 2 or not (MIN_SIZE <= w <= MAX_SIZE and MIN_SIZE <= h <= MAX_SIZE):
             raise LevelError(f"size {w}x{h} out of range: width and height must be in [{MIN_SIZE}, {MAX_SIZE}]")
@@ -196,6 +224,18 @@ class Level:
         if self.agent_dir not in (0, 1, 2, 3):
             raise LevelError(f"agent_dir {self.agent_dir} is not 0 (east), 1 (south), 2 (west) or 3 (north)")
         return self
+
+    def _check_types(self) -> None:
+        """An operator edits the attributes in place: a float or str goal, or int walls, would index
+        the grid wrongly far from here. Types only; :meth:`validate` checks the values."""
+        for what in ("walls", "lava"):
+            arr = getattr(self, what)
+            if not isinstance(arr, np.ndarray) or arr.dtype != np.bool_:
+                kind = f"an array of {arr.dtype}" if isinstance(arr, np.ndarray) else type(arr).__name__
+                raise LevelError(f"{what} must be a bool array [y, x], got {kind}")
+        _check_xy("goal", self.goal)
+        _check_xy("agent", self.agent)
+        _check_dir(self.agent_dir)
 
     # ----------------------------------------------------------------- value semantics
     @property

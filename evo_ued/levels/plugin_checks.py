@@ -26,6 +26,11 @@ class NonFiniteScores(PluginError, FloatingPointError):
     training (a FloatingPointError, as the other non-finite values)."""
 
 
+class PluginInterrupt(KeyboardInterrupt):
+    """A plugin raised SystemExit: the run ends as interrupted (its last checkpoint kept, a non-zero
+    exit, one line naming the plugin), not as a clean exit 0 with no word."""
+
+
 def is_user_plugin(spec: object) -> bool:
     return isinstance(spec, str) and ":" in spec
 
@@ -35,6 +40,8 @@ def _call(kind: str, name: str, fn: Callable, *args, **kw):
         return fn(*args, **kw)
     except PluginError:
         raise
+    except SystemExit as exc:
+        raise PluginInterrupt(f"{kind} {name!r} raised SystemExit({exc.code!r})") from None
     except Exception as exc:  # noqa: BLE001 - any failure inside user code is reported naming it
         msg = (str(exc).strip().splitlines() or [""])[0][:200]
         raise PluginError(f"{kind} {name!r} raised {type(exc).__name__}: {msg}") from exc
@@ -110,7 +117,13 @@ def checked_selection(fn: Callable, name: str) -> Callable:
     @functools.wraps(fn)
     def select(population, k: int, rng: np.random.Generator) -> list:
         out = _call("selection", name, fn, population, k, rng)
-        return _check_picks("selection", name, out, k, list(population.members), "in the population")
+        picks = _check_picks("selection", name, out, k, list(population.members), "in the population")
+        for ind in picks:  # a stored level no longer under its own key was edited by the plugin
+            slot = population.slot_of(ind)
+            if slot is None or population[slot] is not ind:
+                raise PluginError(f"selection {name!r} changed a stored level; a selection picks levels, it must "
+                                  "not edit them (copy one to change it)")
+        return picks
 
     return select
 
@@ -120,15 +133,30 @@ def checked_parents(fn: Callable, name: str) -> Callable:
 
     @functools.wraps(fn)
     def parents(played, scores, rollout, k: int) -> list:
+        before = [ind.key() for ind in played]
         out = _call("parents", name, fn, played, scores, rollout, k)
+        if any(_key_or_none(ind) != key for ind, key in zip(played, before)):
+            raise PluginError(f"parents {name!r} changed a replayed level; a parent choice picks levels, it must "
+                              "not edit them (the editor makes the children)")
         return _check_picks("parents", name, out, k, played, "among the replayed levels")
 
     return parents
 
 
+def _key_or_none(ind: Level) -> bytes | None:
+    try:
+        return ind.key()
+    except Exception:  # noqa: BLE001 - a level broken so far that it has no key was changed too
+        return None
+
+
 def check_scores(scores: object, n: int, name: str, updates: int) -> np.ndarray:
-    """A fitness result as float64 ``[n]``: PluginError for a wrong type or shape, NonFiniteScores
-    for NaN or +inf (-inf is the only allowed 'no score')."""
+    """A fitness result as float64 ``[n]``: PluginError for a wrong type or shape or complex numbers
+    (whose imaginary part numpy would drop), NonFiniteScores for NaN or +inf (-inf is the only
+    allowed 'no score')."""
+    if np.iscomplexobj(scores) or (isinstance(scores, (list, tuple)) and any(isinstance(v, complex) for v in scores)):
+        raise PluginError(f"fitness {name!r} returned complex scores; it must return one real float per played "
+                          f"level ({n},)")
     try:
         arr = np.asarray(scores, dtype=np.float64)
     except (TypeError, ValueError):
