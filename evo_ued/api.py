@@ -48,7 +48,17 @@ def train(config: RunConfig, resume: str | None = None, progress: bool | None = 
     """
     from evo_ued.experiments.run import run
 
-    return run(config, resume=resume, progress=progress)
+    _check_arg("config", config, RunConfig, "a RunConfig (make_config(...))")
+    _check_arg("resume", resume, (str, os.PathLike, type(None)), "a run id or checkpoint path")
+    _check_arg("progress", progress, (bool, type(None)), "True, False or None")
+    return run(config, resume=None if resume is None else os.fspath(resume), progress=progress)
+
+
+def _check_arg(name: str, value: Any, types: type | tuple[type, ...], allowed: str) -> None:
+    """ValueError (one line naming the argument and what it takes) for a value of the wrong type."""
+    if not isinstance(value, types) or (isinstance(value, bool) and bool not in (types if isinstance(types, tuple)
+                                                                                   else (types,))):
+        raise ValueError(f"{name} must be {allowed}, got {type(value).__name__} {value!r:.60}")
 
 
 @dataclass
@@ -83,7 +93,9 @@ def load_run(run: str, tracking_uri: str | None = None) -> RunCheckpoint:
     as ``evo-ued eval`` does), or of the checkpoint file ``run``."""
     from evo_ued.tracking.locate import load_checkpoint
 
-    path, state = load_checkpoint(str(run), tracking_uri)
+    _check_arg("run", run, (str, os.PathLike), "a run id or checkpoint path")
+    _check_arg("tracking_uri", tracking_uri, (str, type(None)), "a tracking URI (str) or None")
+    path, state = load_checkpoint(os.fspath(run), tracking_uri)
     return RunCheckpoint(Path(path), state)
 
 
@@ -98,14 +110,16 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
 
     from evo_ued.algorithms.registry import algorithm_name
     from evo_ued.common.threads import torch_threads
-    from evo_ued.experiments.evaluation import maze_list
+    from evo_ued.experiments.evaluation import check_episodes, check_seed, maze_list
     from evo_ued.student.evaluate import evaluate
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    _check_arg("mazes", mazes, str, "all, comma-separated held-out names or level files (a str)")
+    check_episodes(episodes, [], "episodes")
+    check_seed(seed, "seed")
     ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
     cfg = ckpt.config
     names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")
+    check_episodes(episodes, names, "episodes")
     with torch_threads(cfg.act_threads):
         results = evaluate(ckpt.student, names, episodes, seed, reward=cfg.reward)
     return pd.DataFrame([{"maze": r.name, "solved_rate": r.solved_rate, "return": r.mean_return,
@@ -127,8 +141,9 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     """
     import pandas as pd
 
-    run_ids = [runs] if isinstance(runs, str) else list(runs)
-    wanted = None if keys is None else ([keys] if isinstance(keys, str) else list(keys))
+    run_ids = [runs] if isinstance(runs, str) else _str_list("runs", runs)
+    wanted = None if keys is None else ([keys] if isinstance(keys, str) else _str_list("keys", keys))
+    _check_arg("tracking_uri", tracking_uri, (str, type(None)), "a tracking URI (str) or None")
     client, uri = _reader(tracking_uri, run_ids)
     rows: list[dict[str, Any]] = []
     logged: set[str] = set()
@@ -140,6 +155,15 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
                          f"logged: {', '.join(sorted(logged)[:40])}")
     df = pd.DataFrame(rows, columns=_RUN_COLUMNS)
     return df.sort_values(["run_id", "key", "step"], ignore_index=True)
+
+
+def _str_list(name: str, values: Any) -> list[str]:
+    if not isinstance(values, Iterable) or isinstance(values, (bytes, dict)):
+        raise ValueError(f"{name} must be a str or a list of str, got {type(values).__name__}")
+    out = list(values)
+    for v in out:
+        _check_arg(name, v, str, "a str or a list of str")
+    return out
 
 
 def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:
@@ -191,6 +215,15 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     from evo_ued.experiments.episode import write_episode_gif
     from evo_ued.levels.heldout import resolve_maze
 
+    from evo_ued.experiments.evaluation import check_seed
+    from evo_ued.levels.render import check_tile
+
+    _check_arg("maze", maze, (str, os.PathLike), "a held-out maze name or a level file")
+    _check_arg("out", out, (str, os.PathLike, type(None)), "a path ending in .gif, or None")
+    check_seed(seed, "seed")
+    if tile_size is not None:
+        check_tile(tile_size)  # before the checkpoint is read and the episode played
+    maze = os.fspath(maze)
     spec = resolve_maze(maze)  # a bad name or file is reported before any checkpoint is read
     if out is not None and not os.fspath(out).lower().endswith(".gif"):
         raise ValueError(f"{os.fspath(out)}: an episode is written as a GIF; give a path ending in .gif")

@@ -54,6 +54,11 @@ def _parser():
     return p
 
 
+# Bootstrap replicates beyond a million change no printed digit; a figure shows at most a few levels.
+MAX_REPS = 1_000_000
+MAX_LEVELS = 1024
+
+
 def labels(pairs: Sequence[str]) -> dict[str, str]:
     """``RUN=NAME`` pairs as a dict; ValueError naming a malformed one."""
     out = {}
@@ -68,7 +73,9 @@ def labels(pairs: Sequence[str]) -> dict[str, str]:
 def main(argv: Sequence[str]) -> int:
     import os
 
-    from evo_ued.experiments.evaluation import maze_list
+    from evo_ued.config import MAX_SEED
+    from evo_ued.config.limits import count_problem
+    from evo_ued.experiments.evaluation import check_episodes, maze_list
     from evo_ued.levels.level import LevelError
     from evo_ued.tracking.store import client_for
     from evo_ued.tracking.uris import resolve_tracking_uri
@@ -76,10 +83,14 @@ def main(argv: Sequence[str]) -> int:
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
     ns = _parser().parse_args(list(argv))
     try:
-        if ns.episodes < 1 or ns.reps < 1 or ns.levels < 0:
-            raise ValueError("--episodes and --reps must be >= 1, --levels >= 0")
+        for flag, value, low, high in (("--reps", ns.reps, 1, MAX_REPS), ("--levels", ns.levels, 0, MAX_LEVELS),
+                                       ("--seed", ns.seed, 0, MAX_SEED)):
+            problem = count_problem(flag, value, low, high)
+            if problem:
+                raise ValueError(problem)
         labels(ns.label)  # a malformed --label before any work
         mazes = maze_list(ns.mazes)
+        check_episodes(ns.episodes, mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
         client = client_for(uri)
         runs, parent = R.collect(client, ns.targets)

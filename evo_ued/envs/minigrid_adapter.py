@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 
 import numpy as np
@@ -11,7 +12,7 @@ from minigrid.core.world_object import Goal, Lava, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
 from evo_ued.envs.gym_registration import ENV_ID, register_env  # noqa: F401 - re-exported
-from evo_ued.levels.level import Level
+from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE, Level
 
 MISSION = "get to the green goal square"
 
@@ -27,6 +28,11 @@ class LevelEnv(MiniGridEnv):
 
     def __init__(self, level: Level | str | os.PathLike, view_size: int = 5, see_through_walls: bool | None = None,
                  max_steps: int | None = None, render_mode: str | None = None, **kwargs) -> None:
+        _check_args(view_size, see_through_walls, max_steps, render_mode)
+        unknown = sorted(set(kwargs) - _MINIGRID_KWARGS)
+        if unknown:
+            raise ValueError(f"unknown argument {unknown[0]!r}; allowed: level, view_size, see_through_walls, max_steps, "
+                             f"render_mode, {', '.join(sorted(_MINIGRID_KWARGS))}")
         if isinstance(level, (str, os.PathLike)):
             from evo_ued.levels.heldout import resolve_maze
 
@@ -66,6 +72,28 @@ class LevelEnv(MiniGridEnv):
         self.agent_pos = tuple(lv.agent)
         self.agent_dir = lv.agent_dir
         self.mission = MISSION
+
+
+RENDER_MODES = (None, "human", "rgb_array")
+# MiniGridEnv's own keyword arguments that LevelEnv passes through; the others it sets itself.
+_MINIGRID_KWARGS = frozenset(inspect.signature(MiniGridEnv.__init__).parameters) - {
+    "self", "mission_space", "grid_size", "width", "height", "max_steps", "see_through_walls", "agent_view_size",
+    "render_mode", "kwargs", "args"}
+
+
+def _check_args(view_size: object, see_through_walls: object, max_steps: object, render_mode: object) -> None:
+    """One-line ValueErrors naming the argument, before MiniGrid's asserts and numpy's index errors."""
+    def is_int(v: object) -> bool:
+        return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+    if not is_int(view_size) or view_size < 3 or view_size % 2 == 0 or view_size > 2 * MAX_SIZE - 1:  # type: ignore[operator]
+        raise ValueError(f"view_size must be an odd int in [3, {2 * MAX_SIZE - 1}], got {view_size!r:.60}")
+    if max_steps is not None and (not is_int(max_steps) or not 1 <= max_steps <= MAX_EPISODE_STEPS):  # type: ignore[operator]
+        raise ValueError(f"max_steps must be None or an int in [1, {MAX_EPISODE_STEPS}], got {max_steps!r:.60}")
+    if see_through_walls is not None and not isinstance(see_through_walls, (bool, np.bool_)):
+        raise ValueError(f"see_through_walls must be None, True or False, got {see_through_walls!r:.60}")
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be one of {', '.join(map(str, RENDER_MODES))}, got {render_mode!r:.60}")
 
 
 def to_minigrid(level: Level, view_size: int = 5, see_through_walls: bool = True, max_steps: int = 250,

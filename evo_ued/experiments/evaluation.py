@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from evo_ued.config import from_dict, variant
+from evo_ued.config import MAX_SEED, MAXIMA, from_dict, variant
+from evo_ued.config.limits import count_problem, episodes_bytes, memory_problem
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
@@ -37,6 +38,35 @@ def maze_list(spec: str, setting: str = "maze") -> list[str]:
     return mazes
 
 
+def check_episodes(episodes: object, mazes: list[str], flag: str = "--episodes") -> None:
+    """ValueError (one line) unless ``episodes`` is a count in [1, the training config's eval_episodes
+    maximum] whose episodes, played at once on the largest of ``mazes``, fit this machine's memory."""
+    problem = count_problem(flag, episodes, 1, MAXIMA["eval_episodes"])  # type: ignore[arg-type]
+    if problem:
+        raise ValueError(problem)
+    sizes = {m: _cells(resolve_maze(m)) for m in mazes}
+    if sizes:
+        big = max(sizes, key=sizes.__getitem__)
+        problem = memory_problem(episodes_bytes(episodes, sizes[big]),  # type: ignore[arg-type]
+                                 f"{flag} {episodes:,} played at once on {big} ({sizes[big]:,} cells)",
+                                 f"lower {flag}")
+        if problem:
+            raise ValueError(problem)
+
+
+def check_seed(seed: object, flag: str = "--seed") -> None:
+    """ValueError unless ``seed`` is an int every random stream takes ([0, MAX_SEED], as a run's)."""
+    problem = count_problem(flag, seed, 0, MAX_SEED)  # type: ignore[arg-type]
+    if problem:
+        raise ValueError(problem)
+
+
+def _cells(maze: "heldout.HeldoutMaze | heldout.FileMaze") -> int:
+    if isinstance(maze, heldout.FileMaze):
+        return maze.level.width * maze.level.height
+    return maze.size ** 2
+
+
 def load_student(state: dict) -> "Student":
     """The checkpoint's student on this machine's device (``auto``), wherever it was trained."""
     from evo_ued.algorithms.learner import make_student
@@ -55,9 +85,8 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
              log: bool = True) -> tuple[str, str | None]:
     """(the results table, None or why logging back failed). Results are never lost: when a log-back
     fails, the table is also written to a file under runs/eval/ and the message names it."""
-    if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
+    check_episodes(episodes, maze_list(mazes_spec))  # a bad count, name or file before any checkpoint is read
+    check_seed(seed)
     if log:  # a dead server or a missing driver before the evaluation, not after it
         check_tracking_uri(store_uri(tracking_uri))
     loaded = []
