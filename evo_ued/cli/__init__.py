@@ -10,6 +10,7 @@ import os
 import sys
 from typing import Sequence
 
+from evo_ued.common.logs import quiet_third_party
 from evo_ued.experiments.run_args import Parser, parse_run_args  # noqa: F401 - parse_run_args is part of the CLI's API
 
 USAGE = """usage: evo-ued COMMAND [options]
@@ -21,6 +22,8 @@ commands:
   show   render a level to PNG and print its metrics; with --run, a GIF of the run's student playing it
   sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
   report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
+
+every command takes --verbose: third-party INFO logs (MLflow, alembic, Ray, Starlette), off by default
 """
 
 
@@ -130,6 +133,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"evo-ued: error: unknown command '{argv[0]}'; allowed: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    # Every command takes --verbose (each parser lists it); it is read here, before MLflow or Ray is imported.
+    head = argv[:argv.index("--")] if "--" in argv else argv
+    verbose = "--verbose" in head[1:]
+    if verbose:
+        argv.remove("--verbose")
+    quiet_third_party(verbose)
     from evo_ued.common.errors import CheckpointError
 
     try:

@@ -14,6 +14,7 @@ import textwrap
 from typing import Any, Sequence
 
 from evo_ued import config as C
+from evo_ued.common.logs import VERBOSE_HELP
 
 
 class Parser(argparse.ArgumentParser):
@@ -23,6 +24,8 @@ class Parser(argparse.ArgumentParser):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
+        if self.add_help:  # `evo-ued` reads --verbose before the command's parser (evo_ued.common.logs)
+            self.add_argument("--verbose", action="store_true", default=None, help=VERBOSE_HELP)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         if message.startswith("unrecognized arguments"):
@@ -112,7 +115,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     flags: dict[str, Any] = {}
     ppo: dict[str, Any] = {}
     for key, value in vars(ns).items():
-        if value is None or key in ("config", "resume", "progress", "trust_plugins"):
+        if value is None or key in ("config", "resume", "progress", "trust_plugins", "verbose"):
             continue
         if key.startswith("ppo__"):
             ppo[key[5:]] = value
