@@ -222,9 +222,17 @@ def checkpoints(folder: Path) -> list[Path]:
     return sorted((p for p in folder.glob("ckpt-*.pt") if _step(p) >= 0), key=_step)
 
 
-def rotate(folder: Path, keep: int) -> list[Path]:
-    """Keep the ``keep`` newest ``ckpt-*.pt`` files in ``folder``; returns the removed ones."""
-    old = checkpoints(folder)[:-keep] if keep > 0 else []
+def archived(path: Path, archive_every: int) -> bool:
+    """Whether the checkpoint ``path`` is kept for good: its update is a positive multiple of
+    ``archive_every`` (0: none is), as a paper's fixed-update comparisons (update 20000) need."""
+    step = _step(path)
+    return archive_every > 0 and step > 0 and step % archive_every == 0
+
+
+def rotate(folder: Path, keep: int, archive_every: int = 0) -> list[Path]:
+    """Keep the ``keep`` newest ``ckpt-*.pt`` files in ``folder`` (0: every one) and the archived ones
+    (:func:`archived`), which never rotate away; returns the removed ones."""
+    old = [p for p in checkpoints(folder)[:-keep] if not archived(p, archive_every)] if keep > 0 else []
     for p in old:
         try:
             p.unlink(missing_ok=True)

@@ -121,7 +121,9 @@ class RunConfig:
     checkpoint_interval: int = 100
     """Write a checkpoint every this many updates (and at a clean stop)."""
     keep_checkpoints: int = 3
-    """How many recent checkpoints to keep on disk."""
+    """How many recent checkpoints to keep on disk: N, or all (also 0) to keep every one; archived ones (--archive-every) come on top."""
+    archive_every: int = 0
+    """Also write a checkpoint at every multiple of this many updates and keep it for good, never rotated away (e.g. 5000 keeps ckpt-5000.pt ... ckpt-20000.pt to compare fixed updates); 0: none."""
     status_every: int = 60
     """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
     tracking_uri: str | None = None
@@ -137,7 +139,7 @@ class RunConfig:
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count", "episode_gifs",
-    "checkpoint_interval", "keep_checkpoints", "tracking_uri", "threads", "act_threads", "run_name",
+    "checkpoint_interval", "keep_checkpoints", "archive_every", "tracking_uri", "threads", "act_threads", "run_name",
     "checkpoint_dir", "status_every", "device", "backend", "precision",
 })
 # Not the experiment: an MLflow run cannot move to another one.
@@ -274,12 +276,18 @@ def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunC
     return dataclasses.replace(cfg, **changes)
 
 
+# Counts whose 0 means "every one", also written `all` (`--keep-checkpoints all`).
+ALL_KEYS = frozenset({"keep_checkpoints"})
+
+
 def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
     if isinstance(current, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
         return value
     if isinstance(current, int) and not isinstance(current, bool):
+        if key in ALL_KEYS and isinstance(value, str) and value.strip().lower() == "all":
+            return 0
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
         return value
@@ -408,12 +416,13 @@ def check_values(cfg: RunConfig) -> RunConfig:
     from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE
 
     positive = ("updates", "num_envs", "num_steps", "capacity", "grid_size", "view_size", "max_steps", "threads",
-                "act_threads", "image_count", "keep_checkpoints", "adversary_blocks")
+                "act_threads", "image_count", "adversary_blocks")
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ConfigError(f"'{key}' must be >= 1, got {getattr(cfg, key)}")
     # num_edits 0 makes each child a copy of its parent, as the editors allow: an ablation.
-    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every", "num_edits"):
+    for key in ("eval_interval", "image_interval", "checkpoint_interval", "eval_episodes", "status_every", "num_edits",
+                "keep_checkpoints", "archive_every"):
         if getattr(cfg, key) < 0:
             raise ConfigError(f"'{key}' must be >= 0, got {getattr(cfg, key)}")
     if not 0 <= cfg.seed <= MAX_SEED:

@@ -31,8 +31,8 @@ LEVEL_CHAPTERS = ("new", "replay", "edited")
 STUDENT_KEYS = ("return", "solved", "levels_solved", "first_solved")
 # What every method's training levels are summarised by, under levels/train/ (the progress line, the UI
 # view and the report read these whatever the method: replayed levels for ACCEL and PLR, generated
-# ones for DR, PAIRED and Minimax).
-TRAINING_KEYS = ("walls", "shortest_path", "solvable")
+# ones for DR, PAIRED and Minimax). Lava tiles are the lava setting's obstacles, as walls the maze's.
+TRAINING_KEYS = ("walls", "shortest_path", "solvable", "lava")
 
 
 class LevelMetrics(NamedTuple):

@@ -30,7 +30,7 @@ from evo_ued.algorithms.loop import LivelockError
 from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
-from evo_ued.config import RESUMABLE_KEYS, RunConfig, changes, from_dict, replay_needs, to_dict, variant
+from evo_ued.config import RESUMABLE_KEYS, RunConfig, block_tile, changes, from_dict, replay_needs, to_dict, variant
 from evo_ued.experiments.preflight import prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
@@ -118,10 +118,11 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                  loop.student), file=sys.stderr, flush=True)
     waits = cfg.replay_prob > 0 and not cfg.train_on_new and cfg.adversary == "none"
     bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every,
-                 warmup=replay_needs(cfg) if waits else None)
+                 warmup=replay_needs(cfg) if waits else None, obstacle=block_tile(cfg))
     last_ckpt: Path | None = None
     status = "FINISHED"
-    marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
+    marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval,
+             "archive": cfg.archive_every}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
     t_start = time.perf_counter()
     held_out: tuple[int, float] | None = None
@@ -132,7 +133,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         payload = {"config": to_dict(cfg), "run_id": run_id, "loop": loop.state_dict(),
                    "metrics_pending": steps.pending(), "precision": loop.student.precision}
         path = ckpt.save(payload, folder / f"ckpt-{loop.updates}.pt")
-        removed = ckpt.rotate(folder, cfg.keep_checkpoints)
+        removed = ckpt.rotate(folder, cfg.keep_checkpoints, cfg.archive_every)
         tracker.log_artifact(str(path), "checkpoints")
         tracker.delete_artifacts([f"checkpoints/{p.name}" for p in removed])  # the copies rotate too
         return path
@@ -174,6 +175,10 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                 if due["ckpt"] and loop.updates >= due["ckpt"]:
                     last_ckpt = write_checkpoint()
                     due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
+                if due["archive"] and loop.updates >= due["archive"]:  # kept for good: rotate() skips it
+                    if last_ckpt is None or last_ckpt.name != f"ckpt-{loop.updates}.pt":
+                        last_ckpt = write_checkpoint()
+                    due["archive"] = _next_mark(loop.updates, marks["archive"])
     except KeyboardInterrupt as exc:
         aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
         if isinstance(exc, PluginInterrupt):

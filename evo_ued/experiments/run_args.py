@@ -47,6 +47,16 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def _int_or_all(text: str) -> int:
+    """``all`` is 0, a count's "every one" (C.ALL_KEYS)."""
+    if text.strip().lower() == "all":
+        return 0
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}: give a count or all") from None
+
+
 def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefix: str = "") -> None:
     docs = field_docs(cls)
     allowed = C.choices(cls)
@@ -61,6 +71,8 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefi
         help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
         if isinstance(default, bool):
             parser.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        elif isinstance(default, int) and f.name in C.ALL_KEYS:
+            parser.add_argument(flag, dest=dest, type=_int_or_all, default=None, metavar="N|all", help=help_text)
         elif isinstance(default, int):
             parser.add_argument(flag, dest=dest, type=int, default=None, metavar="N", help=help_text)
         elif isinstance(default, float):

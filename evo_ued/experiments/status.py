@@ -3,7 +3,8 @@
 A terminal gets a tqdm bar whose postfix carries the same fields as a status line. Without a terminal
 (output piped, nohup) or on a terminal that reports 0 columns (where tqdm draws nothing), a status
 line goes to stderr every ``every`` seconds: updates, s/update, ETA, student return, the latest
-held-out solved rate, and the mean walls and shortest path of the levels the student trains on.
+held-out solved rate, and the mean walls (lava tiles in the lava setting) and shortest path of the levels
+the student trains on.
 """
 
 from __future__ import annotations
@@ -138,11 +139,15 @@ class UpdateRate:
 
 class Status:
     """Progress of one run: a bar, or a line every ``every`` seconds (0: no lines). ``warmup``: the
-    levels the population must hold before the first update (ACCEL, Robust PLR), shown until then."""
+    levels the population must hold before the first update (ACCEL, Robust PLR), shown until then.
+    ``obstacle``: what the setting's levels are built of, ``wall`` or ``lava`` (config.block_tile)."""
 
     def __init__(self, total: int, initial: int, mode: str, every: float = 60.0, stream: IO | None = None,
-                 warmup: int | None = None) -> None:
+                 warmup: int | None = None, obstacle: str = "wall") -> None:
         self.total, self.mode, self.every = total, mode, float(every)
+        # The setting's own measure of a level: its walls on the maze, its lava tiles on lava (a lava
+        # level has no interior wall, so "walls 0.0" would say nothing).
+        self.obstacle = "lava" if obstacle == "lava" else "walls"
         self.stream = sys.stderr if stream is None else stream
         self.latest: dict[str, float] = {}
         self.eval_step: int | None = None
@@ -175,7 +180,7 @@ class Status:
         return {
             "return": _num(m, "student/replay_return", "student/new_return"),
             "held-out solved": solved if self.eval_step is None else f"{solved} (@{self.eval_step})",
-            "walls": _num(m, "levels/train/walls", fmt=".1f"),
+            self.obstacle: _num(m, f"levels/train/{self.obstacle}", fmt=".1f"),
             "path": _num(m, "levels/train/shortest_path", fmt=".1f"),
         }
 
