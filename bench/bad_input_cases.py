@@ -94,6 +94,7 @@ def make_world(root: Path) -> dict[str, str]:
     (root / "long.txt").write_text("max_steps: 99999999999\n####\n#A.#\n#.G#\n####\n")
     (root / "bin.toml").write_bytes(b"\xff\xfe\x00binary\x80" * 20)
     (root / "adir").mkdir()
+    _inputs_world(root)
     sweepstore = f"sqlite:///{root}/sweep.db"
     spec = SweepSpec(["accel"], [0], ["--fitness", "rel14evil:x"], checkpoint_root=str(root / "sweep-ckpt"))
     _, sweep = create_parent(client_for(sweepstore), sweepstore, "crafted", spec, "evo-ued sweep (crafted)")
@@ -185,4 +186,146 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # Inputs checked before work (issue 35 item 5, issue 36 item 5): files, ranges, unread flags, plugin results.
+    (["run", "--config", "fifo.toml"], "fifo.toml: cannot read config file: it is a FIFO (named pipe)"),
+    (["run", "--config", "/dev/zero"], "/dev/zero: cannot read config file: it is a device"),
+    (["run", "--config", "adir"], "adir: cannot read config file: it is a directory"),
+    (["run", "--config", "huge.toml"], "huge.toml: config file is 3,000,000,000 bytes; at most 1,048,576 are read"),
+    (["show", "fifo.txt"], "fifo.txt: cannot read level file: it is a FIFO"),
+    (["show", "/dev/zero"], "/dev/zero: cannot read level file: it is a device"),
+    (["eval", "x", "--mazes", "fifo.txt"], "fifo.txt: cannot read level file: it is a FIFO"),
+    (["eval", "x", "--mazes", "huge.txt"], "huge.txt: level file is 3,000,000,000 bytes; at most 1,048,576"),
+    (["report", "x", "-o", "out", "--mazes", "fifo.txt"], "fifo.txt: cannot read level file: it is a FIFO"),
+    (["run", "--ppo.lr", "1e300"], "'ppo.lr' must be in (0, 1], got 1e+300"),
+    (["run", "--ppo.clip", "1e30"], "'ppo.clip' must be > 0 and <= 100, got 1e+30"),
+    (["run", "--ppo.max-grad-norm", "1e300"], "'ppo.max_grad_norm' must be > 0 and <= 1e+09"),
+    (["run", "--rank-temperature", "1e9"], "'rank_temperature' must be > 0 and <= 1000"),
+    (["run", "--preset", "paired", "--adversary-blocks", "2147483647"], "'adversary_blocks' must be <= 169 (the 13x13"),
+    (["run", "--num-envs", "4096", "--num-steps", "100000"], "steps and its PPO update would need about"),
+    (["eval", "x", "--episodes", "99999999999"], "--episodes must be in [1, 100,000], got 99,999,999,999"),
+    (["eval", "x", "--seed", "-1"], "--seed must be in [0, 4,294,967,295], got -1"),
+    (["report", "x", "-o", "out", "--episodes", "99999999999"], "--episodes must be in [1, 100,000]"),
+    (["report", "x", "-o", "out", "--reps", "0"], "--reps must be in [1, 1,000,000], got 0"),
+    (["eval", "x", "--episode", "3"], "unrecognized arguments: --episode"),
+    (["show", "Maze", "--ou", "x.png"], "unrecognized arguments: --ou"),
+    (["ui", "--por", "5001"], "unrecognized arguments: --por"),
+    (["report", "x", "-o", "out", "--episode", "3"], "unrecognized arguments: --episode"),
+    (["run", "--preset", "paired", "--algorithm", "population"], "--algorithm population ignores --adversary paired"),
+    (["run", "--algorithm", "learned_generator"], "--algorithm learned_generator needs --adversary paired or minimax"),
+    (["run", "--preset", "dr", "--num-edits", "3"], "--num-edits is not read by preset dr without --edit-levels"),
+    (["run", "--preset", "paired", "--fitness", "maxmc"], "--fitness is not read by the learned generator"),
+    (["run", "--adversary-blocks", "10"], "--adversary-blocks is not read by the population loop"),
+    (["run", "--editor", "paper", "--operators", "add"], "--operators is not read by --editor paper"),
+    (["run", "--preset", "dr", "--selection", "rel14plug:sel_foreign"], "--selection is not read by preset dr with --replay-prob 0"),
+    (["run", "--keep-checkpoints", "-1"], "'keep_checkpoints' must be >= 0, got -1"),
+    (["run", "--keep-checkpoints", "alll"], "argument --keep-checkpoints: invalid value 'alll': give a count or all"),
+    (["run", "--archive-every", "-5"], "'archive_every' must be >= 0, got -5"),
+    (["run", *SMALL, "--operators", "inplug:op_goal_float"], "operator 'inplug:op_goal_float' left an invalid level: goal must be a tuple (x, y) of two ints"),
+    (["run", *SMALL, "--operators", "inplug:op_goal_str"], "left an invalid level: goal must be a tuple (x, y) of two ints, got str"),
+    (["run", *SMALL, "--operators", "inplug:op_walls_int"], "left an invalid level: walls must be a bool array [y, x], got an array of int64"),
+    (["run", *SMALL, "--generator", "inplug:gen_goal_float"], "generator 'inplug:gen_goal_float' returned an invalid level: goal must be"),
+    (["run", *SMALL, "--generator", "inplug:gen_walls_int"], "returned an invalid level: walls must be a bool array"),
+    (["run", *SMALL, "--fitness", "inplug:fit_complex"], "fitness 'inplug:fit_complex' returned complex scores"),
+    (["run", *SMALL, "--parents", "inplug:par_corrupt"], "parents 'inplug:par_corrupt' changed a replayed level"),
+    (["run", *SMALL, "--selection", "inplug:sel_corrupt"], "selection 'inplug:sel_corrupt' changed a stored level"),
+    (["run", *SMALL, "--operators", "inplug:op_exit"], "operator 'inplug:op_exit' raised SystemExit(0) in the dry run"),
+    (["run", *SMALL, "--algorithm", "inplug:not_a_class"], "algorithm 'inplug:not_a_class' is a function, not a class"),
+    (["run", *SMALL, "--algorithm", "inplug:Half"], "algorithm 'inplug:Half' has no display_name, dry_run, cycle"),
+    (["run", *SMALL, "--algorithm", "inplug:Exits"], "algorithm 'inplug:Exits' raised SystemExit(3) in its dry run"),
+    (["run", *SMALL, "--fitness", "./nope.py:fn"], "fitness './nope.py:fn': cannot read"),
+    (["run", *SMALL, "--fitness", "fifo.py:fn"], "fifo.py is not a .py file"),
 ]
+
+
+# Plugins that break their result contracts, and files that are not regular or too large (sparse, so free).
+INPUTS_PLUGINS = """
+import numpy as np
+
+from evo_ued import Level
+
+
+def op_goal_float(ind, rng, **kw):
+    ind.goal = (2.5, 1.0)
+    return (ind,)
+
+
+def op_goal_str(ind, rng, **kw):
+    ind.goal = "ab"
+    return (ind,)
+
+
+def op_walls_int(ind, rng, **kw):
+    ind.walls = ind.walls.astype(np.int64)
+    return (ind,)
+
+
+def gen_goal_float(rng, size=15, **kw):
+    lv = Level.empty(size)
+    lv.goal = (2.0, 3.0)
+    return lv
+
+
+def gen_walls_int(rng, size=15, **kw):
+    lv = Level.empty(size)
+    lv.walls = lv.walls.astype(np.int32)
+    return lv
+
+
+def fit_complex(rollout, ctx):
+    return np.ones(len(rollout.levels)) * (1 + 2j)
+
+
+def par_corrupt(played, scores, rollout, k):
+    for p in played:
+        x, y = p.agent
+        p.walls[y, x] = True
+    return [played[i % len(played)] for i in range(k)]
+
+
+def sel_corrupt(population, k, rng):
+    members = list(population.members)
+    for p in members:
+        x, y = p.agent
+        p.walls[y, x] = True
+    return [members[i % len(members)] for i in range(k)]
+
+
+def op_exit(ind, rng, **kw):
+    raise SystemExit(0)
+
+
+def not_a_class(cfg):
+    return None
+
+
+class Half:
+    pass
+
+
+class Exits:
+    def __init__(self, cfg): ...
+    def cycle(self): ...
+    def state_dict(self): ...
+    def load_state_dict(self, state): ...
+    def top_levels(self, k): ...
+    def final_artifacts(self): ...
+
+    @classmethod
+    def display_name(cls, cfg):
+        return "Exits"
+
+    @classmethod
+    def dry_run(cls, cfg):
+        raise SystemExit(3)
+"""
+
+
+def _inputs_world(root: Path) -> None:
+    import os
+
+    (root / "inplug.py").write_text(INPUTS_PLUGINS)
+    for name in ("fifo.toml", "fifo.txt", "fifo.py"):
+        os.mkfifo(root / name)
+    for name in ("huge.toml", "huge.txt"):
+        with open(root / name, "wb") as fh:
+            fh.truncate(3_000_000_000)

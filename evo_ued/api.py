@@ -46,11 +46,11 @@ def train(config: RunConfig, resume: str | None = None, progress: bool | None = 
     ``resume`` is a run id or checkpoint file to continue. ``progress``: False (default) prints a
     status line every ``config.status_every`` s on stderr, True a progress bar.
     """
-    from evo_ued.experiments.run import run
-
     _check_arg("config", config, RunConfig, "a RunConfig (make_config(...))")
     _check_arg("resume", resume, (str, os.PathLike, type(None)), "a run id or checkpoint path")
     _check_arg("progress", progress, (bool, type(None)), "True, False or None")
+    from evo_ued.experiments.run import run
+
     return run(config, resume=None if resume is None else os.fspath(resume), progress=progress)
 
 
@@ -106,16 +106,17 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
 
     ``mazes``: all (the run's suite), comma-separated held-out names, or level files.
     """
+    from evo_ued.experiments.evaluation import check_episodes, check_seed, maze_list
+
+    _check_arg("mazes", mazes, str, "all, comma-separated held-out names or level files (a str)")
+    check_episodes(episodes, [], "episodes")  # the count now; its memory once the run's mazes are known
+    check_seed(seed, "seed")
     import pandas as pd
 
     from evo_ued.algorithms.registry import algorithm_name
     from evo_ued.common.threads import torch_threads
-    from evo_ued.experiments.evaluation import check_episodes, check_seed, maze_list
     from evo_ued.student.evaluate import evaluate
 
-    _check_arg("mazes", mazes, str, "all, comma-separated held-out names or level files (a str)")
-    check_episodes(episodes, [], "episodes")
-    check_seed(seed, "seed")
     ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
     cfg = ckpt.config
     names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")

@@ -95,7 +95,7 @@ def memory_problem(need: int, what: str, fix: str) -> str | None:
     have = physical_memory()
     if have is None or need <= have:
         return None
-    return f"{what} need about {human_bytes(need)} of memory and this machine has {human_bytes(have)}; {fix}"
+    return f"{what} would need about {human_bytes(need)} of memory; this machine has {human_bytes(have)}; {fix}"
 
 
 def count_problem(flag: str, value: int, low: int, high: int) -> str | None:
