@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Literal, get_args, get_type_hints
 
 from evo_ued.common.device import backend_for
-from evo_ued.common.files import UserFileError, read_user_file
 from evo_ued.common.device import resolve as resolve_device
+from evo_ued.common.files import UserFileError, read_user_file
 from evo_ued.common.plugins import split_list
 from evo_ued.common.precision import for_student as precision_for
 from evo_ued.config import limits
