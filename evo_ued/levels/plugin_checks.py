@@ -119,7 +119,10 @@ def checked_selection(fn: Callable, name: str) -> Callable:
         out = _call("selection", name, fn, population, k, rng)
         picks = _check_picks("selection", name, out, k, list(population.members), "in the population")
         for ind in picks:  # a stored level no longer under its own key was edited by the plugin
-            slot = population.slot_of(ind)
+            try:
+                slot = population.slot_of(ind)
+            except Exception:  # noqa: BLE001 - edited so far that it has no key any more
+                slot = None
             if slot is None or population[slot] is not ind:
                 raise PluginError(f"selection {name!r} changed a stored level; a selection picks levels, it must "
                                   "not edit them (copy one to change it)")
