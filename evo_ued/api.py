@@ -56,8 +56,8 @@ def train(config: RunConfig, resume: str | None = None, progress: bool | None = 
 
 def _check_arg(name: str, value: Any, types: type | tuple[type, ...], allowed: str) -> None:
     """ValueError (one line naming the argument and what it takes) for a value of the wrong type."""
-    if not isinstance(value, types) or (isinstance(value, bool) and bool not in (types if isinstance(types, tuple)
-                                                                                   else (types,))):
+    allowed_types = types if isinstance(types, tuple) else (types,)
+    if not isinstance(value, allowed_types) or (isinstance(value, bool) and bool not in allowed_types):  # bool is an int
         raise ValueError(f"{name} must be {allowed}, got {type(value).__name__} {value!r:.60}")
 
 
@@ -140,11 +140,11 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     A curve per run: ``df[df.key == K].pivot(index="step", columns="run_name", values="value")``.
     Unknown run ids and keys no run logged are a one-line ValueError.
     """
-    import pandas as pd
-
     run_ids = [runs] if isinstance(runs, str) else _str_list("runs", runs)
     wanted = None if keys is None else ([keys] if isinstance(keys, str) else _str_list("keys", keys))
     _check_arg("tracking_uri", tracking_uri, (str, type(None)), "a tracking URI (str) or None")
+    import pandas as pd
+
     client, uri = _reader(tracking_uri, run_ids)
     rows: list[dict[str, Any]] = []
     logged: set[str] = set()
@@ -214,9 +214,8 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     ``out`` defaults to ``<maze>-<run id's first 8>.gif`` in the current folder; it must end in .gif.
     """
     from evo_ued.experiments.episode import write_episode_gif
-    from evo_ued.levels.heldout import resolve_maze
-
     from evo_ued.experiments.evaluation import check_seed
+    from evo_ued.levels.heldout import resolve_maze
     from evo_ued.levels.render import check_tile
 
     _check_arg("maze", maze, (str, os.PathLike), "a held-out maze name or a level file")
