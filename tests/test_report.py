@@ -3,6 +3,7 @@ stored metrics, publication figures (PDF and 300-dpi PNG, labelled axes, a legen
 the paper's numbers under `--paper`, and everything logged to the sweep's parent run."""
 
 import csv
+import math
 import re
 
 import numpy as np
@@ -238,8 +239,10 @@ def test_paper_numbers_beside_ours_only_under_paper(report, built):
     md = (out / "table.md").read_text()
     a = scores["ACCEL"][:, 1]
     line = next(l for l in md.splitlines() if l.startswith("| Maze |") and "0.52 ± 0.26" in l)
-    assert line.split(" | ")[1:4] == [f"{a.mean():.2f} ± {a.std(ddof=1) / np.sqrt(2):.2f}", "0.52 ± 0.26",
-                                      f"{a.mean() - 0.52:+.2f}"]
+    cells = [c.replace("**", "").replace("\\*", "") for c in line.split(" | ")[1:4]]
+    assert cells == [f"{a.mean():.2f} ± {a.std(ddof=1) / np.sqrt(2):.2f}", "0.52 ± 0.26", f"{a.mean() - 0.52:+.2f}"]
+    # The paper's bold: within one s.e. of the row's best mean (DR's 0.43 + 0.23 reaches ACCEL's 0.52).
+    assert "**0.52 ± 0.26**" in line and "**0.43 ± 0.23**" in line
     assert "ACCEL = Table 3 ACCEL (from empty rooms)" in md and "DR = Table 3 DR (0-60 blocks)" in md
     assert "PAIRED" not in md and "Minimax" not in md  # neither ran
     assert line in (out.parent / "stdout.txt").read_text()  # printed too
@@ -303,7 +306,7 @@ def test_paper_rows_mean_over_table3_mazes_lava_columns_and_no_column():
     assert not any(p.row in ("PerfectMazeLarge", "PerfectMazeXL") for p in paper)
     md = R.paper_markdown(paper, recs, ["ACCEL", "PLR"])
     assert "No paper column for PLR (generator dr)." in md
-    row = f"| **{R.PAPER_MEAN}** | {mean.ours:.2f} ± {mean.ours_se:.2f} | 0.88 ± 0.04 | {mean.ours - 0.88:+.2f} |"
+    row = f"| **{R.PAPER_MEAN}** | **{mean.ours:.2f} ± {mean.ours_se:.2f}** | **0.88 ± 0.04** | {mean.ours - 0.88:+.2f} |"
     assert row in md
     # Lava runs read Table 2, the column chosen by the generator.
     lava = heldout.names("lava")
@@ -314,6 +317,11 @@ def test_paper_rows_mean_over_table3_mazes_lava_columns_and_no_column():
     plr = paper[("PLR-robust", "Lava10Tiles")]
     assert (plr.column, plr.paper, plr.table) == ("PLR binomial", 0.35, "Table 2")
     assert paper[("DR", "Lava20Tiles")].diff == pytest.approx(0.5 - 0.23)
+    # Welch's test against the PLR of the paper's columns (here the Binomial one): constant 0.5 vs 0.25.
+    assert paper[("DR", "LavaEmpty")].p_vs_plr == 0.0 and paper[("DR", "LavaEmpty")].plr == "PLR-robust"
+    assert math.isnan(plr.p_vs_plr)
+    md = R.paper_markdown(list(paper.values()), recs, ["DR", "PLR-robust"])
+    assert "| LavaEmpty | **0.50 ± 0.00\\*** |" in md and "against PLR, here PLR-robust (Table 2 PLR binomial)" in md
 
 
 def test_one_algorithm_on_two_generators_is_two_methods_with_their_own_paper_columns():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from evo_ued.experiments.stats import iqm, iqm_ci, mean_stderr
+from evo_ued.experiments.stats import iqm, iqm_ci, mean_stderr, welch
 
 
 def test_mean_stderr_hand_computed():
@@ -102,3 +102,24 @@ def test_mean_ci_resamples_whole_runs():
     assert all(x.tolist() == pytest.approx([0.2, 0.4]) for x in mean_ci(same))
     with pytest.raises(ValueError, match="runs, points"):
         mean_ci(np.zeros(3))
+
+
+def test_welch_hand_computed():
+    # a: mean 2, variance 1; b: mean 7, variance 20/3. va/na + vb/nb = 1/3 + 5/3 = 2.
+    t, df, p = welch([1, 2, 3], [4, 6, 8, 10])
+    assert t == pytest.approx(-5 / math.sqrt(2))
+    assert df == pytest.approx(4 / ((1 / 3) ** 2 / 2 + (5 / 3) ** 2 / 3))  # 216/53
+    from scipy.stats import ttest_ind
+
+    ref = ttest_ind([1, 2, 3], [4, 6, 8, 10], equal_var=False)
+    assert p == pytest.approx(ref.pvalue) and 0.02 < p < 0.03
+
+
+def test_welch_degenerate_and_bad_input():
+    assert welch([0.5, 0.5], [0.5, 0.5]) == (0.0, math.inf, 1.0)
+    t, _, p = welch([1.0, 1.0], [0.0, 0.0])
+    assert t == math.inf and p == 0.0
+    with pytest.raises(ValueError, match="at least 2 values"):
+        welch([1.0], [1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        welch([1.0, math.nan], [1.0, 2.0])

@@ -9,7 +9,8 @@
   rliable draws with numpy's global RNG whatever `random_state` says, so it is seeded globally.
 - Against the paper (`--paper`): :func:`paper_rows` puts the paper's published mean ± s.e.
   (:mod:`evo_ued.experiments.paper_numbers`: Table 3 for mazes, Table 2 for lava sets) beside ours, with ours
-  minus the paper's, for each method the paper has a column for.
+  minus the paper's, for each method the paper has a column for, and the p-value of Welch's t-test of
+  each method against our run of the paper's PLR column, as the paper marks its Table 3.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from evo_ued.experiments import paper_numbers as P
-from evo_ued.experiments.stats import mean_stderr
+from evo_ued.experiments.stats import mean_stderr, welch
 from evo_ued.experiments.sweep import SWEEP_TAG
 
 FINAL = "eval/final"
@@ -267,7 +268,7 @@ def write_csv(rows: Sequence[Row], path: Path, paper: Sequence[PaperRow] | None 
     """The table; with ``paper`` (``--paper``), the paper's number, its source and ours minus it on
     each row it has one for, and the paper-comparable mean row."""
     cols = ["method", "row", "value", "se", "ci_low", "ci_high", "n_runs"]
-    extra = ["paper_table", "paper_column", "paper_value", "paper_se", "ours_minus_paper"]
+    extra = ["paper_table", "paper_column", "paper_value", "paper_se", "ours_minus_paper", "welch_p_vs_plr"]
     by = {(p.method, p.row): p for p in paper or []}
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
@@ -278,7 +279,8 @@ def write_csv(rows: Sequence[Row], path: Path, paper: Sequence[PaperRow] | None 
             line = [r.method, r.row, *(_num(v) for v in (r.value, r.se, r.ci_low, r.ci_high)), r.n_runs]
             if paper is not None:
                 p = by.get((r.method, r.row))
-                line += ([p.table, p.column, _num(p.paper), _num(p.paper_se), _num(p.diff)] if p else [""] * 5)
+                line += ([p.table, p.column, _num(p.paper), _num(p.paper_se), _num(p.diff), _num(p.p_vs_plr)]
+                         if p else [""] * 6)
             w.writerow(line)
 
 
@@ -317,6 +319,8 @@ class PaperRow:
     column: str  # the paper's column, e.g. "DR uniform"
     paper: float
     paper_se: float
+    p_vs_plr: float = math.nan  # Welch's t-test against the method in the paper's PLR column (NaN: none)
+    plr: str = ""  # that method
 
     @property
     def diff(self) -> float:
@@ -332,10 +336,42 @@ def paper_columns(records: Sequence[RunRecord], setting: str) -> dict[str, str |
     return {m: P.column(setting, *next(iter(g))) if len(g) == 1 else None for m, g in runs.items()}
 
 
+# The paper tests every method against PLR (Table 3: PLR-robust; Table 2 has two PLRs: the uniform
+# one, whose generator matches ACCEL's lava_empty start least badly, then the Binomial one).
+PLR_COLUMNS = {"maze": ("PLR-robust",), "lava": ("PLR uniform", "PLR binomial")}
+SIGNIFICANCE = 0.05
+
+
+def plr_method(columns: dict[str, str | None], setting: str) -> str | None:
+    """Our method in the paper's PLR column of ``setting`` (``columns``: method -> column), or None."""
+    for col in PLR_COLUMNS[setting]:
+        for method, c in columns.items():
+            if c == col:
+                return method
+    return None
+
+
+def row_values(records: Sequence[RunRecord], method: str, row: str) -> list[float]:
+    """Each of ``method``'s runs' solved rate on ``row`` (a maze, or PAPER_MEAN: its mean over Table 3's)."""
+    runs = [r for r in records if r.method == method]
+    if row == PAPER_MEAN:
+        return [float(np.mean([r.final[m] for m in P.TABLE3_MAZES])) for r in runs]
+    return [r.final[row] for r in runs]
+
+
+def _p_vs(records: Sequence[RunRecord], method: str, reference: str | None, row: str) -> float:
+    if reference is None or method == reference:
+        return math.nan
+    a, b = row_values(records, method, row), row_values(records, reference, row)
+    return welch(a, b)[2] if len(a) >= 2 and len(b) >= 2 else math.nan
+
+
 def paper_rows(records: Sequence[RunRecord], mazes: Sequence[str], rows: Sequence[Row]) -> list[PaperRow]:
     """The paper's number beside each of ours it has one for (a maze row of the table's mean ± s.e.),
-    plus, when every maze of Table 3 was evaluated, our mean over exactly those mazes against its Mean."""
+    plus, when every maze of Table 3 was evaluated, our mean over exactly those mazes against its Mean;
+    each with Welch's p against our PLR of the paper's column (NaN without one, or under 2 seeds)."""
     cols = {s: paper_columns(records, s) for s in P.SETTINGS}
+    plr = {s: plr_method(c, s) for s, c in cols.items()}
     out: list[PaperRow] = []
     for r in rows:
         if r.row not in mazes:
@@ -344,7 +380,8 @@ def paper_rows(records: Sequence[RunRecord], mazes: Sequence[str], rows: Sequenc
         col = cols[setting].get(r.method)
         pub = P.published(setting, col, r.row) if col else None
         if pub is not None:
-            out.append(PaperRow(r.method, r.row, r.value, r.se, r.n_runs, P.SETTINGS[setting][0], col, *pub))
+            out.append(PaperRow(r.method, r.row, r.value, r.se, r.n_runs, P.SETTINGS[setting][0], col, *pub,
+                                p_vs_plr=_p_vs(records, r.method, plr[setting], r.row), plr=plr[setting] or ""))
     if set(P.TABLE3_MAZES) <= set(mazes):
         scores = score_matrices(records, mazes)
         idx = [list(mazes).index(m) for m in P.TABLE3_MAZES]
@@ -353,12 +390,21 @@ def paper_rows(records: Sequence[RunRecord], mazes: Sequence[str], rows: Sequenc
                 continue
             mean, se = mean_stderr(scores[m][:, idx].mean(axis=1))
             out.append(PaperRow(m, PAPER_MEAN, mean, se, len(scores[m]), "Table 3", col,
-                                *P.published("maze", col, P.MEAN)))
+                                *P.published("maze", col, P.MEAN), p_vs_plr=_p_vs(records, m, plr["maze"], PAPER_MEAN),
+                                plr=plr["maze"] or ""))
     return out
 
 
+def _within_one_se(cells: Sequence[tuple[float, float]]) -> list[bool]:
+    """Which (mean, se) are within one standard error (their own) of the best mean: the paper's bold."""
+    best = max(m for m, _ in cells)
+    return [m + se >= best - 1e-12 for m, se in cells]
+
+
 def paper_markdown(paper: Sequence[PaperRow], records: Sequence[RunRecord], methods: Sequence[str]) -> str:
-    """Ours, the paper's and ours minus the paper's, a row per maze, three columns per method."""
+    """Ours, the paper's and ours minus the paper's, a row per maze, three columns per method; bold
+    within one s.e. of the row's best (ours among ours, the paper's among the paper's), * for p < 0.05
+    in Welch's t-test against our PLR run of the paper's column."""
     shown = [m for m in methods if any(p.method == m for p in paper)]
     missing = [m for m in methods if m not in shown]
     src = sorted({f"{p.method} = {p.table} {p.column}"
@@ -376,10 +422,24 @@ def paper_markdown(paper: Sequence[PaperRow], records: Sequence[RunRecord], meth
     lines = ["| | " + " | ".join(f"{m} ours | {m} paper | {m} ours − paper" for m in shown) + " |",
              "|---" * (3 * len(shown) + 1) + "|"]
     for row in order:
+        here = [cells[(row, m)] for m in shown if (row, m) in cells]
+        ours_bold = dict(zip(map(id, here), _within_one_se([(p.ours, p.ours_se) for p in here])))
+        paper_bold = dict(zip(map(id, here), _within_one_se([(p.paper, p.paper_se) for p in here])))
         out = []
         for m in shown:
             p = cells.get((row, m))
-            out += (["", "", ""] if p is None else
-                    [f"{p.ours:.2f} ± {p.ours_se:.2f}", f"{p.paper:.2f} ± {p.paper_se:.2f}", f"{p.diff:+.2f}"])
+            if p is None:
+                out += ["", "", ""]
+                continue
+            ours = f"{p.ours:.2f} ± {p.ours_se:.2f}" + ("\\*" if p.p_vs_plr < SIGNIFICANCE else "")
+            theirs = f"{p.paper:.2f} ± {p.paper_se:.2f}"
+            out += [f"**{ours}**" if ours_bold[id(p)] else ours, f"**{theirs}**" if paper_bold[id(p)] else theirs,
+                    f"{p.diff:+.2f}"]
         lines.append(f"| {f'**{row}**' if row == PAPER_MEAN else row} | " + " | ".join(out) + " |")
+    plr = sorted({f"{p.plr} ({p.table} {p.column})" for p in paper if p.plr and p.method == p.plr})
+    notes.append("Bold: within one standard error of the row's best mean (ours among ours, the paper's among "
+                 "the paper's).")
+    if any(math.isfinite(p.p_vs_plr) for p in paper):
+        notes.append(f"\\*: p < {SIGNIFICANCE} in Welch's two-sided t-test over seeds against PLR, here "
+                     f"{', '.join(plr)}.")
     return "\n".join(lines) + "\n\n" + " ".join(notes) + "\n"

@@ -7,13 +7,16 @@
   `rliable` package would pull arch, statsmodels and seaborn for these few lines.
 - `mean_ci`: the mean over runs of each column with a percentile bootstrap CI (runs resampled), the
   report figures' one uncertainty measure; `MIN_CI_RUNS` is the fewest runs it is drawn for.
+- `welch`: Welch's unequal-variance t-test, two-sided, the test the paper marks its tables with.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import numpy as np
+from scipy.stats import t as student_t
 from scipy.stats import trim_mean
 
 # Bootstrap replicates computed per block, to bound memory at ~ block * runs * tasks floats.
@@ -38,6 +41,24 @@ def mean_stderr(values: Iterable[float] | np.ndarray) -> tuple[float, float]:
     if x.size == 1:
         return float(x[0]), 0.0
     return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size))
+
+
+def welch(a: Iterable[float] | np.ndarray, b: Iterable[float] | np.ndarray) -> tuple[float, float, float]:
+    """(t, degrees of freedom, two-sided p) of Welch's t-test of mean(a) = mean(b).
+
+    t = (mean a - mean b) / sqrt(va/na + vb/nb) with sample variances (ddof=1), and the
+    Welch-Satterthwaite degrees of freedom. Both groups equal and constant: t 0, p 1 (no evidence of a
+    difference). Constant but different: t infinite, p 0."""
+    x, y = _finite_1d(a, "welch"), _finite_1d(b, "welch")
+    if x.size < 2 or y.size < 2:
+        raise ValueError(f"welch: need at least 2 values a side, got {x.size} and {y.size}")
+    qa, qb = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    diff = float(x.mean() - y.mean())
+    if qa + qb == 0:
+        return (0.0, math.inf, 1.0) if diff == 0 else (math.copysign(math.inf, diff), math.inf, 0.0)
+    t = diff / math.sqrt(qa + qb)
+    df = (qa + qb) ** 2 / (qa ** 2 / (x.size - 1) + qb ** 2 / (y.size - 1))
+    return t, float(df), float(2 * student_t.sf(abs(t), df))
 
 
 def iqm(values: Iterable[float] | np.ndarray) -> float:
