@@ -403,7 +403,7 @@ def _within_one_se(cells: Sequence[tuple[float, float]]) -> list[bool]:
 
 def paper_markdown(paper: Sequence[PaperRow], records: Sequence[RunRecord], methods: Sequence[str]) -> str:
     """Ours, the paper's and ours minus the paper's, a row per maze, three columns per method; bold
-    within one s.e. of the row's best (ours among ours, the paper's among the paper's), * for p < 0.05
+    within one s.e. of the row's best (ours among ours, the paper's among its columns shown), * for p < 0.05
     in Welch's t-test against our PLR run of the paper's column."""
     shown = [m for m in methods if any(p.method == m for p in paper)]
     missing = [m for m in methods if m not in shown]
@@ -438,7 +438,7 @@ def paper_markdown(paper: Sequence[PaperRow], records: Sequence[RunRecord], meth
         lines.append(f"| {f'**{row}**' if row == PAPER_MEAN else row} | " + " | ".join(out) + " |")
     plr = sorted({f"{p.plr} ({p.table} {p.column})" for p in paper if p.plr and p.method == p.plr})
     notes.append("Bold: within one standard error of the row's best mean (ours among ours, the paper's among "
-                 "the paper's).")
+                 "the paper's columns shown here).")
     if any(math.isfinite(p.p_vs_plr) for p in paper):
         notes.append(f"\\*: p < {SIGNIFICANCE} in Welch's two-sided t-test over seeds against PLR, here "
                      f"{', '.join(plr)}.")

@@ -183,13 +183,16 @@ def learning_curves(curves: Mapping[str, Sequence[Mapping[int, float]]], path: P
 
 
 def complexity_curves(curves: Mapping[str, Mapping[str, Sequence[Mapping[int, float]]]], path: Path,
-                      generated: Collection[str] = (), reps: int = 2000, seed: int = 0) -> Any:
+                      generated: Collection[str] = (), reps: int = 2000, seed: int = 0,
+                      panels: Sequence[tuple[str, str, str]] | None = None, what: str = "Complexity") -> Any:
     """``curves[method][metric]`` = one step -> value mapping per run, of the levels each run trains on
-    (see ``report_cli.complexity``); ``generated``: the methods drawn from their generated levels."""
-    fig, axes = _figure(15, 4.4, ncols=len(COMPLEXITY))
+    (see ``report_cli.complexity``); ``generated``: the methods drawn from their generated levels.
+    ``panels``: (metric, title, y label) per panel, COMPLEXITY's by default; ``what`` starts the title."""
+    panels = [(key, title, ylabel) for key, _, _, title, ylabel in COMPLEXITY] if panels is None else panels
+    fig, axes = _figure(5 * len(panels), 4.4, ncols=len(panels))
     col = colours(list(curves))
     ns: dict[str, int] = {}
-    for ax, (key, _, _, title, ylabel) in zip(axes[0], COMPLEXITY):
+    for ax, (key, title, ylabel) in zip(axes[0], panels):
         for method, by_key in curves.items():
             steps, vals = aligned(by_key.get(key, []))
             if not len(steps):
@@ -204,7 +207,7 @@ def complexity_curves(curves: Mapping[str, Mapping[str, Sequence[Mapping[int, fl
     gen = [m for m in curves if m in generated]
     if gen:
         which += f"; {', '.join(gen)} (never replaying): generated levels"
-    fig.suptitle(f"Complexity of the training levels ({which})\n{measure_note(list(ns.values()))}", fontsize=11)
+    fig.suptitle(f"{what} of the training levels ({which})\n{measure_note(list(ns.values()))}", fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -295,4 +298,35 @@ def level_grid(levels: Mapping[str, Sequence[tuple[object, float]]], path: Path,
     fig.legend(handles=[Patch(color=col[m], label=m) for m in levels], loc="lower center",
                ncol=max(1, len(levels)), fontsize=9, frameon=False)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, path)
+
+
+def score_by_edits(runs: Mapping[str, Sequence[Mapping[int, float]]], path: Path, score: str = "pvl") -> Any:
+    """``runs[method]`` = one {edits from the generator's level: mean score of the buffer's levels}
+    per run, at the end of training (the paper's Figure 4b); the mean over runs at each edit count,
+    with each run's value as a dot (few seeds: no interval is drawn)."""
+    fig, ax = _figure(7.5, 4.4)
+    ax = ax[0, 0]
+    col = colours(list(runs))
+    short, long = SCORE_NAMES.get(score, (score, score))
+    width = 0.8 / max(1, len(runs))
+    edits = sorted({e for per_run in runs.values() for r in per_run for e in r})
+    x = np.arange(len(edits))
+    for i, (method, per_run) in enumerate(runs.items()):
+        pos = x + (i - (len(runs) - 1) / 2) * width
+        vals = np.array([[r.get(e, np.nan) for e in edits] for r in per_run], dtype=np.float64)
+        have = np.isfinite(vals).any(axis=0)
+        mean = np.full(len(edits), np.nan)
+        mean[have] = np.nanmean(vals[:, have], axis=0)
+        ax.bar(pos[have], mean[have], width, color=col[method], label=_seeds_label(method, len(per_run)))
+        for run in vals:
+            ok = np.isfinite(run)
+            ax.scatter(pos[ok], run[ok], s=10, color="black", zorder=3)
+    ax.set_xticks(x, [str(e) for e in edits])
+    ax.set(xlabel="edits from the generated level", ylabel=f"mean {short} of the buffer's levels")
+    ax.set_title(f"Replay buffer {short} ({long}) by number of edits, end of training\n"
+                 "bars: mean over seeds; dots: each seed", fontsize=11)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
     return _save(fig, path)
