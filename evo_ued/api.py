@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
 from evo_ued.config import RunConfig, apply_overrides, from_dict, preset_config
+from evo_ued.config.trust import API_TRUST
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -49,10 +50,12 @@ def train(config: RunConfig, resume: str | None = None, progress: bool | None = 
 
 @dataclass
 class RunCheckpoint:
-    """A run's newest readable checkpoint: where it is, the run's config and raw state."""
+    """A run's newest readable checkpoint: where it is, the run's config and raw state. ``trusted``:
+    the user let the plugins its config names be imported (``load_run(..., trust_plugins=True)``)."""
 
     path: Path
     state: dict[str, Any]
+    trusted: bool = False
 
     @property
     def run_id(self) -> str:
@@ -74,21 +77,41 @@ class RunCheckpoint:
         return load_student(self.state)
 
 
-def load_run(run: str, tracking_uri: str | None = None) -> RunCheckpoint:
+def load_run(run: str, tracking_uri: str | None = None, trust_plugins: bool = False,
+             checkpoint_dir: str | os.PathLike | None = None) -> RunCheckpoint:
     """The newest checkpoint of the MLflow run ``run`` (a run id, looked up in ``tracking_uri``'s store
-    as ``evo-ued eval`` does), or of the checkpoint file ``run``."""
+    as ``evo-ued eval`` does), or of the checkpoint file ``run``.
+
+    The checkpoint's config is stored data (docs/trust.md): one naming a ``module:function`` plugin is
+    a ``ConfigError`` unless ``trust_plugins=True``. ``checkpoint_dir``: a folder of yours that holds
+    the run's checkpoints (``<folder>/<run id>``), as ``--checkpoint-dir``."""
+    from evo_ued.experiments.evaluation import check_checkpoint
     from evo_ued.tracking.locate import load_checkpoint
 
-    path, state = load_checkpoint(str(run), tracking_uri)
-    return RunCheckpoint(Path(path), state)
+    path, state = load_checkpoint(str(run), tracking_uri, checkpoint_dir)
+    check_checkpoint(path, state, trust_plugins, opt_in=API_TRUST)
+    return RunCheckpoint(Path(path), state, trusted=trust_plugins)
+
+
+def _checked(run: str | RunCheckpoint, tracking_uri: str | None, trust_plugins: bool,
+             checkpoint_dir: str | os.PathLike | None) -> RunCheckpoint:
+    """``run`` loaded, or a given RunCheckpoint held to the same trust rule (unless it was loaded trusted)."""
+    if not isinstance(run, RunCheckpoint):
+        return load_run(run, tracking_uri, trust_plugins, checkpoint_dir)
+    from evo_ued.experiments.evaluation import check_checkpoint
+
+    check_checkpoint(run.path, run.state, trust_plugins or run.trusted, opt_in=API_TRUST)
+    return run
 
 
 def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 100, seed: int = 0,
-                 tracking_uri: str | None = None) -> "pd.DataFrame":
+                 tracking_uri: str | None = None, trust_plugins: bool = False,
+                 checkpoint_dir: str | os.PathLike | None = None) -> "pd.DataFrame":
     """Zero-shot evaluation with the paper's protocol, as ``evo-ued eval`` (nothing is logged back):
     one row per maze with ``maze``, ``solved_rate``, ``return``, ``episodes``, ``run_id``, ``method``.
 
     ``mazes``: all (the run's suite), comma-separated held-out names, or level files.
+    ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
     import pandas as pd
 
@@ -99,7 +122,7 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
-    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
+    ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
     cfg = ckpt.config
     names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")
     with torch_threads(cfg.act_threads):
@@ -178,11 +201,13 @@ def _run_rows(client: Any, run_id: str, wanted: list[str] | None, logged: set[st
 
 
 def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | None = None,
-                tracking_uri: str | None = None, seed: int = 0, tile_size: int | None = None) -> tuple[Path, "Episode"]:
+                tracking_uri: str | None = None, seed: int = 0, tile_size: int | None = None,
+                trust_plugins: bool = False, checkpoint_dir: str | os.PathLike | None = None) -> tuple[Path, "Episode"]:
     """Play the run's student once on ``maze`` (a held-out name or level file) with evaluation's sampled
     actions and write an animated GIF, one frame per step plus the start; returns (path, episode).
 
     ``out`` defaults to ``<maze>-<run id's first 8>.gif`` in the current folder; it must end in .gif.
+    ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
     from evo_ued.experiments.episode import write_episode_gif
     from evo_ued.levels.heldout import resolve_maze
@@ -190,7 +215,7 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     spec = resolve_maze(maze)  # a bad name or file is reported before any checkpoint is read
     if out is not None and not os.fspath(out).lower().endswith(".gif"):
         raise ValueError(f"{os.fspath(out)}: an episode is written as a GIF; give a path ending in .gif")
-    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
+    ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
     path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{ckpt.run_id[:8] or 'checkpoint'}.gif")
     ep = write_episode_gif(ckpt.student, maze, path, seed=seed, reward=ckpt.config.reward, tile_size=tile_size)
     return path, ep

@@ -52,15 +52,27 @@ def cmd_eval(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
+    _add_trust_flags(parser)
     ns = parser.parse_args(argv)
     from evo_ued.experiments.evaluation import run_eval
 
-    table, log_failure = run_eval(ns.targets, ns.mazes, ns.episodes, ns.seed, ns.tracking_uri, log=not ns.no_log)
+    table, log_failure = run_eval(ns.targets, ns.mazes, ns.episodes, ns.seed, ns.tracking_uri, log=not ns.no_log,
+                                  trust_plugins=ns.trust_plugins, checkpoint_dir=ns.checkpoint_dir)
     print(table)
     if log_failure:
         print(f"evo-ued eval: {log_failure}", file=sys.stderr)
         return 1
     return 0
+
+
+def _add_trust_flags(parser: Parser) -> None:
+    """The two opt-ins of every command that reads a run's stored data (docs/trust.md)."""
+    parser.add_argument("--trust-plugins", action="store_true",
+                        help="import the module:function plugins a checkpoint's config or a store names "
+                             "(stored data is not trusted to run code otherwise; docs/trust.md)")
+    parser.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                        help="a run id's checkpoints are also looked for in DIR/<run id>; a run's stored "
+                             "checkpoint_dir is followed only inside DIR or the store's checkpoint folder")
 
 
 def cmd_ui(argv: Sequence[str]) -> int:
@@ -89,18 +101,26 @@ def cmd_show(argv: Sequence[str]) -> int:
                         help="with --run: seed of the sampled actions and of a procedural maze's level (default: 0)")
     parser.add_argument("--tracking-uri", default=None, help="with --run: the run's MLflow store (default: "
                         "MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    _add_trust_flags(parser)
     ns = parser.parse_args(argv)
     if ns.run is None:
-        for flag, value in (("--seed", ns.seed != 0), ("--tracking-uri", ns.tracking_uri)):
+        for flag, value in (("--seed", ns.seed != 0), ("--tracking-uri", ns.tracking_uri),
+                            ("--trust-plugins", ns.trust_plugins), ("--checkpoint-dir", ns.checkpoint_dir)):
             if value:
                 raise ValueError(f"{flag} applies to an episode: give --run RUN_ID|CHECKPOINT as well")
         from evo_ued.cli.show import show
 
         print(show(ns.target, ns.out))
         return 0
-    from evo_ued.api import episode_gif
+    from evo_ued.api import RunCheckpoint, episode_gif
+    from evo_ued.experiments.evaluation import check_checkpoint
+    from evo_ued.levels.heldout import resolve_maze
+    from evo_ued.tracking.locate import load_checkpoint
 
-    path, episode = episode_gif(ns.target, ns.run, ns.out, tracking_uri=ns.tracking_uri, seed=ns.seed)
+    resolve_maze(ns.target)  # a bad name or file before any checkpoint is read
+    found, state = load_checkpoint(ns.run, ns.tracking_uri, ns.checkpoint_dir)
+    check_checkpoint(found, state, ns.trust_plugins)  # the API's check, in the command line's words
+    path, episode = episode_gif(ns.target, RunCheckpoint(found, state, trusted=True), ns.out, seed=ns.seed)
     print(f"{episode.summary()}\nepisode: {path} ({episode.steps + 1} frames)")
     return 0
 

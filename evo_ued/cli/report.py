@@ -51,6 +51,12 @@ def _parser():
     p.add_argument("--paper", action="store_true",
                    help="put the ACCEL paper's published solved rates (Table 3 for mazes, Table 2 for lava sets) "
                         "beside ours in the table, with ours minus the paper's, and as markers in figure 3")
+    p.add_argument("--trust-plugins", action="store_true",
+                   help="import the module:function plugins the runs' params, tags or checkpoints name "
+                        "(stored data is not trusted to run code otherwise; docs/trust.md)")
+    p.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                   help="the runs' checkpoints are also looked for in DIR/<run id>; a run's stored checkpoint_dir "
+                        "is followed only inside DIR or the store's checkpoint folder")
     return p
 
 
@@ -83,6 +89,9 @@ def main(argv: Sequence[str]) -> int:
         uri = resolve_tracking_uri(ns.tracking_uri)
         client = client_for(uri)
         runs, parent = R.collect(client, ns.targets)
+        # Before any evaluation or write: stored data names no untrusted plugin and no path outside its folder.
+        R.check_sources(client, uri, [R.record(client, run) for run in runs], mazes, ns.trust_plugins,
+                        ns.checkpoint_dir)
     except (R.ReportError, LevelError, ValueError) as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)
         return 2
@@ -110,7 +119,8 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
         # A run without a final evaluation is evaluated here (minutes each): say what is happening.
         print(f"[report] {i}/{len(runs)} {rec.method} s{rec.seed} ({rec.run_id[:8]}): final scores ...",
               file=sys.stderr, flush=True, end="")
-        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed)
+        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, getattr(ns, "trust_plugins", False),
+                                   getattr(ns, "checkpoint_dir", None))
         print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
         records.append(rec)
@@ -200,27 +210,40 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
 
     from evo_ued.levels.level import Level
 
+    from evo_ued.common.paths import PathEscapeError
+    from evo_ued.tracking.artifacts import download_artifact
+
     with tempfile.TemporaryDirectory(dir=tmp) as d:
         try:
-            text = Path(client.download_artifacts(run_id, "population/lineage.csv", d)).read_text(encoding="utf-8")
+            text = download_artifact(client, run_id, "lineage.csv", d, "artifact", "population").read_text(encoding="utf-8")
+        except PathEscapeError as exc:
+            raise R.ReportError(str(exc)) from None
         except Exception:
             return generated_levels(client, run_id, k, d)
         rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
         rows.sort(key=lambda r: -float(r["score"]))
         out = []
         for r in rows[:k]:
-            level = Level.from_file(client.download_artifacts(run_id, f"population/levels/{r['uid']}.txt", d))
-            out.append((level, float(r["score"])))
+            try:  # the uid is store data: its level file must be one of population/levels/
+                path = download_artifact(client, run_id, f"{r['uid']}.txt", d, f"run {run_id}'s lineage.csv uid",
+                                         "population/levels")
+            except PathEscapeError as exc:
+                raise R.ReportError(str(exc)) from None
+            out.append((Level.from_file(path), float(r["score"])))
     return out
 
 
 def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any, float]]:
     """The first k levels of a PAIRED / Minimax run's ``generated_levels.txt`` (written best first);
     none for a run without one (unfinished, or a population run that never finished)."""
+    from evo_ued.common.paths import PathEscapeError
     from evo_ued.levels.level import Level
+    from evo_ued.tracking.artifacts import download_artifact
 
     try:
-        text = Path(client.download_artifacts(run_id, "generated_levels.txt", folder)).read_text(encoding="utf-8")
+        text = download_artifact(client, run_id, "generated_levels.txt", folder, "artifact").read_text(encoding="utf-8")
+    except PathEscapeError as exc:
+        raise R.ReportError(str(exc)) from None
     except Exception:
         return []
     levels = [Level.from_text(block) for block in text.split("\n\n") if block.strip()]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_type_hints
 
@@ -438,11 +439,18 @@ def _check_maxima(cfg: RunConfig) -> None:
                 raise ConfigError(f"'{key}' must be <= {top:,}, got {value:,}")
 
 
-def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
-    """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
-    specs = [("fitness", cfg.fitness), ("generator", cfg.generator), ("selection", cfg.selection),
-             ("parents", cfg.parents), ("algorithm", cfg.algorithm)]
-    specs += [("operators", op) for op in split_list(cfg.operators)]
+PLUGIN_KEYS = ("fitness", "generator", "selection", "parents", "algorithm", "operators")
+"""The config keys that may name a ``module:function`` plugin (``operators``: a comma-separated list)."""
+
+
+def plugin_specs(cfg: RunConfig | Mapping[str, Any]) -> list[tuple[str, str]]:
+    """(key, spec) of every ``module:function`` plugin a config names, or a run's logged params or tags
+    (a mapping with the same keys): importing one runs its code. A built-in name has no ``:``."""
+    values = cfg if isinstance(cfg, Mapping) else to_dict(cfg)
+    specs: list[tuple[str, str]] = []
+    for key in PLUGIN_KEYS:
+        value = str(values.get(key) or "")
+        specs += [(key, v) for v in (split_list(value) if key == "operators" else [value.strip()])]
     return [(k, v) for k, v in specs if ":" in v]
 
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from evo_ued.config import from_dict, variant
+from evo_ued.config.trust import TRUST_FLAG, refuse_stored_plugins
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
@@ -48,13 +49,23 @@ def load_student(state: dict) -> "Student":
     return student
 
 
+def check_checkpoint(path: str | os.PathLike, state: dict, trusted: bool, opt_in: str = TRUST_FLAG) -> None:
+    """A checkpoint's config is stored data: the trust rule (docs/trust.md) before anything uses it."""
+    refuse_stored_plugins(from_dict(state["config"]), f"checkpoint {path}'s config", what="a checkpoint",
+                          trusted=trusted, opt_in=opt_in)
+
+
 EVAL_DIR = Path("runs") / "eval"
 
 
 def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, tracking_uri: str | None,
-             log: bool = True) -> tuple[str, str | None]:
+             log: bool = True, trust_plugins: bool = False,
+             checkpoint_dir: str | None = None) -> tuple[str, str | None]:
     """(the results table, None or why logging back failed). Results are never lost: when a log-back
-    fails, the table is also written to a file under runs/eval/ and the message names it."""
+    fails, the table is also written to a file under runs/eval/ and the message names it.
+
+    Every checkpoint is read and held to the trust rule (:func:`check_checkpoint`) before the first
+    evaluation; ``checkpoint_dir`` is a folder the user names (``--checkpoint-dir``)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     maze_list(mazes_spec)  # fail on a bad name or file before any checkpoint is read
@@ -62,7 +73,8 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
         check_tracking_uri(store_uri(tracking_uri))
     loaded = []
     for t in targets:
-        path, state = load_checkpoint(t, tracking_uri)
+        path, state = load_checkpoint(t, tracking_uri, checkpoint_dir)
+        check_checkpoint(path, state, trust_plugins)
         loaded.append((t, path, state))
     from evo_ued.algorithms.registry import algorithm_name
     from evo_ued.common.threads import torch_threads

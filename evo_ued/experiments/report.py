@@ -164,10 +164,8 @@ def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
     return out
 
 
-def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
-                 seed: int) -> dict[str, float]:
-    """maze -> solved rate of the run's final student: logged ones if they are of its last update,
-    else evaluated from its newest checkpoint (as `evo-ued eval`) and logged back into the run."""
+def logged_final(client, rec: RunRecord, mazes: list[str]) -> dict[str, float] | None:
+    """maze -> the solved rate the run logged as final, if logged at (or after) its last update; else None."""
     from evo_ued.student.evaluate import resolve_maze
 
     # A maze is a held-out name or a level file; its metrics are keyed by the maze's name.
@@ -175,17 +173,56 @@ def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], ep
             for k in mazes}
     if all(h and max(x.step for x in h) >= rec.updates for h in hist.values()):
         return {k: max(h, key=lambda x: (x.step, x.timestamp)).value for k, h in hist.items()}
+    return None
+
+
+def checkpoint_to_evaluate(tracking_uri: str, rec: RunRecord, trusted: bool = False,
+                           checkpoint_dir: str | None = None) -> dict[str, Any]:
+    """The state of the run's newest checkpoint, held to the trust rule (docs/trust.md); ReportError
+    when there is none (or it is refused: stored data names a plugin, or a path leaves its folder)."""
     from evo_ued.common.errors import CheckpointError
+    from evo_ued.experiments.evaluation import check_checkpoint
+    from evo_ued.tracking.locate import load_checkpoint
+
+    try:
+        path, state = load_checkpoint(rec.run_id, tracking_uri, checkpoint_dir)
+        check_checkpoint(path, state, trusted)
+    except CheckpointError as exc:
+        raise ReportError(f"run {rec.run_id} has no final evaluation and no checkpoint to evaluate ({exc})") from None
+    except ValueError as exc:  # refused: a plugin not trusted, or a stored path that leaves its folder
+        raise ReportError(str(exc)) from None
+    return state
+
+
+def check_sources(client, tracking_uri: str, records: Sequence[RunRecord], mazes: list[str], trusted: bool = False,
+                  checkpoint_dir: str | None = None) -> None:
+    """Before any evaluation or write: every run's params and tags, and the checkpoint of every run
+    that will be evaluated, pass the trust rule (docs/trust.md); else ReportError, one line."""
+    from evo_ued.config.trust import refuse_stored_run
+
+    for rec in records:
+        try:
+            refuse_stored_run(rec.params, rec.tags, rec.run_id, trusted=trusted)
+        except ValueError as exc:
+            raise ReportError(str(exc)) from None
+    for rec in records:
+        if logged_final(client, rec, mazes) is None:
+            checkpoint_to_evaluate(tracking_uri, rec, trusted, checkpoint_dir)
+
+
+def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,
+                 seed: int, trusted: bool = False, checkpoint_dir: str | None = None) -> dict[str, float]:
+    """maze -> solved rate of the run's final student: logged ones if they are of its last update,
+    else evaluated from its newest checkpoint (as `evo-ued eval`) and logged back into the run."""
+    logged = logged_final(client, rec, mazes)
+    if logged is not None:
+        return logged
     from evo_ued.common.threads import torch_threads
     from evo_ued.config import from_dict
     from evo_ued.experiments.evaluation import load_student, log_back
     from evo_ued.student.evaluate import evaluate, results_metrics
-    from evo_ued.tracking.locate import load_checkpoint
 
-    try:
-        _, state = load_checkpoint(rec.run_id, tracking_uri)
-    except CheckpointError as exc:
-        raise ReportError(f"run {rec.run_id} has no final evaluation and no checkpoint to evaluate ({exc})") from None
+    state = checkpoint_to_evaluate(tracking_uri, rec, trusted, checkpoint_dir)
     cfg = from_dict(state["config"])
     with torch_threads(cfg.act_threads):
         results = evaluate(load_student(state), mazes, episodes, seed, reward=cfg.reward)

@@ -14,6 +14,7 @@ import textwrap
 from typing import Any, Sequence
 
 from evo_ued import config as C
+from evo_ued.config.trust import refuse_stored_plugins
 
 
 class Parser(argparse.ArgumentParser):
@@ -75,6 +76,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre.add_argument("--config")
     pre.add_argument("--resume")
     pre.add_argument("--tracking-uri")
+    pre.add_argument("--checkpoint-dir")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
     resume_path = None
@@ -83,7 +85,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
         from evo_ued.tracking.locate import load_checkpoint
 
-        path, state = load_checkpoint(known.resume, known.tracking_uri)
+        path, state = load_checkpoint(known.resume, known.tracking_uri, known.checkpoint_dir)
         resume_path = str(path)
         base = C.from_dict(state["config"])
         if known.preset:
@@ -106,7 +108,8 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
                         help="progress bar (default: when stderr is a terminal with a width; otherwise, and with "
                              "--no-progress, a status line every --status-every seconds)")
     parser.add_argument("--trust-plugins", action="store_true",
-                        help="with --resume: import the module:function plugins the checkpoint's config names")
+                        help="with --resume: import the module:function plugins the checkpoint's config names "
+                             "(docs/trust.md)")
     _add_fields(parser, C.RunConfig, base)
     ns = parser.parse_args(argv)
     flags: dict[str, Any] = {}
@@ -121,19 +124,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     if ppo:
         flags["ppo"] = ppo
     cfg = C.apply_overrides(base, flags, "flags")
-    if resume_path is not None and not ns.trust_plugins:
-        refuse_stored_plugins(base, {**file_values, **flags}, "the checkpoint's config", "a checkpoint")
+    if resume_path is not None:  # the command line's own values (flags, the user's --config file) are trusted
+        refuse_stored_plugins(base, "the checkpoint's config", what="a checkpoint", given={**file_values, **flags},
+                              trusted=ns.trust_plugins)
     return cfg, resume_path, ns.progress
-
-
-def refuse_stored_plugins(saved: C.RunConfig, given: dict[str, Any] | None, source: str, what: str) -> None:
-    """A config read from a checkpoint or a store is data that anyone with write access to it controls:
-    a ``module:function`` plugin it names is imported (run) only when the user names it again in
-    ``given`` (the command line's values; None where the command cannot name plugins) or passes
-    --trust-plugins. ``source`` and ``what`` say where the config came from in the one-line ConfigError."""
-    for key, spec in C.plugin_specs(saved):
-        value = (given or {}).get(key, "")
-        if spec not in (C.split_list(value) if isinstance(value, str) else value):
-            flag = "--" + key.replace("_", "-")
-            way = "pass --trust-plugins" if given is None else f"give {flag} {spec} on the command line (or --trust-plugins)"
-            raise C.ConfigError(f"{source} names the plugin {key}={spec!r}; {what} is not trusted to import code: {way}")

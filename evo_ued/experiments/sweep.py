@@ -200,13 +200,13 @@ def load_sweep(client, sweep_id: str) -> tuple[Any, SweepSpec]:
 def refuse_stored_plugins(spec: SweepSpec, sweep_id: str) -> None:
     """The spec is store data: a plugin its run options name is imported only with --trust-plugins
     (`evo-ued run --resume`'s rule, the same check). Building a config reads values and imports nothing."""
+    from evo_ued.config.trust import refuse_stored_plugins as refuse
     from evo_ued.experiments.run_args import parse_run_args
-    from evo_ued.experiments.run_args import refuse_stored_plugins as refuse
 
     check_run_args(spec.run_args)
     for preset in spec.presets:
         cfg, _, _ = parse_run_args(["--preset", str(preset), *spec.run_args])
-        refuse(cfg, None, f"sweep {sweep_id}'s stored run options ({SPEC_TAG} tag)", "a sweep's store")
+        refuse(cfg, f"sweep {sweep_id}'s stored run options ({SPEC_TAG} tag)", what="a sweep's store", trusted=False)
 
 
 def children(client, exp_id: str, sweep_id: str) -> list[Any]:

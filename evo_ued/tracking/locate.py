@@ -5,6 +5,10 @@ sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-d
 looked up in ``./runs/checkpoints`` (the default store's folder), then in the store: the folder the
 run logged as its ``checkpoint_dir`` param, the default folder beside the store, and last the run's
 ``checkpoints/`` artifacts (downloaded beside the store).
+
+A logged ``checkpoint_dir`` is store data (docs/trust.md): it is followed only inside the store's
+checkpoint root (:func:`default_checkpoint_root`) or inside a folder the user names
+(``--checkpoint-dir``); anywhere else it is refused in one line.
 """
 
 from __future__ import annotations
@@ -75,9 +79,11 @@ def default_checkpoint_root(tracking_uri: str) -> Path:
     return root.resolve()
 
 
-def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, dict[str, Any]]:
+def load_checkpoint(spec: str, tracking_uri: str | None = None,
+                    checkpoint_dir: str | os.PathLike | None = None) -> tuple[Path, dict[str, Any]]:
     """A checkpoint file, or the newest *readable* checkpoint of the MLflow run ``spec`` in the store
     ``tracking_uri`` (newer unreadable files are skipped with a warning): (path, state).
+    ``checkpoint_dir``, a folder the user names, is searched first and may hold the run's logged one.
 
     Every "not found" answer comes before torch or mlflow is imported (together ~15 s on a busy
     2-core machine): an sqlite store is asked directly whether it holds the run."""
@@ -88,9 +94,10 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
-    local = FALLBACK_ROOT / spec  # the default store's folder
-    if has_checkpoints(local):
-        return _load_newest(local)
+    for local in [*([Path(checkpoint_dir) / spec] if checkpoint_dir is not None else []),
+                  FALLBACK_ROOT / spec]:  # the user's folder, the default store's folder
+        if has_checkpoints(local):
+            return _load_newest(local)
 
     uri, missing = missing_runs(tracking_uri, [spec])
     if missing == "store":
@@ -109,9 +116,9 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
     except MlflowException:
         raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)") from None
     folders = [default_checkpoint_root(uri) / spec]
-    logged = run.data.params.get("checkpoint_dir")
-    if logged and logged != "None":
-        folders.insert(0, Path(logged) / spec)
+    logged = stored_checkpoint_dir(run.data.params, uri, spec, checkpoint_dir)
+    if logged is not None:
+        folders.insert(0, logged / spec)
     for folder in folders:
         if has_checkpoints(folder):
             return ckpt.load_newest(folder)
@@ -123,13 +130,34 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
                               "and none logged as an artifact")
     import tempfile
 
+    from evo_ued.tracking.artifacts import download_artifact
+
     dest = default_checkpoint_root(uri) / spec
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
-        got = Path(client.download_artifacts(spec, max(names)[1], tmp))
+        got = download_artifact(client, spec, Path(max(names)[1]).name, tmp, f"run {spec}'s checkpoint artifact",
+                                "checkpoints")
         target = dest / got.name
         os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
     return target, ckpt.load(target)
+
+
+def stored_checkpoint_dir(params: dict[str, str], tracking_uri: str, run_id: str,
+                          user_dir: str | os.PathLike | None = None) -> Path | None:
+    """The run's logged ``checkpoint_dir`` param, resolved, if it lies inside the store's checkpoint
+    root or inside ``user_dir`` (a folder the user named); None if it logged none; else PathEscapeError."""
+    from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
+
+    logged = params.get("checkpoint_dir")
+    if not logged or logged == "None":
+        return None
+    roots = [default_checkpoint_root(tracking_uri), *([Path(user_dir)] if user_dir is not None else [])]
+    for root in roots:
+        if is_under(root, logged):
+            return resolve_under(root, logged, "checkpoint_dir")
+    raise PathEscapeError(f"run {run_id}'s stored checkpoint_dir {logged!r} is outside the store's checkpoint folder "
+                          f"{roots[0]}; a store does not choose where a command reads: if that folder is yours, give "
+                          f"--checkpoint-dir {logged} (the API: checkpoint_dir=) or the checkpoint file")
 
 
 def has_checkpoints(folder: Path) -> bool:
