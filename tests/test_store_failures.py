@@ -206,7 +206,7 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     state = ckpt.load(tmp_path / "checkpoints" / run_id / "ckpt-6.pt")
     ckpt.save({"config": to_dict(from_dict(state["config"])), "run_id": run_id, "loop": {"student": {}}},
               tmp_path / "hollow.pt")
-    code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri],
-                                 capsys)
+    code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri,
+                                  "--checkpoint-dir", str(tmp_path / "checkpoints")], capsys)
     assert code == 2 and len(lines) == 1 and "does not hold a complete evo-ued state" in lines[0], err
     assert client.get_run(run_id).info.status == "FINISHED"

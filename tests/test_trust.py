@@ -149,6 +149,23 @@ def test_run_resume_imports_a_stored_plugin_only_when_trusted(crafted, capsys):
     assert (root / "imported").exists()
 
 
+def test_run_resume_writes_where_the_checkpoint_was_read_or_where_the_user_says(crafted, capsys):
+    root, _, store, _, checkpoint = crafted
+    run_id = "d" * 32
+    victim = root / "victim"  # the folder a crafted checkpoint names for the resumed run's writes
+    path = checkpoint(root / "c", run_id, checkpoint_dir=str(victim), num_steps=16, max_steps=20)
+    args = ["run", "--resume", str(path), "--eval-interval", "0", "--tracking-uri", store]
+    _refused(args, capsys, f"the checkpoint's config names checkpoint_dir '{victim}', not the folder it was read from "
+                           f"({root}); a resumed run writes only where you say: give --checkpoint-dir {root}")
+    # Named by the user, or the folder it was read from: past this rule (to the store, which lacks the run).
+    for opt_in in (["--checkpoint-dir", str(victim)], []):
+        if not opt_in:
+            (victim / run_id).mkdir(parents=True)
+            path = path.rename(victim / run_id / "ckpt-1.pt")
+        _refused([*args[:2], str(path), *args[3:], *opt_in], capsys, f"cannot resume run '{run_id}'")
+    assert not (victim / run_id / "ckpt-2.pt").exists()
+
+
 def test_the_api_refuses_a_stored_plugin_unless_trust_plugins(crafted):
     import evo_ued
     from evo_ued.config import ConfigError

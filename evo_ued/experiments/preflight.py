@@ -42,7 +42,7 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     cfg = resolve_locations(cfg)
     check_tracking_uri(cfg.tracking_uri)  # a dead server or a missing driver: seconds, not minutes
     if resume is not None:
-        _, state = load_checkpoint(resume, cfg.tracking_uri)
+        _, state = load_checkpoint(resume, cfg.tracking_uri, cfg.checkpoint_dir)  # the caller's folder
         saved = from_dict(state["config"])
         if saved.experiment is None:
             # Runs from before the one default experiment live in evo-ued-<preset>; _check_resumable

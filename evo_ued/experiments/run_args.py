@@ -9,8 +9,10 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import os
 import sys
 import textwrap
+from pathlib import Path
 from typing import Any, Sequence
 
 from evo_ued import config as C
@@ -87,6 +89,8 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
 
         path, state = load_checkpoint(known.resume, known.tracking_uri, known.checkpoint_dir)
         resume_path = str(path)
+        if not (known.checkpoint_dir or file_values.get("checkpoint_dir")):
+            check_resume_folder(path, state)
         base = C.from_dict(state["config"])
         if known.preset:
             base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
@@ -128,3 +132,19 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         refuse_stored_plugins(base, "the checkpoint's config", what="a checkpoint", given={**file_values, **flags},
                               trusted=ns.trust_plugins)
     return cfg, resume_path, ns.progress
+
+
+def check_resume_folder(path: str | os.PathLike, state: dict[str, Any]) -> None:
+    """The folder a resumed run writes its checkpoints to comes from the checkpoint's config, which is
+    stored data (docs/trust.md): it is followed only when the checkpoint was read from it (as
+    ``<checkpoint_dir>/<run id>/ckpt-N.pt``); else the user names one with --checkpoint-dir."""
+    from evo_ued.common.paths import PathEscapeError
+
+    stored = state["config"].get("checkpoint_dir")
+    if not stored:
+        return  # the store's default folder, as a new run
+    found = Path(os.path.realpath(path)).parent
+    if Path(os.path.realpath(stored)) / str(state.get("run_id") or "") != found:
+        raise PathEscapeError(f"the checkpoint's config names checkpoint_dir {stored!r}, not the folder it was read "
+                              f"from ({found.parent}); a resumed run writes only where you say: give --checkpoint-dir "
+                              f"{found.parent} (or another folder of yours)")

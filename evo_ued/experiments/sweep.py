@@ -260,14 +260,15 @@ def find_child(client, exp_id: str, sweep_id: str, cell: Cell):
     return runs[0] if runs else None
 
 
-def newest_checkpoint(uri: str, run_id: str) -> Path | None:
+def newest_checkpoint(uri: str, run_id: str, checkpoint_root: str | None = None) -> Path | None:
     """The run's newest readable checkpoint (found through the store, else its downloaded artifact:
-    a worker on another node than the one that wrote it); None if it has none."""
+    a worker on another node than the one that wrote it); None if it has none. ``checkpoint_root``:
+    the sweep's own folder, where the run's logged checkpoint_dir may lie (docs/trust.md)."""
     from evo_ued.common.errors import CheckpointError
     from evo_ued.tracking.locate import load_checkpoint
 
     try:
-        return load_checkpoint(run_id, uri)[0]
+        return load_checkpoint(run_id, uri, checkpoint_root)[0]
     except CheckpointError:
         return None
 
@@ -297,7 +298,7 @@ def train_cell(job: dict[str, Any]) -> dict[str, Any]:
         if child is not None and child.info.status == "FINISHED":
             return {"run_id": child.info.run_id, "status": "FINISHED", "skipped": True}
         if child is not None:
-            resume = newest_checkpoint(job["tracking_uri"], child.info.run_id)
+            resume = newest_checkpoint(job["tracking_uri"], child.info.run_id, job["config"].get("checkpoint_dir"))
             if resume is None:  # died before its first checkpoint: nothing to continue
                 client.set_tag(child.info.run_id, "sweep.discarded", "no checkpoint; the cell restarted")
                 client.delete_run(child.info.run_id)
