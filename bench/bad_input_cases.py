@@ -3,7 +3,8 @@ MLflow run: the table tests/test_bad_inputs.py runs in-process and bench/bad_inp
 would, one process per input. Needs evo_ued and mlflow only (no pytest), so it runs from an installed
 package. Placeholders in a command line: {store} (an existing, empty store), {new} (a store that must
 never be made), {sweepstore} and {sweep} (a store holding a crafted sweep whose stored options name a
-plugin), {port} (a listening socket that never answers), {closed} (a closed port)."""
+plugin), {truststore} and its runs {pluginrun}, {cfgrun}, {outrun}, {uidrun} (crafted stored data, see
+_trust_world), {port} (a listening socket that never answers), {closed} (a closed port)."""
 
 from __future__ import annotations
 
@@ -97,7 +98,38 @@ def make_world(root: Path) -> dict[str, str]:
     sweepstore = f"sqlite:///{root}/sweep.db"
     spec = SweepSpec(["accel"], [0], ["--fitness", "rel14evil:x"], checkpoint_root=str(root / "sweep-ckpt"))
     _, sweep = create_parent(client_for(sweepstore), sweepstore, "crafted", spec, "evo-ued sweep (crafted)")
-    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep}
+    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep,
+            **_trust_world(root, to_dict(base))}
+
+
+def _trust_world(root: Path, config: dict) -> dict[str, str]:
+    """Reliability 4's crafted stored data: checkpoint files and a store {truststore} whose runs name a
+    plugin in their params ({pluginrun}) or their checkpoint ({cfgrun}), log a checkpoint_dir outside
+    the store's checkpoint folder ({outrun}), or a lineage uid outside population/levels ({uidrun})."""
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.algorithms import checkpoint as ckpt
+
+    ckpt.save({"config": {**config, "algorithm": "this:x"}, "run_id": RUN_ID, "loop": {}}, root / "thisalgo.pt")
+    ckpt.save({"config": {**config, "checkpoint_dir": str(root / "victim")}, "run_id": RUN_ID, "loop": {}},
+              root / "victim.pt")
+    store = f"sqlite:///{root}/trust.db"
+    client = MlflowClient(store)
+    exp = client.create_experiment("crafted")
+    ids = {}
+    for name in ("pluginrun", "cfgrun", "outrun", "uidrun"):
+        ids[name] = client.create_run(exp, run_name=name).info.run_id
+        client.set_terminated(ids[name])
+    client.log_param(ids["pluginrun"], "fitness", "rel14evil:x")
+    client.log_param(ids["cfgrun"], "checkpoint_dir", str(root / "checkpoints"))
+    ckpt.save({"config": {**config, "fitness": "rel14evil:x"}, "run_id": ids["cfgrun"], "loop": {}},
+              root / "checkpoints" / ids["cfgrun"] / "ckpt-1.pt")
+    client.log_param(ids["outrun"], "checkpoint_dir", str(root / "elsewhere"))
+    ckpt.save({"config": config, "run_id": ids["outrun"], "loop": {}}, root / "elsewhere" / ids["outrun"] / "ckpt-1.pt")
+    client.log_metric(ids["uidrun"], "eval/final/SixteenRooms/solved_rate", 0.5, step=0)
+    client.log_text(ids["uidrun"], "uid,score\n../../../../../../../../../../../../../../../../../../etc/passwd,1\n",
+                    "population/lineage.csv")
+    return {"truststore": store, **ids}
 
 
 def case_args(args: list[str], places: dict[str, str | int]) -> list[str]:
@@ -185,4 +217,24 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # Reliability 4, the trust model (docs/trust.md): stored data imports no plugin and names no path
+    # outside its folder, in every command.
+    (["eval", "e" * 32, "--tracking-uri", "{store}"], "a checkpoint is not trusted to import code: pass --trust-plugins"),
+    (["eval", f"runs/checkpoints/{'e' * 32}/ckpt-1.pt", "--no-log"], "names the plugin fitness='rel14evil:x'"),
+    (["eval", "thisalgo.pt", "--no-log"], "names the plugin algorithm='this:x'; a checkpoint is not trusted"),
+    (["eval", "{cfgrun}", "--tracking-uri", "{truststore}"], "names the plugin fitness='rel14evil:x'"),
+    (["eval", "{outrun}", "--tracking-uri", "{truststore}"], "/elsewhere' is outside the store's checkpoint folder"),
+    (["eval", "{outrun}", "--tracking-uri", "{truststore}", "--checkpoint-dir", "adir"], "is outside the store's"),
+    (["show", "SixteenRooms", "--run", "e" * 32], "a checkpoint is not trusted to import code: pass --trust-plugins"),
+    (["show", "SixteenRooms", "--run", "thisalgo.pt"], "names the plugin algorithm='this:x'"),
+    (["show", "SixteenRooms", "--run", "{outrun}", "--tracking-uri", "{truststore}"], "is outside the store's checkpoint"),
+    (["show", "SixteenRooms", "--trust-plugins"], "--trust-plugins applies to an episode: give --run"),
+    (["report", "{pluginrun}", "-o", "out", "--tracking-uri", "{truststore}"],
+     "params names the plugin fitness='rel14evil:x'; a store is not trusted to import code: pass --trust-plugins"),
+    (["report", "{cfgrun}", "-o", "out", "--tracking-uri", "{truststore}"], "names the plugin fitness='rel14evil:x'"),
+    (["report", "{outrun}", "-o", "out", "--tracking-uri", "{truststore}"], "is outside the store's checkpoint folder"),
+    (["report", "{uidrun}", "-o", "out", "--mazes", "SixteenRooms", "--tracking-uri", "{truststore}"],
+     "lineage.csv uid '../../"),
+    (["run", "--resume", "thisalgo.pt"], "give --algorithm this:x on the command line (or --trust-plugins)"),
+    (["run", "--resume", "victim.pt"], "/victim', not the folder it was read from"),
 ]

@@ -8,8 +8,6 @@ adds the paper's published numbers to the table (and prints that comparison) and
 
 from __future__ import annotations
 
-import csv
-import io
 import platform
 import shlex
 import sys
@@ -208,25 +206,21 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
     for a learned generator, of its last generated batch, scored by the adversary's reward."""
     import tempfile
 
-    from evo_ued.levels.level import Level
-
     from evo_ued.common.paths import PathEscapeError
+    from evo_ued.levels.level import Level
     from evo_ued.tracking.artifacts import download_artifact
 
     with tempfile.TemporaryDirectory(dir=tmp) as d:
-        try:
-            text = download_artifact(client, run_id, "lineage.csv", d, "artifact", "population").read_text(encoding="utf-8")
-        except PathEscapeError as exc:
-            raise R.ReportError(str(exc)) from None
-        except Exception:
+        lineage = R.lineage_rows(client, run_id, d)  # every uid checked to name a file of population/levels/
+        if lineage is None:
             return generated_levels(client, run_id, k, d)
-        rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
+        rows = [r for r in lineage if r["score"] not in ("", "nan", "-inf")]
         rows.sort(key=lambda r: -float(r["score"]))
         out = []
         for r in rows[:k]:
-            try:  # the uid is store data: its level file must be one of population/levels/
+            try:
                 path = download_artifact(client, run_id, f"{r['uid']}.txt", d, f"run {run_id}'s lineage.csv uid",
-                                         "population/levels")
+                                         R.LEVELS)
             except PathEscapeError as exc:
                 raise R.ReportError(str(exc)) from None
             out.append((Level.from_file(path), float(r["score"])))

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -194,10 +195,36 @@ def checkpoint_to_evaluate(tracking_uri: str, rec: RunRecord, trusted: bool = Fa
     return state
 
 
+LEVELS = "population/levels"
+
+
+def lineage_rows(client, run_id: str, folder: str | Path) -> list[dict[str, str]] | None:
+    """The rows of the run's ``population/lineage.csv`` (downloaded into ``folder``, a temp folder),
+    None if it has none; ReportError when a uid, which names its level file, leaves population/levels/."""
+    from evo_ued.common.paths import PathEscapeError
+    from evo_ued.tracking.artifacts import artifact_name, download_artifact, local_artifact_root
+
+    try:
+        text = download_artifact(client, run_id, "lineage.csv", folder, "artifact", "population").read_text(encoding="utf-8")
+    except PathEscapeError as exc:
+        raise ReportError(str(exc)) from None
+    except Exception:  # noqa: BLE001 - no lineage (a learned generator's run, an unfinished one)
+        return None
+    rows = list(csv.DictReader(io.StringIO(text)))
+    root = local_artifact_root(client.get_run(run_id).info.artifact_uri)
+    for r in rows:
+        try:
+            artifact_name(f"{r.get('uid')}.txt", folder, f"run {run_id}'s lineage.csv uid", LEVELS, root)
+        except PathEscapeError as exc:
+            raise ReportError(str(exc)) from None
+    return rows
+
+
 def check_sources(client, tracking_uri: str, records: Sequence[RunRecord], mazes: list[str], trusted: bool = False,
                   checkpoint_dir: str | None = None) -> None:
     """Before any evaluation or write: every run's params and tags, and the checkpoint of every run
-    that will be evaluated, pass the trust rule (docs/trust.md); else ReportError, one line."""
+    that will be evaluated, pass the trust rule, and every lineage uid names a file of its folder
+    (docs/trust.md); else ReportError, one line."""
     from evo_ued.config.trust import refuse_stored_run
 
     for rec in records:
@@ -208,6 +235,11 @@ def check_sources(client, tracking_uri: str, records: Sequence[RunRecord], mazes
     for rec in records:
         if logged_final(client, rec, mazes) is None:
             checkpoint_to_evaluate(tracking_uri, rec, trusted, checkpoint_dir)
+    import tempfile
+
+    for rec in records:  # figure 4 opens the level file each uid names
+        with tempfile.TemporaryDirectory() as folder:
+            lineage_rows(client, rec.run_id, folder)
 
 
 def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], episodes: int,

@@ -21,21 +21,26 @@ def local_artifact_root(artifact_uri: str) -> Path | None:
     return None
 
 
-def download_artifact(client: Any, run_id: str, name: str, dest: str | os.PathLike, what: str,
-                      folder: str = "") -> Path:
-    """The run's artifact ``folder/name``, downloaded into the folder ``dest`` (one this process
-    made, empty but for earlier downloads); :class:`~evo_ued.common.paths.PathEscapeError` when
-    ``name`` leaves ``folder``: by its text ('..', an absolute path), and on a local artifact store
-    also on disk (a symlink out of the store is refused, not copied)."""
+def artifact_name(name: str, dest: str | os.PathLike, what: str, folder: str = "",
+                  local_root: Path | None = None) -> str:
+    """The artifact path ``folder/name`` (normalised) if ``name`` stays inside ``folder``: by its text
+    ('..', an absolute path; checked under ``dest``, a folder this process made, empty but for earlier
+    downloads), and under ``local_root`` (:func:`local_artifact_root`) also on disk, so that a symlink
+    out of a local store is refused, not copied; else
+    :class:`~evo_ued.common.paths.PathEscapeError` naming ``what``."""
     try:
-        # Under the empty dest nothing exists, so this is the check of the name's text, for any store.
         inside = resolve_under(Path(dest) / folder, name, what)
-        root = local_artifact_root(client.get_run(run_id).info.artifact_uri)
-        if root is not None:
-            resolve_under(root / folder, name, what)
+        if local_root is not None:
+            resolve_under(local_root / folder, name, what)
     except PathEscapeError:
         raise PathEscapeError(f"{what} {name!r} leads outside the run's artifact folder '{folder or '.'}'; "
                               "refused") from None
-    relative = inside.relative_to(Path(os.path.realpath(dest))).as_posix()
+    return inside.relative_to(Path(os.path.realpath(dest))).as_posix()
+
+
+def download_artifact(client: Any, run_id: str, name: str, dest: str | os.PathLike, what: str,
+                      folder: str = "") -> Path:
+    """The run's artifact ``folder/name``, checked by :func:`artifact_name`, downloaded into ``dest``."""
+    relative = artifact_name(name, dest, what, folder, local_artifact_root(client.get_run(run_id).info.artifact_uri))
     got = Path(client.download_artifacts(run_id, relative, os.fspath(dest)))
     return resolve_under(dest, got, what)
