@@ -237,3 +237,22 @@ def test_report_refuses_a_lineage_uid_outside_the_levels_folder(crafted):
         with pytest.raises(ReportError, match=rf"run {run_id}'s lineage.csv uid '.*' leads outside the run's artifact "
                                               "folder 'population/levels'; refused"):
             fittest_levels(client, run_id, 8, root / "tmp")
+
+
+def test_an_artifact_that_is_a_symlink_out_of_the_store_is_refused_not_copied(crafted):
+    from evo_ued.common.paths import PathEscapeError
+    from evo_ued.tracking.artifacts import download_artifact, local_artifact_root
+
+    root, _, _, client, _ = crafted
+    (root / "secret.txt").write_text("secret")
+    run_id = client.create_run(client.create_experiment("links")).info.run_id
+    client.log_text(run_id, "fine", "generated_levels.txt")
+    (root / "d").mkdir()
+    assert download_artifact(client, run_id, "generated_levels.txt", root / "d", "artifact").read_text() == "fine"
+    stored = local_artifact_root(client.get_run(run_id).info.artifact_uri) / "generated_levels.txt"
+    stored.unlink()
+    stored.symlink_to(root / "secret.txt")
+    (root / "e").mkdir()
+    with pytest.raises(PathEscapeError, match="artifact 'generated_levels.txt' leads outside the run's artifact folder"):
+        download_artifact(client, run_id, "generated_levels.txt", root / "e", "artifact")
+    assert list((root / "e").iterdir()) == []
