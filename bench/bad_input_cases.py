@@ -222,6 +222,8 @@ CASES = [
     (["eval", "e" * 32, "--tracking-uri", "{store}"], "a checkpoint is not trusted to import code: pass --trust-plugins"),
     (["eval", f"runs/checkpoints/{'e' * 32}/ckpt-1.pt", "--no-log"], "names the plugin fitness='rel14evil:x'"),
     (["eval", "thisalgo.pt", "--no-log"], "names the plugin algorithm='this:x'; a checkpoint is not trusted"),
+    # Trusted, the algorithm is imported before any evaluation (this checkpoint holds no student to evaluate).
+    (["eval", "thisalgo.pt", "--no-log", "--trust-plugins"], "algorithm 'this:x': module 'this' has no attribute 'x'"),
     (["eval", "{cfgrun}", "--tracking-uri", "{truststore}"], "names the plugin fitness='rel14evil:x'"),
     (["eval", "{outrun}", "--tracking-uri", "{truststore}"], "/elsewhere' is outside the store's checkpoint folder"),
     (["eval", "{outrun}", "--tracking-uri", "{truststore}", "--checkpoint-dir", "adir"], "is outside the store's"),

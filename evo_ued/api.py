@@ -124,11 +124,12 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
     ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
     cfg = ckpt.config
+    method = algorithm_name(cfg)  # before the evaluation: a plugin that cannot be imported fails first
     names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")
     with torch_threads(cfg.act_threads):
         results = evaluate(ckpt.student, names, episodes, seed, reward=cfg.reward)
     return pd.DataFrame([{"maze": r.name, "solved_rate": r.solved_rate, "return": r.mean_return,
-                          "episodes": r.episodes, "run_id": ckpt.run_id, "method": algorithm_name(cfg)}
+                          "episodes": r.episodes, "run_id": ckpt.run_id, "method": method}
                          for r in results])
 
 

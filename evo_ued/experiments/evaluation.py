@@ -83,7 +83,10 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
 
     failures: list[str] = []
     done = []   # (algorithm, variant, seed, run id, path, updates, results)
-    for target, path, state in loaded:
+    # Each method's name before any evaluation: a trusted plugin algorithm that cannot be imported fails
+    # here, not after minutes of evaluation whose results it would lose.
+    names = [algorithm_name(from_dict(state["config"])) for _, _, state in loaded]
+    for (target, path, state), name in zip(loaded, names):
         cfg = from_dict(state["config"])
         mazes = maze_list(mazes_spec, "maze" if cfg.observation == "view" else "lava")
         with torch_threads(cfg.act_threads):
@@ -94,7 +97,7 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
                 log_back(tracking_uri, state["run_id"], results_metrics(results, prefix="eval/final"), updates)
             except Exception as exc:  # noqa: BLE001 - any store failure; the results must survive it
                 failures.append(f"run {state['run_id']}: {' '.join(str(exc).split())[:300]}")
-        done.append((algorithm_name(cfg), variant(cfg), cfg.seed, state.get("run_id", "?"), path, updates, results))
+        done.append((name, variant(cfg), cfg.seed, state.get("run_id", "?"), path, updates, results))
     # A method is a variant: named by its algorithm, and by the variant where one algorithm has several.
     variants: dict[str, set[str]] = defaultdict(set)
     for algo, var, *_ in done:
