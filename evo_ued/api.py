@@ -217,7 +217,7 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     if out is not None and not os.fspath(out).lower().endswith(".gif"):
         raise ValueError(f"{os.fspath(out)}: an episode is written as a GIF; give a path ending in .gif")
     ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
-    path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{ckpt.run_id[:8] or 'checkpoint'}.gif")
+    path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{_safe(ckpt.run_id[:8]) if ckpt.run_id else 'checkpoint'}.gif")
     ep = write_episode_gif(ckpt.student, maze, path, seed=seed, reward=ckpt.config.reward, tile_size=tile_size)
     return path, ep
 

@@ -129,11 +129,11 @@ def test_eval_show_and_report_by_run_id_refuse_the_stored_config_and_checkpoint_
 
 def test_show_run_plays_a_trusted_checkpoint(crafted, capsys):
     root, _, _, _, checkpoint = crafted
-    path = checkpoint(root / "c", fitness=f"{MOD}:x")
-    gif = root / "ep.gif"
-    _refused(["show", "tiny.txt", "--run", str(path), "-o", str(gif)], capsys, "pass --trust-plugins")
+    path = checkpoint(root / "c", "../../up", fitness=f"{MOD}:x")  # a run id that is a path, too
+    gif = root / "tiny-.._.._up.gif"  # the default name: the stored run id's first 8 characters, made safe
+    _refused(["show", "tiny.txt", "--run", str(path)], capsys, "pass --trust-plugins")
     assert not gif.exists()
-    code, _, err = cli_error(["show", "tiny.txt", "--run", str(path), "-o", str(gif), "--trust-plugins"], capsys)
+    code, _, err = cli_error(["show", "tiny.txt", "--run", str(path), "--trust-plugins"], capsys)
     assert code == 0 and gif.stat().st_size > 0, err
     assert not (root / "imported").exists()  # trusted, and still nothing needed the fitness
 
