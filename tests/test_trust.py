@@ -111,6 +111,9 @@ def test_eval_show_and_report_by_run_id_refuse_the_stored_config_and_checkpoint_
     _refused(["report", inside, "-o", str(root / "out"), "--tracking-uri", store], capsys,
              f"run {inside}'s params names the plugin fitness='{MOD}:x'; a store is not trusted to import code")
     assert not (root / "out").exists() and not (root / "imported").exists()
+    from evo_ued.experiments import report as R  # trusted, report's check passes (and imports nothing itself)
+
+    R.check_sources(client, store, [R.record(client, client.get_run(inside))], ["tiny.txt"], trusted=True)
 
     elsewhere = root / "elsewhere"  # a checkpoint_dir the store names outside its checkpoint folder
     outside = client.create_run(exp).info.run_id
