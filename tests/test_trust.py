@@ -160,13 +160,15 @@ def test_run_resume_writes_where_the_checkpoint_was_read_or_where_the_user_says(
     args = ["run", "--resume", str(path), "--eval-interval", "0", "--tracking-uri", store]
     _refused(args, capsys, f"the checkpoint's config names checkpoint_dir '{victim}', not the folder it was read from "
                            f"({root}); a resumed run writes only where you say: give --checkpoint-dir {root}")
-    # Named by the user, or the folder it was read from: past this rule (to the store, which lacks the run).
-    for opt_in in (["--checkpoint-dir", str(victim)], []):
-        if not opt_in:
-            (victim / run_id).mkdir(parents=True)
-            path = path.rename(victim / run_id / "ckpt-1.pt")
-        _refused([*args[:2], str(path), *args[3:], *opt_in], capsys, f"cannot resume run '{run_id}'")
-    assert not (victim / run_id / "ckpt-2.pt").exists()
+    # Named by the user, or the folder it was read from: the resumed run writes there.
+    from evo_ued.experiments.run_args import parse_run_args
+
+    other = root / "mine"
+    cfg, _, _ = parse_run_args([*args[1:], "--checkpoint-dir", str(other)])
+    assert cfg.checkpoint_dir == str(other)
+    (victim / run_id).mkdir(parents=True)
+    cfg, resume, _ = parse_run_args([args[1], str(path.rename(victim / run_id / "ckpt-1.pt")), *args[3:]])
+    assert cfg.checkpoint_dir == str(victim) and resume == str(victim / run_id / "ckpt-1.pt")
 
 
 def test_the_api_refuses_a_stored_plugin_unless_trust_plugins(crafted):
