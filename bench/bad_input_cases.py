@@ -3,7 +3,8 @@ MLflow run: the table tests/test_bad_inputs.py runs in-process and bench/bad_inp
 would, one process per input. Needs evo_ued and mlflow only (no pytest), so it runs from an installed
 package. Placeholders in a command line: {store} (an existing, empty store), {new} (a store that must
 never be made), {sweepstore} and {sweep} (a store holding a crafted sweep whose stored options name a
-plugin), {port} (a listening socket that never answers), {closed} (a closed port)."""
+plugin), {port} (a listening socket that never answers), {closed} (a closed port), and the stores of
+:func:`_store_world`: {dangling}, {busy}, {held}, {lockstore} with {lockedrun}, {web}."""
 
 from __future__ import annotations
 
@@ -97,7 +98,72 @@ def make_world(root: Path) -> dict[str, str]:
     sweepstore = f"sqlite:///{root}/sweep.db"
     spec = SweepSpec(["accel"], [0], ["--fitness", "rel14evil:x"], checkpoint_root=str(root / "sweep-ckpt"))
     _, sweep = create_parent(client_for(sweepstore), sweepstore, "crafted", spec, "evo-ued sweep (crafted)")
-    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep}
+    places = {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep}
+    places.update(_store_world(root, base))
+    return places
+
+
+# -- stores and writers (issue 35 items 4 and 6, issue 36 item 4) ---------------------------------------------
+_HELD: list = []   # locks and servers the cases below need held while the table runs
+OTHER_RUN = "a" * 32    # its checkpoint folder holds only another run's checkpoint
+LOCKED_RUN = "d" * 32   # a run of {lockstore} whose run lock a live process (pid 1) holds
+
+
+def _store_world(root: Path, base) -> dict[str, str]:
+    """A dangling-symlink store, a store held busy, a store whose first-use lock is held, a run being
+    written by another live process, a folder holding another run's checkpoint, a non-MLflow web server."""
+    import http.server
+    import json
+    import shutil
+    import sqlite3
+    import threading
+    import time
+
+    import filelock
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.algorithms import checkpoint as ckpt
+    from evo_ued.config import to_dict
+    from evo_ued.tracking.runlock import LOCK_NAME
+    from evo_ued.tracking.store import process_identity
+
+    (root / "dangling.db").symlink_to(root / "gone" / "target.db")
+    for name in ("busy", "held", "lockstore"):   # copies of the empty store: a migration takes seconds
+        shutil.copyfile(root / "store.db", root / f"{name}.db")
+    busy = sqlite3.connect(str(root / "busy.db"), timeout=0, isolation_level=None, check_same_thread=False)
+    busy.execute("BEGIN EXCLUSIVE")   # as another program writing it would
+    held = filelock.FileLock(str(root / "held.db.lock"))
+    held.acquire()
+    lockstore = f"sqlite:///{root / 'lockstore.db'}"
+    client = MlflowClient(lockstore)
+    exp = client.create_experiment("evo-ued")
+    run_id = client.create_run(exp).info.run_id
+    client.set_terminated(run_id, "KILLED")
+    folder = root / "checkpoints" / run_id
+    ckpt.save({"config": to_dict(base), "run_id": run_id, "loop": {}}, folder / "ckpt-1.pt")
+    (folder / LOCK_NAME).write_text(json.dumps({"run_id": run_id, "process": process_identity(1), "pid": 1,
+                                                "host": process_identity(1).split(":")[0], "heartbeat": time.time()}))
+    ckpt.save({"config": to_dict(base), "run_id": "f" * 32, "loop": {}},
+              root / "runs" / "checkpoints" / OTHER_RUN / "ckpt-7.pt")
+
+    class NotMlflow(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            body = b"<html><body>a web page</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    web = http.server.ThreadingHTTPServer(("127.0.0.1", 0), NotMlflow)
+    threading.Thread(target=web.serve_forever, daemon=True).start()
+    _HELD.extend([busy, held, web])
+    return {"dangling": f"sqlite:///{root / 'dangling.db'}", "busy": f"sqlite:///{root / 'busy.db'}",
+            "held": f"sqlite:///{root / 'held.db'}", "lockstore": lockstore, "lockedrun": run_id,
+            "web": f"http://127.0.0.1:{web.server_address[1]}"}
 
 
 def case_args(args: list[str], places: dict[str, str | int]) -> list[str]:
@@ -185,4 +251,30 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # Stores named precisely, one writer per run, finding runs (issue 35 items 4 and 6, issue 36 item 4).
+    (["run", *SMALL, "--tracking-uri", "databricks"], "scheme 'databricks' is not supported by evo-ued"),
+    (["eval", RUN_ID, "--tracking-uri", "databricks://profile"], "scheme 'databricks' is not supported"),
+    (["run", *SMALL, "--tracking-uri", "sqlite:///~/evo-ued-never/m.db"], "'~' is not expanded in a URI"),
+    (["run", *SMALL, "--tracking-uri", "sqlite:///new/never.db?mode=ro"], "has a query string ('?mode=ro')"),
+    (["run", *SMALL, "--experiment", ""], "experiment name '' is empty"),
+    (["run", *SMALL, "--experiment", "  "], "is empty; give a name, or leave --experiment out"),
+    (["run", *SMALL, "--tracking-uri", "{dangling}"], "is a symbolic link to"),
+    (["runs", "--tracking-uri", "{dangling}"], "is a symbolic link to"),
+    (["run", *SMALL, "--tracking-uri", "{web}"], "answers, but it is not an MLflow tracking server"),
+    (["runs", "--tracking-uri", "{web}"], "not an MLflow tracking server (GET /api/2.0/mlflow/experiments/search"),
+    (["runs", "--tracking-uri", "{busy}"], "is busy (locked by another process"),
+    (["report", RUN_ID, "-o", "rep", "--tracking-uri", "{busy}"], "is busy (locked by another process"),
+    (["run", *SMALL, "--tracking-uri", "{held}"], "is busy (locked by another process"),
+    (["report", RUN_ID, "-o", "rep", "--tracking-uri", "{new}"], "does not exist (a command that reads creates none)"),
+    (["runs", "--tracking-uri", "{new}"], "does not exist (a command that reads creates none)"),
+    (["eval", "9" * 32, "--no-log", "--tracking-uri", "{new}"], "does not exist"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--tracking-uri", "sqlite:///new/sub/never.db?x=1"], "has a query string"),
+    (["runs", "--state", "done", "--tracking-uri", "{store}"], "state 'DONE' is not a run state; allowed: running"),
+    (["runs", "--sweep", "nothex", "--tracking-uri", "{store}"], "'nothex' is not a sweep id"),
+    (["runs", "--sweep", RUN_ID, "--tracking-uri", "{store}"], "no sweep 'bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb' in"),
+    (["runs", "--experiment", "nope", "--tracking-uri", "{store}"], "no experiment 'nope' in"),
+    (["runs", "--exp", "x", "--tracking-uri", "{store}"], "unrecognized arguments: --exp x"),
+    (["run", "--resume", "{lockedrun}", "--tracking-uri", "{lockstore}"], "is being written by pid 1"),
+    (["run", "--resume", OTHER_RUN], "belong to run ffffffffffffffffffffffffffffffff; resume that run by its own id"),
+    (["eval", OTHER_RUN], "belong to run ffffffffffffffffffffffffffffffff"),
 ]

@@ -33,7 +33,7 @@ def _runs(store: str) -> int:
 
 
 def classify(args: list[str], root: Path, store: str, timeout: float) -> tuple[str, str]:
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": os.pathsep.join(
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "EVO_UED_STORE_WAIT": "5", "PYTHONPATH": os.pathsep.join(
         [str(root), os.environ.get("PYTHONPATH", "")])}
     env.pop("MLFLOW_TRACKING_URI", None)
     before = _runs(store)

@@ -25,17 +25,18 @@ _EXPORTS = {
     "preset_config": "config", "make_config": "api",
     "train": "api", "RunResult": "experiments.run",
     "evaluate_run": "api", "load_run": "api", "RunCheckpoint": "api", "load_metrics": "api",
-    "episode_gif": "api", "Episode": "experiments.episode",
+    "list_runs": "api", "episode_gif": "api", "Episode": "experiments.episode",
     "Level": "levels.level", "LevelError": "levels.level", "CheckpointError": "common.errors",
 }
 __all__ = [  # spelled out (not list(_EXPORTS)) so that linters and IDEs read it; tests/test_api.py checks both agree
     "RunConfig", "PPOConfig", "ConfigError", "PRESETS", "preset_config", "make_config", "train", "RunResult",
-    "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "episode_gif", "Episode",
+    "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "list_runs", "episode_gif", "Episode",
     "Level", "LevelError", "CheckpointError", "__version__",
 ]
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports on demand
-    from evo_ued.api import RunCheckpoint, episode_gif, evaluate_run, load_metrics, load_run, make_config, train
+    from evo_ued.api import (RunCheckpoint, episode_gif, evaluate_run, list_runs, load_metrics, load_run, make_config,
+                             train)
     from evo_ued.common.errors import CheckpointError
     from evo_ued.config import PRESETS, ConfigError, RunConfig, preset_config
     from evo_ued.config.ppo import PPOConfig

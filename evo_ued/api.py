@@ -22,7 +22,8 @@ if TYPE_CHECKING:
     from evo_ued.experiments.run import RunResult
     from evo_ued.student import Student
 
-__all__ = ["make_config", "train", "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "episode_gif"]
+__all__ = ["make_config", "train", "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "list_runs",
+           "episode_gif"]
 
 
 def make_config(preset: str = "accel", **values: Any) -> RunConfig:
@@ -117,6 +118,7 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     """Every logged value of the runs' metrics as a long pandas DataFrame, one row per (run, key, step):
     ``run_id``, ``run_name``, ``algorithm``, ``preset``, ``seed``, ``key``, ``step`` (student updates),
     ``value``, ``timestamp`` (ms). ``keys`` keeps only those metrics (e.g. ``"eval/mean/solved_rate"``).
+    A sweep's id stands for its child runs.
 
     A curve per run: ``df[df.key == K].pivot(index="step", columns="run_name", values="value")``.
     Unknown run ids and keys no run logged are a one-line ValueError.
@@ -126,6 +128,7 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     run_ids = [runs] if isinstance(runs, str) else list(runs)
     wanted = None if keys is None else ([keys] if isinstance(keys, str) else list(keys))
     client, uri = _reader(tracking_uri, run_ids)
+    run_ids = _expand_sweeps(client, run_ids)
     rows: list[dict[str, Any]] = []
     logged: set[str] = set()
     for run_id in run_ids:
@@ -136,6 +139,45 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
                          f"logged: {', '.join(sorted(logged)[:40])}")
     df = pd.DataFrame(rows, columns=_RUN_COLUMNS)
     return df.sort_values(["run_id", "key", "step"], ignore_index=True)
+
+
+def list_runs(tracking_uri: str | None = None, experiment: str | None = None, sweep: str | None = None,
+              state: str | None = None) -> list[dict[str, Any]]:
+    """The runs of a store, newest first, as ``evo-ued runs`` lists them: one dict per run with
+    ``run_id``, ``name``, ``variant``, ``state``, ``updates`` (None before the first), ``held_out_solved``
+    (the final evaluation's mean solved rate, else the last training-time one; None if none ran),
+    ``started`` (ISO local time), ``experiment``, ``sweep`` (the parent sweep's id, or "") and
+    ``is_sweep``. Filters: ``experiment`` (a name), ``sweep`` (a sweep's id: its children), ``state``
+    (running, finished, failed, killed). Reading creates nothing: a missing store is a ValueError.
+    ``pd.DataFrame(list_runs())`` makes it a table."""
+    from evo_ued.tracking.catalog import list_runs as catalog_runs
+    from evo_ued.tracking.locate import store_uri
+    from evo_ued.tracking.store import read_client
+
+    for name, value in (("experiment", experiment), ("sweep", sweep), ("tracking_uri", tracking_uri)):
+        if value is not None and (not isinstance(value, str) or not value.strip()):
+            raise ValueError(f"{name} must be a non-empty string or None, got {value!r}")
+    return catalog_runs(read_client(store_uri(tracking_uri)), experiment, sweep, state)
+
+
+def _expand_sweeps(client: Any, run_ids: list[str]) -> list[str]:
+    """``run_ids`` with each sweep's id replaced by its children's (a sweep's parent logs no metrics)."""
+    from evo_ued.tracking.catalog import SWEEP_TAG, sweep_children
+
+    out: list[str] = []
+    for run_id in run_ids:
+        try:
+            is_sweep = client.get_run(run_id).data.tags.get(SWEEP_TAG) == "true"
+        except Exception:  # noqa: BLE001 - _run_rows says "no run" in one line
+            is_sweep = False
+        if not is_sweep:
+            out.append(run_id)
+            continue
+        children = sweep_children(client, run_id)
+        if not children:
+            raise ValueError(f"sweep {run_id} has no runs yet")
+        out += [c for c in children if c not in out]
+    return out
 
 
 def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:

@@ -39,6 +39,7 @@ def test_bad_input_is_one_clean_line_and_creates_no_run(world, monkeypatch, caps
     monkeypatch.chdir(root)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     monkeypatch.setenv("EVO_UED_CONNECT_TIMEOUT", "1")  # the default 10 s, shortened for the suite
+    monkeypatch.setenv("EVO_UED_STORE_WAIT", "1")       # the default 60 s for a busy store, likewise
     code, lines, err = cli_error(args, capsys)
     assert code == 2, err
     assert len(lines) == 1 and "Traceback" not in err, err

@@ -97,18 +97,29 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
     assert cfg.updates == 5 and cfg.seed == 2
 
 
-def test_ctrl_c_stops_cleanly_and_marks_the_run_killed(tmp_path):
+def test_ctrl_c_stops_cleanly_and_marks_the_run_killed(tmp_path, monkeypatch, capsys):
     uri = f"sqlite:///{tmp_path}/s.db"
     proc = subprocess.Popen(evo_cmd("run", "--updates", "200", "--tracking-uri", uri, *SMALL), cwd=tmp_path,
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(tmp_path / "checkpoints", "ckpt-1.pt", proc)
+    # One writer per run: a resume of the run while it trains (this test's own process, a second real
+    # process) is refused in one line naming the writer, and writes nothing.
+    (run_dir,) = list((tmp_path / "checkpoints").iterdir())
+    monkeypatch.chdir(tmp_path)
+    from conftest import cli_error
+
+    code, lines, err = cli_error(["run", "--resume", run_dir.name, "--tracking-uri", uri, "--no-progress"], capsys)
+    assert proc.poll() is None, "the run ended before the second writer tried"
+    assert code == 2 and len(lines) == 1, err
+    assert f"run {run_dir.name} is being written by pid {proc.pid} " in lines[0] and "on this host" in lines[0]
+    assert (run_dir / "run.lock").is_file()
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert "resume with: evo-ued run --resume" in err
+    assert not (run_dir / "run.lock").exists()  # released on the way out
     from mlflow.tracking import MlflowClient
 
-    (run_dir,) = list((tmp_path / "checkpoints").iterdir())
     run = MlflowClient(uri).get_run(run_dir.name)
     assert run.info.status == "KILLED"
     # MLflow draws KILLED as a failure: the tag and the run's note say it stopped on request.

@@ -93,10 +93,10 @@ def test_a_bad_newest_checkpoint_falls_back_to_the_newest_readable(tmp_path, mon
     (folder / "ckpt-4.pt").write_bytes(os.urandom(2000))  # garbage
     (folder / "ckpt-5.pt").write_bytes(b"")  # zero bytes (torch's EOFError has no message)
     path, state = load_checkpoint("a" * 32)
-    assert path == good and state["n"] == 2
+    assert path == good.resolve() and state["n"] == 2
     warnings = capsys.readouterr().err.splitlines()
     assert [w.split("ckpt-")[1][:4] for w in warnings] == ["5.pt", "4.pt", "3.pt"]
-    assert all(w.startswith("warning: skipping") and w.endswith(f"using {good}") for w in warnings)
+    assert all(w.startswith("warning: skipping") and w.endswith(f"using {good.resolve()}") for w in warnings)
     assert not any("weights_only" in w for w in warnings)
 
 

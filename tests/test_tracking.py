@@ -38,17 +38,18 @@ def test_resolve_order_flag_env_default(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     assert resolve_tracking_uri(None) == DEFAULT_TRACKING_URI == "sqlite:///runs/mlflow.db"
-    assert (tmp_path / "runs").is_dir()
+    assert not (tmp_path / "runs").exists()  # resolving makes nothing: the first write does
+    assert resolve_tracking_uri(None, create=True) == DEFAULT_TRACKING_URI and (tmp_path / "runs").is_dir()
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/env/m.db")
-    assert resolve_tracking_uri(None) == f"sqlite:///{tmp_path}/env/m.db"
+    assert resolve_tracking_uri(None, create=True) == f"sqlite:///{tmp_path}/env/m.db"
     assert (tmp_path / "env").is_dir()
 
     flag = f"sqlite:///{tmp_path}/flag/deeper/m.db"
-    assert resolve_tracking_uri(flag) == flag
+    assert resolve_tracking_uri(flag, create=True) == flag
     assert (tmp_path / "flag" / "deeper").is_dir()
     # http stores are passed through untouched
-    assert resolve_tracking_uri("http://127.0.0.1:5000") == "http://127.0.0.1:5000"
+    assert resolve_tracking_uri("http://127.0.0.1:5000", create=True) == "http://127.0.0.1:5000"
 
 
 def test_resolve_rejects_uncreatable_sqlite_dir_and_file_store(tmp_path, monkeypatch):
@@ -56,7 +57,7 @@ def test_resolve_rejects_uncreatable_sqlite_dir_and_file_store(tmp_path, monkeyp
     blocker = tmp_path / "afile"
     blocker.write_text("x")
     with pytest.raises(ValueError, match="cannot create its folder") as e:
-        resolve_tracking_uri(f"sqlite:///{blocker}/sub/mlflow.db")
+        resolve_tracking_uri(f"sqlite:///{blocker}/sub/mlflow.db", create=True)
     assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="file store"):
         resolve_tracking_uri(f"file://{tmp_path}/mlruns")

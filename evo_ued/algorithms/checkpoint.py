@@ -238,19 +238,30 @@ def latest(folder: Path) -> Path | None:
     return files[-1] if files else None
 
 
-def load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
-    """The newest checkpoint of ``folder`` that loads, warning (stderr) about each newer bad file."""
+def load_newest(folder: Path, run_id: str | None = None) -> tuple[Path, dict[str, Any]]:
+    """The newest checkpoint of ``folder`` that loads (and, given ``run_id``, belongs to that run),
+    warning (stderr) about each newer file skipped: corrupt, torn, or another run's (a folder that
+    holds a copied-in checkpoint of run B must not make a resume of run A continue B)."""
     files = checkpoints(folder)
-    bad: list[CheckpointError] = []
+    bad: list[str] = []
+    foreign: list[str] = []
     for p in reversed(files):
         try:
             state = load(p)
         except CheckpointError as exc:
-            bad.append(exc)
+            bad.append(str(exc))
             continue
-        for exc in bad:
-            print(f"warning: skipping {exc}; using {p}", file=sys.stderr)
+        owner = state.get("run_id") if isinstance(state, dict) else None
+        if run_id is not None and owner is not None and owner != run_id:
+            bad.append(f"{p}: it is a checkpoint of run {owner}, not of run {run_id}")
+            foreign.append(str(owner))
+            continue
+        for msg in bad:
+            print(f"warning: skipping {msg}; using {p}", file=sys.stderr)
         return p, state
+    if foreign and len(foreign) == len(files):
+        raise CheckpointError(f"no checkpoint of run {run_id} in {folder}: its {len(files)} ckpt-*.pt belong to "
+                              f"run {', '.join(sorted(set(foreign)))}; resume that run by its own id")
     if bad:
         raise CheckpointError(f"no readable checkpoint in {folder}: none of its {len(bad)} ckpt-*.pt loads; "
                               f"the newest: {bad[0]}")

@@ -1,4 +1,4 @@
-"""The `evo-ued` command: run, eval, ui, show, sweep, report.
+"""The `evo-ued` command: run, eval, ui, show, sweep, report, runs.
 
 `evo-ued run` flags come from :mod:`evo_ued.experiments.run_args`. Every bad input is one line on stderr and exit
 status 2, before any work starts.
@@ -21,6 +21,7 @@ commands:
   show   render a level to PNG and print its metrics; with --run, a GIF of the run's student playing it
   sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
   report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
+  runs   list a store's runs: id, name, variant, state, updates, held-out solved, start (evo-ued runs --help)
 """
 
 
@@ -117,7 +118,36 @@ def cmd_report(argv: Sequence[str]) -> int:
     return report_main(argv)
 
 
-COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report}
+def cmd_runs(argv: Sequence[str]) -> int:
+    parser = Parser(prog="evo-ued runs", description="List the runs of a store, newest first: id, name, variant, "
+                    "state, updates, held-out solved rate (the final evaluation's, else the last during training) "
+                    "and start time. Reads only: a missing store is an error, never created.")
+    parser.add_argument("--experiment", default=None, help="only this experiment's runs (default: every experiment)")
+    parser.add_argument("--sweep", default=None, metavar="SWEEP_ID", help="only this sweep's runs")
+    parser.add_argument("--state", default=None, type=str.upper, metavar="STATE",
+                        help="only runs in this state: running, finished, failed, killed")
+    parser.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the "
+                        "nearest runs/mlflow.db at or above the current folder)")
+    ns = parser.parse_args(argv)
+    import json
+
+    from evo_ued.api import list_runs
+    from evo_ued.tracking.locate import store_uri
+
+    rows = list_runs(ns.tracking_uri, experiment=ns.experiment, sweep=ns.sweep, state=ns.state)
+    if ns.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    from evo_ued.tracking.catalog import table
+
+    if rows:
+        print(table(rows))
+    print(f"{len(rows)} run{'s' * (len(rows) != 1)} in {store_uri(ns.tracking_uri)}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report, "runs": cmd_runs}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

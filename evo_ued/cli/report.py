@@ -70,7 +70,7 @@ def main(argv: Sequence[str]) -> int:
 
     from evo_ued.experiments.evaluation import maze_list
     from evo_ued.levels.level import LevelError
-    from evo_ued.tracking.store import client_for
+    from evo_ued.tracking.store import read_client
     from evo_ued.tracking.uris import resolve_tracking_uri
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
@@ -81,7 +81,7 @@ def main(argv: Sequence[str]) -> int:
         labels(ns.label)  # a malformed --label before any work
         mazes = maze_list(ns.mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
-        client = client_for(uri)
+        client = read_client(uri)  # reads (and logs back into) an existing store: never makes one
         runs, parent = R.collect(client, ns.targets)
     except (R.ReportError, LevelError, ValueError) as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)

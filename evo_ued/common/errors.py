@@ -10,8 +10,9 @@ class CheckpointError(RuntimeError):
     """A missing, unreadable or incompatible checkpoint; one line."""
 
 
-# torch's C++ writer reports a short write (a full disk) as a RuntimeError naming no errno.
-_SHORT_WRITE = ("No space left", "file write failed", "unexpected pos")
+# torch's C++ writer reports a short write (a full disk) as a RuntimeError naming no errno, sqlite as
+# "database or disk is full" (through MLflow's own exception).
+_SHORT_WRITE = ("No space left", "file write failed", "unexpected pos", "database or disk is full")
 
 
 def write_failure(exc: BaseException, folder: str | os.PathLike | None = None) -> str:

@@ -19,7 +19,7 @@ from evo_ued.config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
 from evo_ued.tracking.locate import load_checkpoint, resolve_locations
 from evo_ued.tracking.lookup import resumable_run
 from evo_ued.tracking.store import StoreError, open_store
-from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
+from evo_ued.tracking.uris import check_tracking_uri, given_uri, resolve_tracking_uri, sqlite_path
 
 
 @dataclass
@@ -32,6 +32,8 @@ class Plan:
     experiment: str
     notice: str | None = None
     """A line to print before the run starts (a resume in another precision)."""
+    store_origin: str = "given"
+    """Where the store came from (:func:`evo_ued.tracking.uris.given_uri`), for the banner."""
 
 
 def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
@@ -39,6 +41,7 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     the plan's config has its store, experiment, run name and checkpoint folder resolved."""
     state = None
     experiment_given = cfg.experiment
+    origin = given_uri(cfg.tracking_uri)[1]
     cfg = resolve_locations(cfg)
     check_tracking_uri(cfg.tracking_uri)  # a dead server or a missing driver: seconds, not minutes
     if resume is not None:
@@ -58,10 +61,10 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     dry_run(cfg)
     if state is not None:  # the run's store must exist already: nothing is created to find out
         _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], cfg.experiment)
-    uri = resolve_tracking_uri(cfg.tracking_uri)
+    uri = resolve_tracking_uri(cfg.tracking_uri, create=True)
     _check_writable(sqlite_path(uri), "tracking store")
     _check_writable(str(Path(cfg.checkpoint_dir) / "x"), "checkpoint")
-    return Plan(cfg, state, uri, cfg.experiment, notice)
+    return Plan(cfg, state, uri, cfg.experiment, notice, origin)
 
 
 def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) -> str | None:

@@ -31,11 +31,12 @@ from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, changes, from_dict, replay_needs, to_dict, variant
-from evo_ued.experiments.preflight import prepare
+from evo_ued.experiments.preflight import Plan, prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
 from evo_ued.levels.plugin_checks import PluginError
 from evo_ued.student.evaluate import evaluate, results_metrics
+from evo_ued.tracking import runlock
 from evo_ued.tracking.tags import standard_tags
 from evo_ued.tracking.tracker import Tracker, TrackingError
 from evo_ued.tracking.uiview import ensure_saved_view, run_color
@@ -74,9 +75,22 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     ``progress``: True a bar, False status lines (every ``cfg.status_every`` s), None (default) a bar
     on a terminal with a width, else lines. ``extra_tags`` join the run's tags (`evo-ued sweep` passes
     ``mlflow.parentRunId``, preset and seed)."""
+    started = time.time()
     plan = prepare(cfg, resume)
+    with contextlib.ExitStack() as held:  # the run lock, released on every way out
+        return _run(plan, progress, extra_tags, held, started)
+
+
+def _run(plan: Plan, progress: bool | None, extra_tags: dict[str, str] | None,
+         held: contextlib.ExitStack, started: float) -> RunResult:
     cfg, state = plan.cfg, plan.state
     run_id = state["run_id"] if state is not None else None
+    if run_id is not None:  # one writer per run: before anything of the run is touched
+        own = Path(cfg.checkpoint_dir) / run_id
+        held.enter_context(runlock.acquire(own, run_id))
+        if any(p.stat().st_mtime > started for p in ckpt.checkpoints(own)):
+            raise runlock.RunLockedError(f"run {run_id} wrote a checkpoint while this resume was starting (its "
+                                         "writer had just ended); resume again to continue from it")
     ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
     loop = make_algorithm(cfg)
     if state is not None:
@@ -106,6 +120,12 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
     tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
                             params=params, tags=tags, resume_run_id=run_id)
+    if state is None:
+        try:
+            held.enter_context(runlock.acquire(Path(cfg.checkpoint_dir) / tracker.run_id, tracker.run_id))
+        except BaseException:
+            tracker.finish("FAILED")
+            raise
     run_id = tracker.run_id
     ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
     if state is None:
@@ -115,7 +135,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     if plan.notice:
         print(plan.notice, file=sys.stderr, flush=True)
     print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None,
-                 loop.student), file=sys.stderr, flush=True)
+                 loop.student, plan.store_origin), file=sys.stderr, flush=True)
     waits = cfg.replay_prob > 0 and not cfg.train_on_new and cfg.adversary == "none"
     bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every,
                  warmup=replay_needs(cfg) if waits else None)
@@ -175,19 +195,23 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                     due["ckpt"] = _next_mark(loop.updates, marks["ckpt"])
     except KeyboardInterrupt:
         aborted = True  # a second Ctrl-C: the cycle was cut, so its state is not checkpointed
-    except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
+    except BaseException as exc:
         bar.close()
-        # An OSError here is a write beside the checkpoint (rotation, artifact copies): say what it means.
-        msg = write_failure(exc) if isinstance(exc, OSError) else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if not isinstance(exc, _failures()):
+            _end_failed(tracker)
+            raise
+        # An OSError here is a write beside the checkpoint (rotation, artifact copies), an MLflow error a
+        # store that refused a write (a full disk under it): say what it means.
+        msg = (write_failure(exc) if isinstance(exc, (OSError, TrackingError)) or type(exc).__name__ == "MlflowException"
+               else (str(exc).strip().splitlines() or [type(exc).__name__])[0])
         with contextlib.suppress(Exception):  # the store itself may be what failed
             steps.write(upto=loop.updates)
             tracker.set_tags({"evo_ued.failure": msg[:5000]})
-        tracker.finish("FAILED")
-        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}") from None
-    except BaseException:
-        bar.close()
-        tracker.finish("FAILED")
-        raise
+        unrecorded = _end_failed(tracker)
+        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}"
+                           + ("" if unrecorded is None else f"; the store could not record the run as FAILED "
+                              f"({unrecorded}): it reads RUNNING until the next evo-ued start on the store marks it "
+                              "KILLED")) from None
     bar.close()
     if stop.requested or aborted:
         status = "KILLED"
@@ -210,6 +234,24 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
                      tracker.experiment_id, cfg.tracking_uri, cfg.eval_interval)
+
+
+def _failures() -> tuple[type[BaseException], ...]:
+    """What ends a run as FAILED with one line (the rest, a bug, keeps its traceback)."""
+    from mlflow.exceptions import MlflowException
+
+    return (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError,
+            MlflowException)
+
+
+def _end_failed(tracker: Tracker) -> str | None:
+    """Mark the run FAILED; None if the store took it, else why not (a full disk under the store),
+    said in the run's one line rather than raised over the failure that ended the run."""
+    try:
+        tracker.finish("FAILED")
+    except Exception as exc:  # noqa: BLE001 - the store's own error, whatever its type
+        return write_failure(exc)
+    return None
 
 
 class _StepMetrics:

@@ -47,15 +47,16 @@ def ui_url(experiment_id: str, run_id: str, port: int = 5000) -> str:
 
 
 def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_at: int | None = None,
-           student: Any = None) -> str:
-    """The lines a run prints at its start: what it is, where it is recorded, how to look at it, and
+           student: Any = None, store_origin: str = "given") -> str:
+    """The lines a run prints at its start: what it is, where it is recorded (and, for the default
+    store, whether it was found above the current folder: ``store_origin``), how to look at it, and
     (given the ``student``) where and in which precision it computes."""
     diff = config_changes(cfg)
     shown = ", ".join(f"{k}={v}" for k, v in diff.items()) or "none"
     start = f"resumed at update {resumed_at}" if resumed_at is not None else "new run"
     lines = [
         f"evo-ued run {run_id} ({cfg.run_name}, {start}) in experiment '{cfg.experiment}'",
-        f"  store        {cfg.tracking_uri}",
+        f"  store        {cfg.tracking_uri}" + ("" if store_origin == "given" else f" ({store_origin})"),
         f"  checkpoints  {checkpoints}",
         f"  open in UI   evo-ued ui --tracking-uri '{cfg.tracking_uri}'  then  {ui_url(experiment_id, run_id)}",
         f"  config       preset {cfg.preset}, {cfg.updates} updates; differs from the preset in: {shown}",

@@ -1,7 +1,7 @@
 """Experiment tracking on MLflow: one `Tracker` per run, metrics written off the hot path.
 
-The default store is `sqlite:///runs/mlflow.db` (relative to the current directory) with artifacts
-under `runs/artifacts/<experiment>`. mlflow is imported lazily: `import mlflow` alone takes seconds.
+The default store is the nearest `runs/mlflow.db` at or above the current folder, else
+`sqlite:///runs/mlflow.db` here (`uris.given_uri`), with artifacts under `runs/artifacts/<experiment>`. mlflow is imported lazily: `import mlflow` alone takes seconds.
 """
 
 import os

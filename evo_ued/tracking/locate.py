@@ -2,7 +2,7 @@
 
 Checkpoints sit beside the tracking store by default (``<store folder>/checkpoints/<run id>`` for an
 sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-dir``. A run id is
-looked up in ``./runs/checkpoints`` (the default store's folder), then in the store: the folder the
+looked up in the default store's checkpoint folder (:func:`evo_ued.tracking.uris.given_uri`), then in the store: the folder the
 run logged as its ``checkpoint_dir`` param, the default folder beside the store, and last the run's
 ``checkpoints/`` artifacts (downloaded beside the store).
 """
@@ -26,10 +26,11 @@ DEFAULT_EXPERIMENT = "evo-ued"
 
 
 def store_uri(cli_value: str | None = None) -> str:
-    """The tracking URI a command means (flag, else $MLFLOW_TRACKING_URI, else the default), creating nothing."""
-    from evo_ued.tracking.uris import DEFAULT_TRACKING_URI
+    """The tracking URI a command means (:func:`evo_ued.tracking.uris.given_uri`: the flag, else
+    $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder), creating nothing."""
+    from evo_ued.tracking.uris import given_uri
 
-    return (cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI).strip()
+    return given_uri(cli_value)[0]
 
 
 def absolute_uri(uri: str) -> str:
@@ -49,6 +50,9 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
 
     from evo_ued.tracking.uris import resolve_tracking_uri
 
+    if cfg.experiment is not None and not cfg.experiment.strip():
+        raise ValueError(f"experiment name {cfg.experiment!r} is empty; give a name, or leave --experiment out "
+                         f"for {DEFAULT_EXPERIMENT!r}")
     uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
@@ -88,9 +92,9 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
-    local = FALLBACK_ROOT / spec  # the default store's folder
+    local = default_checkpoint_root(store_uri(None)) / spec  # the default store's folder
     if has_checkpoints(local):
-        return _load_newest(local)
+        return _load_newest(local, spec)
 
     uri, missing = missing_runs(tracking_uri, [spec])
     if missing == "store":
@@ -114,7 +118,7 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         folders.insert(0, Path(logged) / spec)
     for folder in folders:
         if has_checkpoints(folder):
-            return ckpt.load_newest(folder)
+            return ckpt.load_newest(folder, spec)
     # Not on this machine's disk: the checkpoint the run logged as an artifact.
     names = [(int(m.group(1)), a.path) for a in client.list_artifacts(spec, "checkpoints")
              if (m := _CKPT.match(Path(a.path).name))]
@@ -129,7 +133,11 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         got = Path(client.download_artifacts(spec, max(names)[1], tmp))
         target = dest / got.name
         os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
-    return target, ckpt.load(target)
+    state = ckpt.load(target)
+    if state.get("run_id") not in (None, spec):
+        raise CheckpointError(f"the checkpoint logged by run {spec} ({target}) is of run {state.get('run_id')}; "
+                              "resume that run by its own id")
+    return target, state
 
 
 def has_checkpoints(folder: Path) -> bool:
@@ -137,10 +145,10 @@ def has_checkpoints(folder: Path) -> bool:
     return folder.is_dir() and any(_CKPT.match(p.name) for p in folder.iterdir())
 
 
-def _load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
+def _load_newest(folder: Path, run_id: str) -> tuple[Path, dict[str, Any]]:
     from evo_ued.algorithms import checkpoint as ckpt
 
-    return ckpt.load_newest(folder)
+    return ckpt.load_newest(folder, run_id)
 
 
 def missing_runs(tracking_uri: str | None, run_ids: list[str]) -> tuple[str, str | None]:

@@ -16,11 +16,10 @@ import sqlite3
 from pathlib import Path
 
 from evo_ued.tracking.retry import with_retry
-from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
+from evo_ued.tracking.uris import STORE_WAIT_ENV, check_tracking_uri, make_store_folder, sqlite_path, store_wait
 
 # Tag on every run evo-ued starts or resumes: which process writes it (host, boot, pid, start time).
 PROCESS_TAG = "evo_ued.process"
-LOCK_TIMEOUT_S = 600.0
 
 _opened: set[str] = set()
 
@@ -40,14 +39,15 @@ def open_store(uri: str) -> None:
     if path is not None:
         import filelock
 
-        lock = filelock.FileLock(f"{path}.lock", timeout=LOCK_TIMEOUT_S)
+        make_store_folder(uri)  # the first write to a store makes its folder, and nothing before it does
+        wait = store_wait()
+        lock = filelock.FileLock(f"{path}.lock", timeout=wait)
         try:
             with lock:
-                _refuse_half_migrated(path, uri)
+                _refuse_half_migrated(path, uri, wait)
                 _first_client_use(uri, path)
         except filelock.Timeout:
-            raise StoreError(f"tracking store {path}: another process held {path}.lock for over "
-                             f"{LOCK_TIMEOUT_S:.0f} s; if none is running, delete the lock file") from None
+            raise busy(path, f"{path}.lock", wait) from None
     _opened.add(uri)
     mark_stale_runs(uri)
 
@@ -57,6 +57,22 @@ def client_for(uri: str):
     from mlflow.tracking import MlflowClient
 
     open_store(uri)
+    return MlflowClient(tracking_uri=uri)
+
+
+def read_client(uri: str):
+    """An MlflowClient on the existing store ``uri`` for a command that only reads (``report``, ``runs``,
+    ``eval --no-log``): a missing sqlite file is a StoreError, never a new store; nothing is migrated
+    or marked."""
+    from mlflow.tracking import MlflowClient
+
+    check_tracking_uri(uri)
+    path = sqlite_path(uri)
+    if path is not None:
+        if not Path(path).is_file():
+            raise StoreError(f"tracking store {path} does not exist (a command that reads creates none); give the "
+                             "store's path with --tracking-uri")
+        _refuse_half_migrated(path, uri, store_wait())  # busy or damaged: said here, not by a traceback
     return MlflowClient(tracking_uri=uri)
 
 
@@ -74,18 +90,61 @@ def _first_client_use(uri: str, path: str) -> None:
                          f"'mlflow db upgrade {uri}', or if it holds no runs you need, delete it") from None
 
 
-def _refuse_half_migrated(path: str, uri: str) -> None:
+def busy(path: str, locked: str, waited: float) -> StoreError:
+    """The one-line error of a store another process holds locked, naming that process where this
+    host's lock table (/proc/locks) or a run lock shows it."""
+    holders = [describe_process(pid) for pid in lock_holders(locked) if pid != os.getpid()]
+    who = f": {', '.join(holders[:3])}" if holders else ""
+    return StoreError(f"tracking store {path} is busy (locked by another process{who}); waited {waited:g} s for it. "
+                      f"Wait for that process to finish, or set {STORE_WAIT_ENV} to wait longer")
+
+
+def lock_holders(path: str | os.PathLike) -> list[int]:
+    """The pids holding a lock (flock or POSIX) on the file ``path``, read from this host's
+    /proc/locks; [] where that table is missing or the file is not there."""
+    try:
+        st = os.stat(path)
+        table = Path("/proc/locks").read_text()
+    except OSError:
+        return []
+    key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    pids = []
+    for line in table.splitlines():
+        fields = line.split()
+        if "->" in fields or len(fields) < 6:
+            continue  # a process waiting for the lock, not holding it
+        if fields[5] == key and fields[4].isdigit() and int(fields[4]) not in pids:
+            pids.append(int(fields[4]))
+    return pids
+
+
+def describe_process(pid: int) -> str:
+    """``pid N (its command line)`` for a message, shortened."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        cmd = ""
+    cmd = " ".join(Path(w).name if i == 0 else w for i, w in enumerate(cmd.split()))
+    return f"pid {pid}" + (f" ({cmd[:80]}{'...' if len(cmd) > 80 else ''})" if cmd else "")
+
+
+def _refuse_half_migrated(path: str, uri: str, wait: float) -> None:
     """An interrupted migration leaves alembic's temporary tables behind; migrating such a file again
-    fails or corrupts it further, so it is refused with the way out."""
+    fails or corrupts it further, so it is refused with the way out. A file another process holds
+    locked is waited for, up to ``wait`` seconds, then called busy (not damaged)."""
     if not Path(path).is_file() or Path(path).stat().st_size == 0:
         return
     try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=wait)
         try:
             rows = con.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND name LIKE '\\_alembic\\_tmp\\_%' "
                                "ESCAPE '\\'").fetchall()
         finally:
             con.close()
+    except sqlite3.OperationalError as exc:
+        if "locked" in str(exc).lower():
+            raise busy(path, path, wait) from None
+        raise StoreError(f"tracking store {path} cannot be read ({exc}); give another --tracking-uri") from None
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"tracking store {path} is not an sqlite database ({exc}); give another --tracking-uri "
                          "or move the file away") from None

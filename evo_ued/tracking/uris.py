@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 DEFAULT_TRACKING_URI = "sqlite:///runs/mlflow.db"
+DEFAULT_STORE = Path("runs") / "mlflow.db"   # the default store's file, relative to a folder
 
 
 def sqlite_path(uri: str) -> str | None:
@@ -21,31 +22,100 @@ def sqlite_path(uri: str) -> str | None:
     return path
 
 
-def resolve_tracking_uri(cli_value: str | None = None, create: bool = True) -> str:
-    """The tracking URI to use: the flag, else $MLFLOW_TRACKING_URI, else `DEFAULT_TRACKING_URI`.
+def find_default_store(start: str | os.PathLike | None = None) -> Path | None:
+    """The nearest ``runs/mlflow.db`` in ``start`` (default: the current folder) or a folder above it,
+    as git finds ``.git``: runs made from a subfolder of a project join the project's store."""
+    here = Path(start if start is not None else os.getcwd()).resolve()
+    for folder in (here, *here.parents):
+        candidate = folder / DEFAULT_STORE
+        if candidate.is_file():
+            return candidate
+    return None
 
-    For an sqlite store, the database's folder is created (ValueError if that is impossible), unless
-    ``create`` is False (a store that must already exist).
+
+def given_uri(cli_value: str | None = None) -> tuple[str, str]:
+    """(the tracking URI a command means, where it came from), creating nothing: the flag, else
+    $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder, else
+    ``runs/mlflow.db`` in the current folder. The one place the default store is decided."""
+    if cli_value:
+        return cli_value.strip(), "given"
+    env = os.environ.get("MLFLOW_TRACKING_URI", "").strip()
+    if env:
+        return env, "from $MLFLOW_TRACKING_URI"
+    found = find_default_store()
+    if found is None:
+        return DEFAULT_TRACKING_URI, "made in the current folder"
+    if found.parent.parent == Path.cwd().resolve():
+        return DEFAULT_TRACKING_URI, "in the current folder"
+    return f"sqlite:///{found}", "found above the current folder"
+
+
+def resolve_tracking_uri(cli_value: str | None = None, create: bool = False) -> str:
+    """The tracking URI to use (:func:`given_uri`), its form checked (:func:`check_uri_form`).
+
+    With ``create``, an sqlite store's folder is created (ValueError if that is impossible); by
+    default nothing is made: :func:`evo_ued.tracking.store.open_store`, the first write, makes it.
     """
-    uri = cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    uri = check_uri_form(given_uri(cli_value)[0])
+    if create:
+        make_store_folder(uri)
+    return uri
+
+
+def make_store_folder(uri: str) -> None:
+    """Create an sqlite store's folder (ValueError naming it if that is impossible or not writable)."""
+    path = sqlite_path(uri)
+    if path is None:
+        return
+    parent = Path(path).parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(
+            f"tracking URI {uri!r}: cannot create its folder {str(parent)!r} ({e.strerror or e})"
+        ) from None
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"tracking URI {uri!r}: folder {str(parent)!r} is not writable")
+
+
+# What a tracking URI may be: MLflow knows more schemes (databricks, uc, ...), which need accounts
+# and services evo-ued neither sets up nor tests; they fail deep inside MLflow with a traceback.
+_SCHEMES = ("sqlite", "http", "https", "postgresql", "mysql", "mssql", "file")
+_BARE_SCHEMES = ("databricks", "databricks-uc", "uc")
+_ALLOWED = "sqlite:///PATH, http(s)://HOST:PORT, postgresql://, mysql:// or mssql:// database URLs"
+
+
+def check_uri_form(uri: str) -> str:
+    """``uri`` (stripped) if its form is one evo-ued can use, else a one-line ValueError: a scheme
+    evo-ued supports, an sqlite path without ``~`` (a URI is not expanded by a shell) or a query
+    string (sqlite options such as ``?mode=ro`` are not passed through to MLflow's store), and no
+    file store (which MLflow >= 3.13 refuses). Looks at the text only: nothing is opened or made."""
     uri = uri.strip()
-    if uri.startswith("file:") or (":" not in uri and uri != "databricks"):
+    if not uri:
+        raise ValueError(f"tracking URI is empty; use e.g. {DEFAULT_TRACKING_URI}")
+    # MLflow reads "databricks" (and "databricks-uc", "uc") alone as a scheme, not as a path.
+    scheme = uri.split(":", 1)[0].lower() if ":" in uri or uri.lower() in _BARE_SCHEMES else ""
+    if uri.startswith("file:") or not scheme or len(scheme) == 1:  # a bare path, or a Windows drive letter
         if os.environ.get("MLFLOW_ALLOW_FILE_STORE", "").lower() not in ("true", "1"):
             raise ValueError(
                 f"tracking URI {uri!r} is a file store, which MLflow >= 3.13 refuses; "
                 "use an sqlite store such as 'sqlite:///runs/mlflow.db'"
             )
-    path = sqlite_path(uri)
-    if path is not None and create:
-        parent = Path(path).parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ValueError(
-                f"tracking URI {uri!r}: cannot create its folder {str(parent)!r} ({e.strerror or e})"
-            ) from None
-        if not os.access(parent, os.W_OK):
-            raise ValueError(f"tracking URI {uri!r}: folder {str(parent)!r} is not writable")
+        return uri
+    if scheme.split("+", 1)[0] not in _SCHEMES:
+        raise ValueError(f"tracking URI {_redact(uri)!r}: scheme {scheme!r} is not supported by evo-ued; "
+                         f"use {_ALLOWED}")
+    if scheme == "sqlite":
+        body = uri[len("sqlite:"):]
+        if "?" in body:
+            raise ValueError(f"tracking URI {uri!r} has a query string ({'?' + body.split('?', 1)[1]!r}), which "
+                             f"evo-ued does not pass to the store; drop it: sqlite:{body.split('?', 1)[0]}")
+        path = sqlite_path(uri)
+        if path is not None and "~" in Path(path).parts:
+            rest = path.lstrip("/")
+            fixed = str(Path.home() / rest[1:].lstrip("/")) if rest.startswith("~") else "/FULL/PATH/mlflow.db"
+            raise ValueError(f"tracking URI {uri!r}: '~' is not expanded in a URI (it would make a folder "
+                             f"named '~'); write the full path: sqlite:///{fixed}")
     return uri
 
 
@@ -67,6 +137,9 @@ _DRIVER_PACKAGES = {"psycopg2": "psycopg2-binary", "psycopg": "psycopg[binary]",
 
 _checked_uris: set[str] = set()
 
+STORE_WAIT_ENV = "EVO_UED_STORE_WAIT"
+DEFAULT_STORE_WAIT_S = 60.0
+
 
 def connect_timeout() -> float:
     """Seconds a tracking server may take to answer the check before work ($EVO_UED_CONNECT_TIMEOUT, default 10)."""
@@ -80,6 +153,19 @@ def connect_timeout() -> float:
     return value
 
 
+def store_wait() -> float:
+    """Seconds to wait for an sqlite store another process holds locked before saying it is busy
+    ($EVO_UED_STORE_WAIT, default 60: long enough for another process to create a fresh store)."""
+    text = os.environ.get(STORE_WAIT_ENV, "").strip()
+    try:
+        value = float(text) if text else DEFAULT_STORE_WAIT_S
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{STORE_WAIT_ENV}={text!r} must be a number of seconds > 0")
+    return value
+
+
 def check_tracking_uri(uri: str) -> str:
     """``uri`` if a store can be used there, else a one-line ValueError, in bounded time: an sqlite URI
     names a database file, a database URI has its driver installed and its server accepts a connection,
@@ -87,6 +173,7 @@ def check_tracking_uri(uri: str) -> str:
     for minutes and report a missing driver as a long traceback. Checked once per process and URI."""
     if uri in _checked_uris:
         return uri
+    uri = check_uri_form(uri)
     scheme = uri.split(":", 1)[0].lower()
     if scheme == "sqlite":
         _check_sqlite_uri(uri)
@@ -106,6 +193,10 @@ def _check_sqlite_uri(uri: str) -> None:
     if Path(path).is_dir():
         raise ValueError(f"tracking URI {uri!r} names a directory, not a database file; "
                          f"use e.g. sqlite:///{path.rstrip('/')}/mlflow.db")
+    if Path(path).is_symlink() and not Path(path).exists():
+        # sqlite cannot create the file a dangling link names, and MLflow retries that for good.
+        raise ValueError(f"tracking URI {uri!r}: {path} is a symbolic link to {os.readlink(path)!r}, which does "
+                         "not exist; fix or remove the link, or give another --tracking-uri")
 
 
 def _check_database_uri(uri: str, timeout: float) -> None:
@@ -140,22 +231,41 @@ def _tcp_reachable(shown: str, host: str, port: int, timeout: float) -> None:
                          f"({_reason(exc)}); start the server or give another --tracking-uri") from None
 
 
+# An MLflow tracking server answers this with JSON (or asks for credentials: 401/403).
+_MLFLOW_PROBE = "/api/2.0/mlflow/experiments/search?max_results=1"
+
+
 def _check_http_uri(uri: str, timeout: float) -> None:
-    """Any HTTP answer (an error status or a login page included) shows a server is there."""
+    """The server must answer MLflow's REST API: JSON from its experiments search, or a request for
+    credentials (401/403, which MLflow's client then asks for). Anything else (a web page, a 404) is
+    another kind of server, where MLflow's client would fail with a traceback at the first write."""
+    import json
     import urllib.error
     import urllib.request
 
+    probe = uri.rstrip("/") + _MLFLOW_PROBE
     try:
-        with urllib.request.urlopen(urllib.request.Request(uri, method="GET"), timeout=timeout):
-            pass
-    except urllib.error.HTTPError:
-        return
+        with urllib.request.urlopen(urllib.request.Request(probe, method="GET"), timeout=timeout) as resp:
+            body = resp.read(1 << 16)
+            status = resp.status
+    except urllib.error.HTTPError as exc:
+        if exc.code in (401, 403):
+            return
+        status, body = exc.code, b""
     except (urllib.error.URLError, OSError, ValueError) as exc:
         reason = exc.reason if isinstance(exc, urllib.error.URLError) else exc
         what = (f"no tracking server answered within {timeout:g} s" if isinstance(reason, TimeoutError)
                 else f"cannot reach a tracking server ({_reason(reason)})")
         raise ValueError(f"tracking URI {uri!r}: {what}; start it (e.g. mlflow server), give another --tracking-uri, "
                          f"or set {CONNECT_TIMEOUT_ENV} to wait longer") from None
+    try:
+        answer = json.loads(body.decode("utf-8")) if status == 200 else None
+    except (UnicodeDecodeError, ValueError):
+        answer = None
+    if not isinstance(answer, dict):
+        got = f"HTTP {status}" + ("" if status != 200 else ", not JSON")
+        raise ValueError(f"tracking URI {uri!r} answers, but it is not an MLflow tracking server (GET {_MLFLOW_PROBE} "
+                         f"gave {got}); give the MLflow server's address (mlflow server prints it)")
 
 
 def _reason(exc: object) -> str:
