@@ -111,3 +111,41 @@ def test_a_full_disk_while_checkpointing_marks_the_run_failed_and_releases_its_l
     assert run_info.info.status == "FAILED" and "disk full" in run_info.data.tags["evo_ued.failure"]
     assert [p.name for p in ckpt.checkpoints(folder)] == ["ckpt-1.pt"]
     assert not (folder / runlock.LOCK_NAME).exists()
+
+
+# Takes the lock of run 'r' in argv[1] and says so, then holds it until the file argv[2] exists.
+HOLD = ("import os, sys, time\n"
+        "from evo_ued.tracking import runlock\n"
+        "try:\n"
+        "    lock = runlock.acquire(sys.argv[1], 'r')\n"
+        "except runlock.RunLockedError as exc:\n"
+        "    print('refused', exc, flush=True)\n"
+        "    sys.exit(3)\n"
+        "print('won', flush=True)\n"
+        "while not os.path.exists(sys.argv[2]):\n"
+        "    time.sleep(0.05)\n"
+        "lock.release()\n")
+
+
+def test_of_writers_started_together_one_wins_and_a_killed_writer_is_taken_over(tmp_path):
+    # Real processes, importing only the lock (no torch, no MLflow): the look-and-take is one step.
+    go = tmp_path / "release"
+    procs = [subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path), str(go)], stdout=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    outs = [p.stdout.readline() for p in procs]     # each one's answer, the winner still holding
+    go.touch()
+    for p in procs:
+        p.wait(timeout=60)
+    assert sorted(o.split()[0] for o in outs) == ["refused", "refused", "won"], outs
+    assert all("is being written by pid" in o for o in outs if o.startswith("refused"))
+    assert not (tmp_path / runlock.LOCK_NAME).exists()             # the winner released it
+
+    go.unlink()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path), str(go)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "won"
+    with pytest.raises(runlock.RunLockedError, match=f"being written by pid {holder.pid} "):
+        runlock.acquire(tmp_path, "r")
+    holder.kill()                                                    # kill -9: no release
+    holder.wait(timeout=30)
+    assert (tmp_path / runlock.LOCK_NAME).exists()
+    runlock.acquire(tmp_path, "r").release()                         # its process is gone: taken over

@@ -18,6 +18,7 @@ from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
 from evo_ued.tracking.locate import load_checkpoint, resolve_locations
 from evo_ued.tracking.lookup import resumable_run
+from evo_ued.tracking.runlock import check_free
 from evo_ued.tracking.store import StoreError, open_store
 from evo_ued.tracking.uris import check_tracking_uri, given_uri, resolve_tracking_uri, sqlite_path
 
@@ -45,7 +46,10 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     cfg = resolve_locations(cfg)
     check_tracking_uri(cfg.tracking_uri)  # a dead server or a missing driver: seconds, not minutes
     if resume is not None:
-        _, state = load_checkpoint(resume, cfg.tracking_uri)
+        if Path(resume).is_file():  # its writer may rotate it away while it trains: say so first
+            check_free(Path(resume).parent, Path(resume).parent.name)
+        path, state = load_checkpoint(resume, cfg.tracking_uri)
+        check_free(path.parent, str(state.get("run_id", resume)))
         saved = from_dict(state["config"])
         if saved.experiment is None:
             # Runs from before the one default experiment live in evo-ued-<preset>; _check_resumable

@@ -82,8 +82,10 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
         # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
         from evo_ued.tracking.locate import load_checkpoint
+        from evo_ued.tracking.runlock import check_free
 
         path, state = load_checkpoint(known.resume, known.tracking_uri)
+        check_free(path.parent, str(state.get("run_id", known.resume)))  # a run still training: now, in one line
         resume_path = str(path)
         base = C.from_dict(state["config"])
         if known.preset:

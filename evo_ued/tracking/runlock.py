@@ -94,6 +94,15 @@ def acquire(folder: str | os.PathLike, run_id: str) -> RunLock:
     return lock
 
 
+def check_free(folder: str | os.PathLike, run_id: str) -> None:
+    """RunLockedError if a live process other than this one holds the run lock in ``folder``: said at
+    once, before a resume reads or checks anything more (:func:`acquire` is still the step that decides)."""
+    path = Path(folder) / LOCK_NAME
+    held = read_lock(path)
+    if held is not None and _owner(held) != process_identity() and not is_stale(held):
+        raise RunLockedError(refusal(run_id, held, path))
+
+
 def read_lock(path: str | os.PathLike) -> dict[str, Any] | None:
     """The record of a lock file, None where there is none; an unreadable file (torn by a crash
     mid-write on an old version) counts as no lock."""
