@@ -444,6 +444,7 @@ def test_a_run_resumes_twice_with_a_growing_budget_and_in_another_precision(tmp_
     err = capsys.readouterr().err
     assert f"resuming run {run_id} in bf16: it trained in fp32 until this checkpoint" in err
     assert "precision bf16 (emulated" in err or "precision bf16 (--precision" in err
+    assert not list(tmp_path.glob("checkpoints/*/run.lock"))  # each run released its lock at its clean end
     run = MlflowClient(uri).get_run(run_id)
     assert run.data.params["updates"] == "1" and run.data.tags["resume.updates"] == "3"
     assert run.data.tags["precision"] == "bf16" and run.data.metrics["perf/updates"] == 3

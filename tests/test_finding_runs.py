@@ -118,7 +118,7 @@ def test_the_banner_says_where_the_default_store_was_found():
 
 
 def test_a_busy_store_names_the_process_holding_it(tmp_path):
-    from evo_ued.tracking.store import busy, describe_process, lock_holders
+    from evo_ued.tracking.retry import busy, describe_process, lock_holders
 
     path = tmp_path / "m.db.lock"
     with open(path, "w") as fh:
@@ -142,3 +142,22 @@ def test_read_only_commands_and_a_refused_sweep_create_no_store(tmp_path, monkey
         code, lines, err = cli_error([*args, "--tracking-uri", f"sqlite:///{new}"], capsys)
         assert code == 2 and len(lines) == 1, err
     assert list(Path(tmp_path).iterdir()) == []
+
+
+def test_a_store_still_locked_after_the_retries_is_busy_not_a_raw_sqlite_error(tmp_path, monkeypatch):
+    import sqlite3
+
+    from evo_ued.tracking import retry
+
+    monkeypatch.setattr(retry.time, "sleep", lambda s: None)
+
+    class Client:   # an injected fault: every call finds the file locked, as MLflow reports it
+        tracking_uri = f"sqlite:///{tmp_path}/m.db"
+
+        def search_experiments(self):
+            raise sqlite3.OperationalError("database is locked")
+
+    with pytest.raises(retry.StoreBusyError, match=rf"^tracking store {tmp_path}/m.db is busy \(locked by another "):
+        retry.with_retry(Client().search_experiments, attempts=3)
+    with pytest.raises(sqlite3.OperationalError):   # no sqlite store to name: the error as it came
+        retry.with_retry(lambda: Client().search_experiments(), attempts=2)

@@ -240,8 +240,10 @@ def _failures() -> tuple[type[BaseException], ...]:
     """What ends a run as FAILED with one line (the rest, a bug, keeps its traceback)."""
     from mlflow.exceptions import MlflowException
 
+    from evo_ued.tracking.retry import StoreBusyError
+
     return (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError,
-            MlflowException)
+            MlflowException, StoreBusyError)
 
 
 def _end_failed(tracker: Tracker) -> str | None:

@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from evo_ued.tracking.store import describe_process, process_gone, process_identity
+from evo_ued.tracking.retry import describe_process
+from evo_ued.tracking.store import process_gone, process_identity
 
 LOCK_NAME = "run.lock"
 HEARTBEAT_S = 15.0

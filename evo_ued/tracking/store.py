@@ -15,8 +15,8 @@ import socket
 import sqlite3
 from pathlib import Path
 
-from evo_ued.tracking.retry import with_retry
-from evo_ued.tracking.uris import STORE_WAIT_ENV, check_tracking_uri, make_store_folder, sqlite_path, store_wait
+from evo_ued.tracking.retry import busy, with_retry
+from evo_ued.tracking.uris import check_tracking_uri, make_store_folder, sqlite_path, store_wait
 
 # Tag on every run evo-ued starts or resumes: which process writes it (host, boot, pid, start time).
 PROCESS_TAG = "evo_ued.process"
@@ -88,44 +88,6 @@ def _first_client_use(uri: str, path: str) -> None:
                              f"'mlflow db upgrade {uri}'") from None
         raise StoreError(f"tracking store {path} cannot be opened or migrated ({first}); back it up, then run "
                          f"'mlflow db upgrade {uri}', or if it holds no runs you need, delete it") from None
-
-
-def busy(path: str, locked: str, waited: float) -> StoreError:
-    """The one-line error of a store another process holds locked, naming that process where this
-    host's lock table (/proc/locks) or a run lock shows it."""
-    holders = [describe_process(pid) for pid in lock_holders(locked) if pid != os.getpid()]
-    who = f": {', '.join(holders[:3])}" if holders else ""
-    return StoreError(f"tracking store {path} is busy (locked by another process{who}); waited {waited:g} s for it. "
-                      f"Wait for that process to finish, or set {STORE_WAIT_ENV} to wait longer")
-
-
-def lock_holders(path: str | os.PathLike) -> list[int]:
-    """The pids holding a lock (flock or POSIX) on the file ``path``, read from this host's
-    /proc/locks; [] where that table is missing or the file is not there."""
-    try:
-        st = os.stat(path)
-        table = Path("/proc/locks").read_text()
-    except OSError:
-        return []
-    key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    pids = []
-    for line in table.splitlines():
-        fields = line.split()
-        if "->" in fields or len(fields) < 6:
-            continue  # a process waiting for the lock, not holding it
-        if fields[5] == key and fields[4].isdigit() and int(fields[4]) not in pids:
-            pids.append(int(fields[4]))
-    return pids
-
-
-def describe_process(pid: int) -> str:
-    """``pid N (its command line)`` for a message, shortened."""
-    try:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
-    except OSError:
-        cmd = ""
-    cmd = " ".join(Path(w).name if i == 0 else w for i, w in enumerate(cmd.split()))
-    return f"pid {pid}" + (f" ({cmd[:80]}{'...' if len(cmd) > 80 else ''})" if cmd else "")
 
 
 def _refuse_half_migrated(path: str, uri: str, wait: float) -> None:
