@@ -51,7 +51,7 @@ def cmd_eval(argv: Sequence[str]) -> int:
     parser.add_argument("--mazes", default="all", help="all, comma-separated held-out names, or level files (default: all)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per maze (default: 100)")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
-    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
     ns = parser.parse_args(argv)
     from evo_ued.experiments.evaluation import run_eval
@@ -66,7 +66,7 @@ def cmd_eval(argv: Sequence[str]) -> int:
 
 def cmd_ui(argv: Sequence[str]) -> int:
     parser = Parser(prog="evo-ued ui", description="Start MLflow's UI on the run store (127.0.0.1); Ctrl-C stops it and its workers.")
-    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     parser.add_argument("--port", type=int, default=5000, help="port (default: 5000)")
     ns = parser.parse_args(argv)
     from evo_ued.tracking.ui import serve_ui
@@ -89,7 +89,7 @@ def cmd_show(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=0,
                         help="with --run: seed of the sampled actions and of a procedural maze's level (default: 0)")
     parser.add_argument("--tracking-uri", default=None, help="with --run: the run's MLflow store (default: "
-                        "MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+                        "MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     ns = parser.parse_args(argv)
     if ns.run is None:
         for flag, value in (("--seed", ns.seed != 0), ("--tracking-uri", ns.tracking_uri)):

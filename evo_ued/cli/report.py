@@ -37,7 +37,7 @@ def _parser():
         "and it is logged back."))
     p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     p.add_argument("--mazes", default="all", help="all, or comma-separated held-out maze names (default: all)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per maze for a final evaluation (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="evaluation and bootstrap seed (default: 0)")

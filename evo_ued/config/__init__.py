@@ -123,7 +123,7 @@ class RunConfig:
     status_every: int = 60
     """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
     tracking_uri: str | None = None
-    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
+    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)."""
     experiment: str | None = None
     """MLflow experiment name (default: evo-ued, one experiment for every preset so that all runs of a study compare at once)."""
     run_name: str | None = None
