@@ -269,7 +269,7 @@ CASES = [
     (["runs", "--tracking-uri", "{new}"], "does not exist (a command that reads creates none)"),
     (["eval", "9" * 32, "--no-log", "--tracking-uri", "{new}"], "does not exist"),
     (["sweep", "--presets", "dr", "--seeds", "0", "--tracking-uri", "sqlite:///new/sub/never.db?x=1"], "has a query string"),
-    (["runs", "--state", "done", "--tracking-uri", "{store}"], "state 'DONE' is not a run state; allowed: running"),
+    (["runs", "--state", "done", "--tracking-uri", "{store}"], "state 'done' is not a run state; allowed: running"),
     (["runs", "--sweep", "nothex", "--tracking-uri", "{store}"], "'nothex' is not a sweep id"),
     (["runs", "--sweep", RUN_ID, "--tracking-uri", "{store}"], "no sweep 'bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb' in"),
     (["runs", "--experiment", "nope", "--tracking-uri", "{store}"], "no experiment 'nope' in"),

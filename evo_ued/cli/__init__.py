@@ -124,7 +124,7 @@ def cmd_runs(argv: Sequence[str]) -> int:
                     "and start time. Reads only: a missing store is an error, never created.")
     parser.add_argument("--experiment", default=None, help="only this experiment's runs (default: every experiment)")
     parser.add_argument("--sweep", default=None, metavar="SWEEP_ID", help="only this sweep's runs")
-    parser.add_argument("--state", default=None, type=str.upper, metavar="STATE",
+    parser.add_argument("--state", default=None, metavar="STATE",
                         help="only runs in this state: running, finished, failed, killed")
     parser.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the "
