@@ -1,4 +1,4 @@
-"""The `evo-ued` command: run, eval, ui, show, sweep, report.
+"""The `evo-ued` command: run, eval, ui, show, sweep, report, runs.
 
 `evo-ued run` flags come from :mod:`evo_ued.experiments.run_args`. Every bad input is one line on stderr and exit
 status 2, before any work starts.
@@ -21,6 +21,7 @@ commands:
   show   render a level to PNG and print its metrics; with --run, a GIF of the run's student playing it
   sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
   report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
+  runs   list a store's runs: id, name, variant, state, updates, held-out solved, start (evo-ued runs --help)
 """
 
 
@@ -50,7 +51,7 @@ def cmd_eval(argv: Sequence[str]) -> int:
     parser.add_argument("--mazes", default="all", help="all, comma-separated held-out names, or level files (default: all)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per maze (default: 100)")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
-    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     parser.add_argument("--no-log", action="store_true", help="do not log results back into the runs")
     _add_trust_flags(parser)
     ns = parser.parse_args(argv)
@@ -77,7 +78,7 @@ def _add_trust_flags(parser: Parser) -> None:
 
 def cmd_ui(argv: Sequence[str]) -> int:
     parser = Parser(prog="evo-ued ui", description="Start MLflow's UI on the run store (127.0.0.1); Ctrl-C stops it and its workers.")
-    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     parser.add_argument("--port", type=int, default=5000, help="port (default: 5000)")
     ns = parser.parse_args(argv)
     from evo_ued.tracking.ui import serve_ui
@@ -100,7 +101,7 @@ def cmd_show(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=0,
                         help="with --run: seed of the sampled actions and of a procedural maze's level (default: 0)")
     parser.add_argument("--tracking-uri", default=None, help="with --run: the run's MLflow store (default: "
-                        "MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+                        "MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     _add_trust_flags(parser)
     ns = parser.parse_args(argv)
     if ns.run is None:
@@ -137,7 +138,36 @@ def cmd_report(argv: Sequence[str]) -> int:
     return report_main(argv)
 
 
-COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report}
+def cmd_runs(argv: Sequence[str]) -> int:
+    parser = Parser(prog="evo-ued runs", description="List the runs of a store, newest first: id, name, variant, "
+                    "state, updates, held-out solved rate (the final evaluation's, else the last during training) "
+                    "and start time. Reads only: a missing store is an error, never created.")
+    parser.add_argument("--experiment", default=None, help="only this experiment's runs (default: every experiment)")
+    parser.add_argument("--sweep", default=None, metavar="SWEEP_ID", help="only this sweep's runs")
+    parser.add_argument("--state", default=None, metavar="STATE",
+                        help="only runs in this state: running, finished, failed, killed")
+    parser.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
+    parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the "
+                        "nearest runs/mlflow.db at or above the current folder)")
+    ns = parser.parse_args(argv)
+    import json
+
+    from evo_ued.api import list_runs
+    from evo_ued.tracking.locate import store_uri
+
+    rows = list_runs(ns.tracking_uri, experiment=ns.experiment, sweep=ns.sweep, state=ns.state)
+    if ns.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    from evo_ued.tracking.catalog import table
+
+    if rows:
+        print(table(rows))
+    print(f"{len(rows)} run{'s' * (len(rows) != 1)} in {store_uri(ns.tracking_uri)}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "eval": cmd_eval, "ui": cmd_ui, "show": cmd_show, "sweep": cmd_sweep, "report": cmd_report, "runs": cmd_runs}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -35,7 +35,7 @@ def _parser():
         "and it is logged back."))
     p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     p.add_argument("--mazes", default="all", help="all, or comma-separated held-out maze names (default: all)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per maze for a final evaluation (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="evaluation and bootstrap seed (default: 0)")
@@ -74,7 +74,7 @@ def main(argv: Sequence[str]) -> int:
 
     from evo_ued.experiments.evaluation import maze_list
     from evo_ued.levels.level import LevelError
-    from evo_ued.tracking.store import client_for
+    from evo_ued.tracking.store import read_client
     from evo_ued.tracking.uris import resolve_tracking_uri
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
@@ -85,7 +85,7 @@ def main(argv: Sequence[str]) -> int:
         labels(ns.label)  # a malformed --label before any work
         mazes = maze_list(ns.mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
-        client = client_for(uri)
+        client = read_client(uri)  # reads (and logs back into) an existing store: never makes one
         runs, parent = R.collect(client, ns.targets)
         # Before any evaluation or write: stored data names no untrusted plugin and no path outside its folder.
         R.check_sources(client, uri, [R.record(client, run) for run in runs], mazes, ns.trust_plugins,
