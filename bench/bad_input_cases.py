@@ -3,7 +3,7 @@ MLflow run: the table tests/test_bad_inputs.py runs in-process and bench/bad_inp
 would, one process per input. Needs evo_ued and mlflow only (no pytest), so it runs from an installed
 package. Placeholders in a command line: {store} (an existing, empty store), {new} (a store that must
 never be made), {sweepstore} and {sweep} (a store holding a crafted sweep whose stored options name a
-plugin), {port} (a listening socket that never answers), {closed} (a closed port)."""
+plugin), {rootsweep} (a crafted sweep in it whose stored checkpoint root only the store names), {port} (a listening socket that never answers), {closed} (a closed port)."""
 
 from __future__ import annotations
 
@@ -97,7 +97,11 @@ def make_world(root: Path) -> dict[str, str]:
     sweepstore = f"sqlite:///{root}/sweep.db"
     spec = SweepSpec(["accel"], [0], ["--fitness", "rel14evil:x"], checkpoint_root=str(root / "sweep-ckpt"))
     _, sweep = create_parent(client_for(sweepstore), sweepstore, "crafted", spec, "evo-ued sweep (crafted)")
-    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep}
+    # A sweep whose stored checkpoint root is a folder only the store names (no plugin: that check passes).
+    elsewhere = SweepSpec(["dr"], [0], checkpoint_root=str(root / "not-mine"))
+    _, rootsweep = create_parent(client_for(sweepstore), sweepstore, "crafted-root", elsewhere, "evo-ued sweep (crafted)")
+    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep,
+            "rootsweep": rootsweep}
 
 
 def case_args(args: list[str], places: dict[str, str | int]) -> list[str]:
@@ -185,4 +189,34 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # Sweeps: the grid, owned and abbreviated flags, where a resume writes (helper sweep).
+    (["sweep", "--presets", "dr", "--seeds", "0", "--pre", "accel"], "unrecognized arguments: --pre accel"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--checkpoint-dir", "x"],
+     "--checkpoint-dir is set by the sweep (give `evo-ued sweep` --checkpoint-root)"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--run-name", "x"], "--run-name is set by the sweep"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "nope=1,2"], "--grid nope: unknown field 'nope'; allowed: "),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "updates=1,2"], "updates does not make another variant"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "seed=1,2"], "--grid seed: use --seeds"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=x"],
+     "--grid replay_prob=x: argument --replay-prob: invalid float value: 'x'"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,0.8"], "--grid replay_prob names a value twice"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,0.80"], "are the same run (accel)"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=1.5"],
+     "cell accel+replay_prob=1.5: 'replay_prob' must be in [0, 1], got 1.5"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "ppo.lr=-1"], "cell accel+ppo.lr=-1: 'ppo.lr'"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "editor=nope"], "cell accel+editor=nope: unknown editor 'nope'"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "fitness=--resume=x"], "unknown fitness"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "edit_levels=maybe"], "edit_levels is a switch, give true or false"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob"], "--grid 'replay_prob': give KEY=V1,V2"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,"], "--grid replay_prob: a value is empty"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "fitness=pvl", "--grid", "fitness=l1"], "--grid fitness is given twice"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.9", "--replay-prob", "0.5"],
+     "--grid replay_prob and the run flag --replay-prob both set replay_prob"),
+    (["sweep", "--presets", "accel", "--seeds", "0-99", "--grid", "num_edits=" + ",".join(map(str, range(101)))],
+     "x 101 num_edits x 100 seeds = 10,100 runs; a sweep runs at most 10,000"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid-file", "bin.toml"], "bin.toml: not valid TOML"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--accept-stored-root"], "--accept-stored-root goes with --resume"),
+    (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}", "--grid", "replay_prob=0.9"], "--resume takes only"),
+    (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}"],
+     "stored checkpoint root"),
 ]

@@ -49,6 +49,121 @@ def test_gpus_per_run_without_a_gpu_is_one_line(capsys, tmp_path):
     assert not (tmp_path / "never.db").exists()
 
 
+def test_a_grid_is_the_product_of_its_settings_each_cell_a_variant(tmp_path):
+    from evo_ued.config import variant
+    from evo_ued.experiments.sweep.grid import check_grid, load_grid_file, parse_grid_flags
+    from evo_ued.experiments.sweep.spec import cell_args, run_ident
+
+    (tmp_path / "grid.toml").write_text('[grid]\ntrain_on_new = [true, false]\n[grid.ppo]\nlr = [1e-4, 3e-4]\n')
+    axes = check_grid(load_grid_file(str(tmp_path / "grid.toml")) + parse_grid_flags(["operators=add,remove"]),
+                      ["accel"], ["--num-envs", "4"])
+    assert axes == [["train_on_new", ["true", "false"]], ["ppo.lr", ["0.0001", "0.0003"]], ["operators", ["add", "remove"]]]
+    spec = S.SweepSpec(["accel"], [0, 1], ["--eval-interval", "0"], grid=axes,
+                       checkpoint_root=str(tmp_path))
+    cells = spec.cells()
+    assert len(cells) == 2 * 2 * 2 * 2 and len(set(cells)) == len(cells)
+    cell = S.Cell("accel", 1, (("train_on_new", "false"), ("ppo.lr", "0.0003"), ("operators", "add")))
+    assert cell in cells and cell.label == "accel+train_on_new=false+ppo.lr=0.0003+operators=add"
+    assert cell_args(spec, cell) == ["--preset", "accel", "--seed", "1", "--eval-interval", "0", "--no-train-on-new", "--ppo.lr=0.0003", "--operators=add"]
+    assert re.fullmatch(r"accel-[0-9a-f]{12}-s1", cell.key) and S.Cell("dr", 3).key == "dr-s3"  # lock file names
+    configs = S.cell_configs(spec, f"sqlite:///{tmp_path}/s.db", "x")
+    cfg = configs[cell]
+    assert (cfg.train_on_new, cfg.ppo.lr, cfg.operators, cfg.editor, cfg.seed) == (False, 3e-4, "add", "random_ops", 1)
+    assert variant(cfg) == "accel+editor=random_ops+operators=add+ppo.lr=0.0003"
+    assert len({(c.preset, variant(configs[c])) for c in cells}) == len(cells) // 2  # one variant per setting
+    # A child run's tags name its cell; runs of a sweep without a grid (no sweep.cell tag) match plain cells.
+    assert run_ident({"preset": "accel", "seed": "1", "sweep.cell": cell.setting}) == cell.ident()
+    assert run_ident({"preset": "dr", "seed": "3"}) == S.Cell("dr", 3).ident()
+
+
+def test_report_names_cells_by_their_grid_settings_unless_two_variants_share_them():
+    from evo_ued.experiments import report as R
+
+    def rec(i, variant, cell=None):
+        tags = {"variant": variant, **({"sweep.cell": cell} if cell else {})}
+        return R.RunRecord(f"run{i:02d}abcdef", "ACCEL", "accel", 0, "FINISHED", 3, generator="empty",
+                           algorithm="ACCEL", variant=variant, budget=3, tags=tags)
+
+    recs = [rec(0, "accel+grid_size=7~1a2b3c4d", "replay_prob=0.8"), rec(1, "accel+grid_size=7~5e6f7a8b", "replay_prob=0.9"),
+            rec(2, "accel")]
+    R.label_methods(recs)
+    assert [r.method for r in recs] == ["ACCEL [accel+replay_prob=0.8]", "ACCEL [accel+replay_prob=0.9]", "ACCEL [accel]"]
+    # Two sweeps' cells of one setting that are different runs: their variants name them apart.
+    recs = [rec(0, "accel+grid_size=7~1a2b3c4d", "replay_prob=0.8"), rec(1, "accel+grid_size=9~9f8e7d6c", "replay_prob=0.8")]
+    R.label_methods(recs)
+    assert [r.method for r in recs] == ["ACCEL [accel+grid_size=7~1a2b3c4d]", "ACCEL [accel+grid_size=9~9f8e7d6c]"]
+
+
+def test_bad_grids_are_one_line_before_any_work(capsys, tmp_path):
+    fresh = f"sqlite:///{tmp_path}/never.db"
+    base = ["--presets", "accel", "--seeds", "0", "--tracking-uri", fresh]
+    (tmp_path / "two.toml").write_text('[grid]\nreplay_prob = [0.8]\n[other]\nx = 1\n')
+    (tmp_path / "scalar.toml").write_text('[grid]\nreplay_prob = 0.8\n')
+    for grid, said in [(["--grid", "nope=1,2"], "--grid nope: unknown field 'nope'; allowed: num_envs, num_steps"),
+                       (["--grid", "updates=1,2"], "--grid updates: updates does not make another variant"),
+                       (["--grid", "preset=dr"], "--grid preset: use --presets"),
+                       (["--grid", "replay_prob=0.8,x"], "--grid replay_prob=x: argument --replay-prob: invalid float "
+                                                        "value: 'x'"),
+                       (["--grid", "replay_prob=0.8,0.80"], "cells accel+replay_prob=0.8 and accel+replay_prob=0.80 "
+                                                           "are the same run (accel)"),
+                       (["--grid", "replay_prob=0.5,1.5"], "cell accel+replay_prob=1.5: 'replay_prob' must be in [0, 1]"),
+                       (["--grid", "editor=zzz"], "cell accel+editor=zzz: unknown editor 'zzz'; allowed:"),
+                       (["--grid", "edit_levels=yes"], "--grid edit_levels=yes: edit_levels is a switch, give true or false"),
+                       (["--grid", "replay_prob=0.9", "--replay-prob", "0.5"], "--grid replay_prob and the run flag "
+                                                                              "--replay-prob both set replay_prob"),
+                       (["--grid", "fitness=pvl", "--grid", "fitness=l1"], "--grid fitness is given twice"),
+                       (["--grid-file", str(tmp_path / "two.toml")], "a grid file holds one [grid] table"),
+                       (["--grid-file", str(tmp_path / "scalar.toml")], "grid key 'replay_prob' must be a list of values"),
+                       (["--grid", "num_edits=" + ",".join(map(str, range(10_001)))], "= 10,001 runs; a sweep runs at "
+                                                                                       "most 10,000")]:
+        assert said in _one_line_error(capsys, [*base, *grid]), grid
+    assert not (tmp_path / "never.db").exists()
+
+
+def test_resume_writes_only_under_a_folder_its_command_line_names(cluster_sweep, capsys, tmp_path, monkeypatch):
+    """A stored spec's checkpoint root is store data: a resume writes there only if it is the store's
+    default root, the --checkpoint-root given, or accepted with --accept-stored-root. The spec is an
+    older version's (no grid key): it still resumes."""
+    import json
+
+    from evo_ued.tracking.store import client_for
+
+    monkeypatch.chdir(tmp_path)
+    store, uri, _, _ = cluster_sweep  # a store that exists (a new one takes seconds to create)
+    client = client_for(uri)
+    elsewhere = tmp_path / "not-mine"
+    exp, sid = S.create_parent(client, uri, "crafted-root", S.SweepSpec(["dr"], [0], checkpoint_root=str(elsewhere)), "x")
+    old = json.loads(client.get_run(sid).data.tags[S.SPEC_TAG])
+    del old["grid"]
+    client.set_tag(sid, S.SPEC_TAG, json.dumps(old))
+    child = client.create_run(exp, tags={"mlflow.parentRunId": sid, "preset": "dr", "seed": "0"}).info.run_id
+    client.set_terminated(child, "FINISHED")  # every cell finished: a resume that is let through trains nothing
+
+    err = _one_line_error(capsys, ["--resume", sid, "--tracking-uri", uri])
+    assert f"stored checkpoint root {elsewhere} is not a folder this command names ({store / 'checkpoints'}" in err
+    assert "give --checkpoint-root DIR" in err and "--accept-stored-root" in err
+    for resume in (["--checkpoint-root", "mine"], ["--accept-stored-root"]):
+        assert S.main(["--resume", sid, "--tracking-uri", uri, *resume]) == 0
+        assert "nothing to train" in capsys.readouterr().err
+    assert S.load_sweep(client, sid)[1].checkpoint_root == str(tmp_path / "mine")  # what the command line named
+    assert not elsewhere.exists()
+    # The default beside the store, however the stored path spells it, needs no flag.
+    client.set_tag(sid, S.SPEC_TAG, json.dumps({**old, "checkpoint_root": str(store / "x" / ".." / "checkpoints")}))
+    assert S.main(["--resume", sid, "--tracking-uri", uri]) == 0
+    capsys.readouterr()
+
+
+def test_owned_and_abbreviated_flags_are_refused(capsys, tmp_path):
+    fresh = f"sqlite:///{tmp_path}/never.db"
+    base = ["--presets", "dr", "--seeds", "0", "--tracking-uri", fresh]
+    assert "--checkpoint-dir is set by the sweep (give `evo-ued sweep` --checkpoint-root)" in \
+        _one_line_error(capsys, [*base, "--checkpoint-dir", str(tmp_path)])
+    assert "--run-name is set by the sweep" in _one_line_error(capsys, [*base, "--run-name", "x"])
+    # An abbreviation of --preset passed through to the runs is an error, not the runs' --preset.
+    assert "unrecognized arguments: --pre accel" in _one_line_error(capsys, [*base, "--pre", "accel"])
+    assert not (tmp_path / "never.db").exists()
+
+
 def _one_line_error(capsys, argv):
     rc = S.main(argv)
     err = capsys.readouterr().err.strip()
@@ -135,19 +250,109 @@ def test_resume_of_a_finished_sweep_trains_nothing(cluster_sweep, capsys):
     assert state() == before and client.get_run(sweep_id).info.status == "FINISHED"
 
 
-def test_default_sweep_starts_a_private_local_ray(tmp_path):
-    uri = f"sqlite:///{tmp_path}/local.db"
-    args = [a if a != "3" else "1" for a in TINY_RUN]  # 1 update
-    proc = evo_cli(["sweep", "--presets", "dr", "--seeds", "5", "--tracking-uri", uri, "--poll", "1", *args], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-4000:]
+def _listeners(pids: set[int]) -> set[tuple[str, str, int]]:
+    """(process name, address, port) of every TCP socket in LISTEN state that one of ``pids`` holds,
+    read from /proc (psutil is not a dependency of this project)."""
+    import ipaddress
+
+    def address(hexed: str) -> tuple[str, int]:
+        ip, port = hexed.split(":")
+        raw = bytes.fromhex(ip)
+        raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))  # each 32-bit word is host order
+        return str(ipaddress.ip_address(raw)), int(port, 16)
+
+    inodes = {}
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A":  # TCP_LISTEN
+                inodes[fields[9]] = address(fields[1])
+    found = set()
+    for pid in pids:
+        try:
+            name = Path(f"/proc/{pid}/comm").read_text().strip()
+            for fd in Path(f"/proc/{pid}/fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("socket:[") and target[8:-1] in inodes:
+                    found.add((name, *inodes[target[8:-1]]))
+        except OSError:  # the process ended meanwhile
+            continue
+    return found
+
+
+def _descendants(pid: int) -> set[int]:
+    parent = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(stat.parent.name)] = int(fields[1])
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        out.add(p)
+        todo += [c for c, pp in parent.items() if pp == p and c not in out]
+    return out
+
+
+def _is_loopback(ip: str) -> bool:
+    import ipaddress
+
+    a = ipaddress.ip_address(ip)
+    return a.is_loopback or (a.version == 6 and a.ipv4_mapped is not None and a.ipv4_mapped.is_loopback)
+
+
+def test_default_sweep_runs_a_grid_on_a_private_local_ray_that_listens_on_loopback_only(tmp_path):
+    """The one test that starts the private local Ray: a 2x2 grid end to end, each cell its variant's
+    run, the report's methods are the grid's cells, and while Ray ran no process of the sweep listened
+    beyond 127.0.0.1."""
     from mlflow.tracking import MlflowClient
 
-    sweep_id = re.search(r"sweep ([0-9a-f]{32}):", proc.stderr).group(1)
+    from evo_ued.experiments import report as R
+
+    uri = f"sqlite:///{tmp_path}/local.db"
+    args = [a if a != "3" else "1" for a in TINY_RUN]  # 1 update
+    log = open(tmp_path / "driver.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "evo_ued.cli", "sweep", "--presets", "dr", "--seeds", "5",
+                             "--grid", "ppo.lr=1e-4,3e-4", "--grid", "head_activation=tanh,relu",
+                             "--tracking-uri", uri, "--poll", "1", *args], cwd=tmp_path, env=cli_env(), stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    seen: set[tuple[str, str, int]] = set()
+    try:
+        while proc.poll() is None:
+            seen |= _listeners(_descendants(proc.pid))
+            time.sleep(0.5)
+    finally:
+        stop_group(proc)
+        log.close()
+    stderr = (tmp_path / "driver.log").read_text()
+    assert proc.returncode == 0, stderr[-4000:]
+    assert any(name == "gcs_server" for name, _, _ in seen), seen  # Ray's own servers were seen listening
+    assert all(_is_loopback(ip) for _, ip, _ in seen), sorted(seen)
+
+    sweep_id = re.search(r"sweep ([0-9a-f]{32}):", stderr).group(1)
     client = MlflowClient(uri)
     kids = client.search_runs([client.get_run(sweep_id).info.experiment_id], f"tags.mlflow.parentRunId = '{sweep_id}'")
-    assert [(r.data.tags["preset"], r.data.tags["seed"], r.info.status) for r in kids] == [("dr", "5", "FINISHED")]
     assert float(client.get_run(sweep_id).data.tags["sweep.ray_start_s"]) > 0
-    assert (tmp_path / "checkpoints" / kids[0].info.run_id / "ckpt-1.pt").is_file()  # next to the store
+    assert client.get_run(sweep_id).data.params["grid.ppo.lr"] == "1e-4,3e-4"
+    assert sorted(r.data.tags["sweep.cell"] for r in kids) == sorted(
+        f"ppo.lr={lr}+head_activation={act}" for lr in ("1e-4", "3e-4") for act in ("tanh", "relu"))
+    variants = {r.data.tags["variant"] for r in kids}
+    assert len(variants) == 4  # each cell its own variant (the tiny settings make them long: hashed)
+    for r in kids:
+        assert r.info.status == "FINISHED" and (r.data.tags["preset"], r.data.tags["seed"]) == ("dr", "5")
+        assert r.info.run_name == f"{r.data.tags['variant']}-s5"
+        assert r.data.tags["sweep.cell"] == f"ppo.lr={r.data.tags['grid.ppo.lr']}+head_activation=" \
+                                            f"{r.data.tags['grid.head_activation']}"
+        assert (tmp_path / "checkpoints" / r.info.run_id / "ckpt-1.pt").is_file()  # next to the store
+    assert re.search(r"dr\+ppo.lr=3e-4\+head_activation=relu s5\s+1/1\s+upd", stderr)
+    runs, parent = R.collect(client, [sweep_id])
+    records = [R.record(client, r) for r in runs]
+    R.label_methods(records)
+    # A method per cell, named by its swept values (its variant, hashed here, would hide them).
+    assert parent.info.run_id == sweep_id and {r.method for r in records} == {
+        f"DR [dr+ppo.lr={lr}+head_activation={act}]" for lr in ("1e-4", "3e-4") for act in ("tanh", "relu")}
 
 
 def _wait(what, predicate, timeout=400, every=0.5):

@@ -111,13 +111,26 @@ def record(client, run: Any) -> RunRecord:
                      variant=tags.get("variant", p.get("preset", "?")), budget=budget, tags=tags, params=dict(p))
 
 
+def variant_names(records: Sequence[RunRecord]) -> dict[str, str]:
+    """How each variant is named in a method: by its sweep cell's grid settings (``dr+ppo.lr=3e-4``, the
+    ``sweep.cell`` tag) where those tell the variants apart, else by the variant (a long one is hashed,
+    which would hide the swept values)."""
+    names: dict[str, set[str]] = {}
+    for r in records:
+        cell = r.tags.get("sweep.cell")
+        names.setdefault(r.variant, set()).add(f"{r.preset}+{cell}" if cell else r.variant)
+    out = {v: next(iter(n)) if len(n) == 1 else v for v, n in names.items()}
+    return out if len(set(out.values())) == len(out) else {v: v for v in out}
+
+
 def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
                   labels: dict[str, str] | None = None) -> list[str]:
     """Set each record's ``method``, the column it is averaged in; returns warnings to print.
 
     By default a method is one variant (:func:`evo_ued.config.variant`), named by its algorithm, plus
     its generator where runs of one algorithm used several (``DR (lava_uniform)``), plus the variant
-    where several variants would share that name (``ACCEL [accel+fitness=maxmc]``). ``group_by`` a tag
+    where several variants would share that name (``ACCEL [accel+fitness=maxmc]``; a sweep's cells by
+    their grid settings, :func:`variant_names`). ``group_by`` a tag
     or param names the methods by its values instead; ``labels`` (run id or its prefix -> name) name
     single runs. Runs of different budgets in one default method are refused (ReportError): an
     average over 3 and 20,000 updates means nothing. A seed twice in a method is a warning."""
@@ -135,6 +148,7 @@ def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
     variants: dict[str, set[str]] = {}
     for r in records:
         variants.setdefault(base[id(r)], set()).add(r.variant)
+    shown = variant_names(records)
     chosen = set()
     for r in records:
         named = next((v for k, v in labels.items() if r.run_id.startswith(k)), None)
@@ -146,7 +160,7 @@ def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
             chosen.add(id(r))
         else:
             b = base[id(r)]
-            r.method = f"{b} [{r.variant}]" if len(variants[b]) > 1 else b
+            r.method = f"{b} [{shown[r.variant]}]" if len(variants[b]) > 1 else b
     groups: dict[str, list[RunRecord]] = {}
     for r in records:
         groups.setdefault(r.method, []).append(r)

@@ -12,6 +12,8 @@ import math
 import time
 from typing import Any, Mapping, Sequence, TextIO
 
+from evo_ued.experiments.sweep.spec import run_ident
+
 
 def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, spec)
@@ -39,11 +41,10 @@ class SweepProgress:
         """One line per cell, then the overall bar (pure: for tests and both display modes)."""
         by_cell = {}
         for r in runs:  # newest first: keep the newest run of a cell
-            key = (r.data.tags.get("preset"), r.data.tags.get("seed"))
-            by_cell.setdefault(key, r)
+            by_cell.setdefault(run_ident(r.data.tags), r)
         out, total, reached, finished = [], 0, 0, 0
         for c in self.cells:
-            r = by_cell.get((c.preset, str(c.seed)))
+            r = by_cell.get(c.ident())
             budget = self.budgets[c]
             total += budget
             m = r.data.metrics if r is not None else {}
@@ -55,7 +56,7 @@ class SweepProgress:
                 finished += 1
                 updates = max(updates, budget)
             reached += min(updates, budget)
-            out.append(f"{c.preset:>12} s{c.seed:<3} {updates:>7}/{budget:<7} upd  "
+            out.append(f"{c.label:>12} s{c.seed:<3} {updates:>7}/{budget:<7} upd  "
                        f"{_fmt(m.get('perf/seconds_per_update'), '.2f'):>6} s/upd  "
                        f"held-out solved {_fmt(m.get('eval/mean/solved_rate'), '.2f'):>4}  {state}")
         frac = reached / total if total else 1.0
