@@ -312,7 +312,8 @@ def test_default_sweep_runs_a_grid_on_a_private_local_ray_that_listens_on_loopba
     from evo_ued.experiments import report as R
 
     uri = f"sqlite:///{tmp_path}/local.db"
-    args = [a if a != "3" else "1" for a in TINY_RUN]  # 1 update
+    # 1 update, no held-out evaluation or GIFs: four runs of Ray's start-up and a checkpoint each.
+    args = [a if a != "3" else "1" for a in TINY_RUN] + ["--eval-interval", "0", "--episode-gifs", "off"]
     log = open(tmp_path / "driver.log", "w")
     proc = subprocess.Popen([sys.executable, "-m", "evo_ued.cli", "sweep", "--presets", "dr", "--seeds", "5",
                              "--grid", "ppo.lr=1e-4,3e-4", "--grid", "head_activation=tanh,relu",
