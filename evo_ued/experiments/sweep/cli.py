@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from evo_ued import config as C
 from evo_ued.experiments.sweep.driver import run_sweep
@@ -81,54 +82,67 @@ def main(argv: Sequence[str]) -> int:
         if ns.address is not None:
             check_address(ns.address)
         if ns.resume:
-            if ns.presets or ns.seeds or run_args or ns.experiment or ns.grid or ns.grid_file:
-                raise SweepError(f"--resume takes only {', '.join(RESUME_TAKES)}: the grid and run options are the "
-                                 "sweep's own")
-            client = client_for(uri)
-            parent, spec = load_sweep(client, ns.resume)
-            if not ns.trust_plugins:
-                refuse_stored_plugins(spec, ns.resume)
-            stored = (spec.cpus_per_run, spec.gpus_per_run, spec.max_retries, spec.checkpoint_root)
-            spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
-            spec.gpus_per_run = spec.gpus_per_run if ns.gpus_per_run is None else ns.gpus_per_run
-            spec.max_retries = spec.max_retries if ns.max_retries is None else ns.max_retries
-            exp_id, sweep_id = parent.info.experiment_id, ns.resume
-            experiment = client.get_experiment(exp_id).name
-            check_fits(spec, ns.cpus, ns.address)
-            check_grid(spec.grid, spec.presets, spec.run_args)
-            cell_configs(spec, uri, experiment)
-            spec.checkpoint_root = resume_root(spec.checkpoint_root, ns.checkpoint_root, uri, ns.accept_stored_root,
-                                               sweep_id)
-            if (spec.cpus_per_run, spec.gpus_per_run, spec.max_retries, spec.checkpoint_root) != stored:
-                store_spec(client, sweep_id, spec)
+            client, exp_id, sweep_id, experiment, spec = _resumed(ns, run_args, uri)
         else:
-            if not ns.presets or not ns.seeds:
-                raise SweepError("give --presets and --seeds (or --resume SWEEP_ID)")
-            if ns.accept_stored_root:
-                raise SweepError("--accept-stored-root goes with --resume SWEEP_ID (a new sweep's root is "
-                                 "--checkpoint-root)")
-            check_run_args(run_args)
-            presets = parse_presets(ns.presets)
-            axes = parse_grid_flags(ns.grid or []) + (load_grid_file(ns.grid_file) if ns.grid_file else [])
-            spec = SweepSpec(presets, parse_seeds(ns.seeds), list(run_args),
-                             cpus_per_run=1 if ns.cpus_per_run is None else ns.cpus_per_run,
-                             gpus_per_run=0.0 if ns.gpus_per_run is None else ns.gpus_per_run,
-                             max_retries=3 if ns.max_retries is None else ns.max_retries,
-                             checkpoint_root=str(Path(ns.checkpoint_root).resolve()) if ns.checkpoint_root
-                             else str(default_checkpoint_root(uri)), grid=axes)
-            spec.cells()  # the count first: it is instant, each grid value's parse is not
-            spec.grid = check_grid(axes, presets, run_args)
-            if spec.cpus_per_run < 1 or spec.max_retries < 0:
-                raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
-            experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
-            check_fits(spec, ns.cpus, ns.address)
-            cell_configs(spec, uri, experiment)  # every cell's config is checked before anything is created
-            client = client_for(uri)
-            command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
-            exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)
+            client, exp_id, sweep_id, experiment, spec = _created(ns, run_args, uri, argv)
     except SystemExit as exc:  # argparse inside parse_run_args already printed its one line
         return int(exc.code or 2)
     except (SweepError, C.ConfigError, LevelError, ValueError, CheckpointError) as exc:
         print(f"evo-ued sweep: error: {exc}", file=sys.stderr)
         return 2
     return run_sweep(client, uri, exp_id, sweep_id, experiment, spec, ns.address, poll=ns.poll, cpus=ns.cpus)
+
+
+def _resumed(ns: argparse.Namespace, run_args: list[str], uri: str) -> tuple[Any, str, str, str, SweepSpec]:
+    """(client, experiment id, sweep id, experiment, spec) of ``--resume``: the stored spec, checked as
+    store data (plugins, shape, where it may write), with this command's resources."""
+    if ns.presets or ns.seeds or run_args or ns.experiment or ns.grid or ns.grid_file:
+        raise SweepError(f"--resume takes only {', '.join(RESUME_TAKES)}: the grid and run options are the "
+                         "sweep's own")
+    client = client_for(uri)
+    parent, spec = load_sweep(client, ns.resume)
+    if not ns.trust_plugins:
+        refuse_stored_plugins(spec, ns.resume)
+    stored = (spec.cpus_per_run, spec.gpus_per_run, spec.max_retries, spec.checkpoint_root)
+    spec.cpus_per_run = ns.cpus_per_run or spec.cpus_per_run
+    spec.gpus_per_run = spec.gpus_per_run if ns.gpus_per_run is None else ns.gpus_per_run
+    spec.max_retries = spec.max_retries if ns.max_retries is None else ns.max_retries
+    exp_id, sweep_id = parent.info.experiment_id, ns.resume
+    experiment = client.get_experiment(exp_id).name
+    check_fits(spec, ns.cpus, ns.address)
+    check_grid(spec.grid, spec.presets, spec.run_args)
+    cell_configs(spec, uri, experiment)
+    spec.checkpoint_root = resume_root(spec.checkpoint_root, ns.checkpoint_root, uri, ns.accept_stored_root, sweep_id)
+    if (spec.cpus_per_run, spec.gpus_per_run, spec.max_retries, spec.checkpoint_root) != stored:
+        store_spec(client, sweep_id, spec)
+    return client, exp_id, sweep_id, experiment, spec
+
+
+def _created(ns: argparse.Namespace, run_args: list[str], uri: str,
+             argv: Sequence[str]) -> tuple[Any, str, str, str, SweepSpec]:
+    """(client, experiment id, sweep id, experiment, spec) of a new sweep: every cell's config checked,
+    then the experiment and the parent run created."""
+    if not ns.presets or not ns.seeds:
+        raise SweepError("give --presets and --seeds (or --resume SWEEP_ID)")
+    if ns.accept_stored_root:
+        raise SweepError("--accept-stored-root goes with --resume SWEEP_ID (a new sweep's root is --checkpoint-root)")
+    check_run_args(run_args)
+    presets = parse_presets(ns.presets)
+    axes = parse_grid_flags(ns.grid or []) + (load_grid_file(ns.grid_file) if ns.grid_file else [])
+    spec = SweepSpec(presets, parse_seeds(ns.seeds), list(run_args),
+                     cpus_per_run=1 if ns.cpus_per_run is None else ns.cpus_per_run,
+                     gpus_per_run=0.0 if ns.gpus_per_run is None else ns.gpus_per_run,
+                     max_retries=3 if ns.max_retries is None else ns.max_retries,
+                     checkpoint_root=str(Path(ns.checkpoint_root).resolve()) if ns.checkpoint_root
+                     else str(default_checkpoint_root(uri)), grid=axes)
+    spec.cells()  # the count first: it is instant, each grid value's parse is not
+    spec.grid = check_grid(axes, presets, run_args)
+    if spec.cpus_per_run < 1 or spec.max_retries < 0:
+        raise SweepError("--cpus-per-run must be >= 1 and --max-retries >= 0")
+    experiment = ns.experiment or f"evo-ued-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    check_fits(spec, ns.cpus, ns.address)
+    cell_configs(spec, uri, experiment)  # every cell's config is checked before anything is created
+    client = client_for(uri)
+    command = "evo-ued sweep " + " ".join(shlex.quote(a) for a in argv)
+    exp_id, sweep_id = create_parent(client, uri, experiment, spec, command)
+    return client, exp_id, sweep_id, experiment, spec
