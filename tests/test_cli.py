@@ -29,7 +29,9 @@ def _run_name(args: list[str]) -> str:
     return default_run_name(parse_run_args(args)[0])
 
 
-RUN_NAME = _run_name(["--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", *SMALL])
+# The default --image-interval (1000): a 2-update run still logs its levels, at half its budget and at its end.
+FINISHED = ["--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", *SMALL, "--image-interval", "1000"]
+RUN_NAME = _run_name(FINISHED)
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +40,7 @@ def finished_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cli")
     (tmp / "start").mkdir()
     uri = f"sqlite:///{tmp}/store/store.db"
-    proc = evo(["run", "--operators", "add,remove,move_goal", "--updates", "2", "--seed", "1", "--tracking-uri", uri,
-                *SMALL], cwd=tmp / "start")
+    proc = evo(["run", *FINISHED, "--tracking-uri", uri], cwd=tmp / "start")
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_id = proc.stdout.split("run ")[1].split(":")[0]
     (tmp / "stdout.txt").write_text(proc.stdout)
@@ -96,7 +97,8 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     levels = json.loads(exp.tags["mlflow.sharedViewState.evo-ued-levels"])
     (image,) = json.loads(levels["state"])["compareRunCharts"]
     assert levels["name"] == "evo-ued levels" and image["type"] == "IMAGE"
-    assert image["imageKeys"] == ["levels/top_fitness"] and image["showRunParams"] is False and image["step"] == 1
+    # The card opens at the end of the budget, where every run of the study has its levels.
+    assert image["imageKeys"] == ["levels/top_fitness"] and image["showRunParams"] is False and image["step"] == 2
     hist = client.get_metric_history(run_id, "student/policy_loss")
     assert sorted(m.step for m in hist) == [1, 2]
     sizes = client.get_metric_history(run_id, "population/size")
@@ -109,7 +111,7 @@ def test_run_records_params_tags_metrics_artifacts(finished_run):
     def names(path):
         return [a.path for a in client.list_artifacts(run_id, path)]
 
-    images = names("images")
+    images = names("images")  # at update 1 (half the budget) and 2 (the end), although the interval is 1000
     assert any("step+1+" in n for n in images) and any("step+2+" in n for n in images)
     assert names("levels/top_fitness") == ["levels/top_fitness/step-000001.png", "levels/top_fitness/step-000002.png"]
     assert "config.json" in names("")

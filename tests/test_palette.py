@@ -9,8 +9,8 @@ def test_ui_and_figures_give_a_method_the_same_colour():
     methods = list(METHOD_COLOURS)
     figure = colours(methods)
     for m in methods:
-        assert run_color(m, 0) == figure[m] == METHOD_COLOURS[m]
-        shades = {run_color(m, s) for s in range(3)}
+        assert run_color(METHOD_COLOURS[m], 0) == figure[m] == METHOD_COLOURS[m]
+        shades = {run_color(METHOD_COLOURS[m], s) for s in range(3)}
         assert len(shades) == 3 and shades == set(seed_shades(m))   # a shade per seed, all distinct
     assert len(set(figure.values())) == len(methods)
     assert colours(["mine", "yours"]) == {"mine": "#000000", "yours": "#F0E442"}   # spares, in order

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from evo_ued.tracking.ui import _group_members, start_ui, stop_ui, ui_command, ui_env
-from evo_ued.tracking.uiview import CURVES, GROUP_BY, IMAGE_KEY, LEVELS_VIEW_TAG, TITLES, VIEW_TAG, ensure_saved_view
+from evo_ued.tracking.uiview import (CURVES, GROUP_BY, IMAGE_KEY, LEVELS_VIEW_TAG, TITLES, VIEW_TAG, ensure_saved_view,
+                                     saved_view_tag)
 
 
 def _free_port() -> int:
@@ -102,10 +103,16 @@ def _check_view(tag_value: str) -> None:
     assert lines["eval/mean/solved_rate"]["range"] == {"yMin": 0, "yMax": 1.05}
     assert lines["eval/mean/return"]["range"] == {"yMin": 0, "yMax": 1.05}  # a return is in [0, 1] too
     assert lines["levels/train/walls"]["range"] == {}  # counts autorange
-    # MLflow's RunsGroupByConfig: the mean over each variant's seeds (the chart adds the min-max band).
+    # MLflow's RunsGroupByConfig: the table groups the runs by variant ...
     assert state["groupBy"] == GROUP_BY == {"aggregateFunction": "average",
                                             "groupByKeys": [{"mode": "tag", "groupByData": "variant"}]}
-    assert state["useGroupedValuesInCharts"] is True
+    # ... while the charts draw every run in its own colour: a group's colour is MLflow's hash of its name.
+    assert state["useGroupedValuesInCharts"] is False
+    # Every run, not MLflow's default first 10, in the charts and in each card.
+    assert state["runsHiddenMode"] == "SHOW_ALL" and all(c["runsCountToCompare"] >= 50 for c in lines.values())
+    # The table's first columns say which variant and seed, how far it got, and the held-out solved rate.
+    assert state["selectedColumns"][:5] == ["tags.`variant`", "params.`seed`", "metrics.`perf/updates`",
+                                            "params.`updates`", "metrics.`eval/mean/solved_rate`"]
 
 
 def _check_levels_view(tag_value: str) -> None:
@@ -115,6 +122,7 @@ def _check_levels_view(tag_value: str) -> None:
     assert envelope["name"] == "evo-ued levels"
     [card] = state["compareRunCharts"]
     assert card["type"] == "IMAGE" and card["imageKeys"] == [IMAGE_KEY] and card["step"] == 3
+    assert card["runsCountToCompare"] >= 50 and state["runsHiddenMode"] == "SHOW_ALL"
     assert state["groupBy"] is None
     assert state["compareRunSections"][0]["columns"] == 1  # the grid across the page, not a third of it
 
@@ -156,6 +164,12 @@ def test_start_serve_and_stop_leaves_no_process(store, tmp_path):
                 tags = {t["key"]: t["value"] for t in json.load(r)["experiment"]["tags"]}
             _check_view(tags[VIEW_TAG])
             _check_levels_view(tags[LEVELS_VIEW_TAG])
+            # `evo-ued ui` opens on the experiment with evo-ued's views (not "via-server", which has none).
+            from evo_ued.tracking.ui import comparison_experiment
+
+            assert comparison_experiment(MlflowClient(server)) == (exp_id, "maze13-accel")
+            with pytest.raises(ValueError, match="--experiment 'nope' is not in this store .*'maze13-accel'"):
+                comparison_experiment(MlflowClient(server), "nope")
         finally:
             stop_ui(proc)
     assert proc.returncode is not None
@@ -238,3 +252,80 @@ def test_level_grid_cells_and_caption():
     gap, label_h = GRID_TILE // 2, 12
     y0 = band + gap + label_h
     assert np.array_equal(grid[y0:y0 + tile.shape[0], gap:gap + tile.shape[1]], tile)
+
+
+def test_every_variant_of_an_experiment_gets_its_own_colour():
+    from evo_ued.common.palette import METHOD_COLOURS
+    from evo_ued.tracking.uiview import SPARE_COLOURS, base_colour, run_color, variant_colour
+
+    # The order runs of a study arrive in: each method's first variant takes the method's colour.
+    arrivals = [("accel", "ACCEL"), ("plr-robust", "PLR-robust"), ("dr", "DR"), ("accel+fitness=maxmc", "ACCEL"),
+                ("accel+fitness=oracle_regret", "ACCEL"), ("lava-plr", "PLR-robust"), ("paired", "PAIRED"),
+                ("accel", "ACCEL")]  # a second seed of a variant keeps its colour
+    taken: dict[str, str] = {}
+    for v, algorithm in arrivals:
+        c = variant_colour(v, algorithm, taken)
+        assert taken.get(v, c) == c
+        taken[v] = c
+    assert taken["accel"] == METHOD_COLOURS["ACCEL"] and taken["plr-robust"] == METHOD_COLOURS["PLR-robust"]
+    assert taken["dr"] == METHOD_COLOURS["DR"] and taken["paired"] == METHOD_COLOURS["PAIRED"]
+    assert taken["accel+fitness=maxmc"] == SPARE_COLOURS[0] and taken["lava-plr"] == SPARE_COLOURS[2]
+    assert len(set(taken.values())) == len(taken)  # no two variants share a colour
+    # Sixteen variants of one method: all distinct; a seed's shade maps back to its variant's colour.
+    many: dict[str, str] = {}
+    for i in range(16):
+        many[f"accel+num_edits={i}"] = variant_colour(f"accel+num_edits={i}", "ACCEL", many)
+    assert len(set(many.values())) == 16
+    for base in set(many.values()):
+        shades = {run_color(base, seed) for seed in range(3)}
+        assert len(shades) == 3 and {base_colour(s) for s in shades} == {base}
+    assert base_colour("#123456") is None  # a colour a user picked: not one of ours
+
+
+def test_saved_views_are_upgraded_only_where_nobody_saved_them():
+    from evo_ued.tracking.uiview import _ours_unedited, _same_layout
+
+    current = saved_view_tag(image_step=5)
+    assert _ours_unedited(current, "evo-ued curves") and _same_layout(current, False, 5)
+    old = json.loads(current)
+    state = json.loads(old["state"])
+    state["useGroupedValuesInCharts"], state["runsHiddenMode"] = True, "FIRST_10_RUNS"  # what evo-ued wrote before
+    old["state"] = json.dumps(state)
+    assert _ours_unedited(json.dumps(old), "evo-ued curves") and not _same_layout(json.dumps(old), False, 5)
+    edited = {**old, "updatedAt": old["createdAt"] + 1}  # MLflow moves updatedAt when a user saves the view
+    assert not _ours_unedited(json.dumps(edited), "evo-ued curves")
+    # The image card's step is the first run's budget: another budget is the same layout, not a rewrite.
+    assert _same_layout(saved_view_tag(image_step=7, levels=True), True, 20000)
+
+
+def test_ui_prints_and_opens_the_comparison_view(monkeypatch):
+    from evo_ued.tracking import ui
+    from evo_ued.tracking.uiview import comparison_url
+
+    url = comparison_url("http://127.0.0.1:5000", "7")
+    assert url == ("http://127.0.0.1:5000/#/experiments/7/runs?workflowType=machine_learning"
+                   "&viewStateShareKey=evo-ued-curves&compareRunsMode=CHART")
+    first, levels, hint = ui.ui_lines("http://127.0.0.1:5000", ("7", "evo-ued"), "sqlite:///x.db")
+    assert url in first and "evo-ued-levels" in levels and "'Model training'" in hint
+    assert "no evo-ued run" in ui.ui_lines("http://127.0.0.1:5000", None, "sqlite:///x.db")[1]
+    # No display on Linux: no browser is opened (and a console browser never takes over the terminal).
+    opened = []
+    monkeypatch.setattr(ui.webbrowser, "open", lambda u, new=0: opened.append(u) or True)
+    monkeypatch.setattr(ui.sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert ui.open_in_browser(url) is False and opened == []
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(ui.webbrowser, "get", lambda: ui.webbrowser.GenericBrowser("lynx"))
+    assert ui.open_in_browser(url) is False and opened == []
+    monkeypatch.setattr(ui.webbrowser, "get", lambda: ui.webbrowser.BackgroundBrowser("firefox"))
+    assert ui.open_in_browser(url) is True and opened == [url]
+
+
+def test_image_marks_cover_a_run_shorter_than_the_interval():
+    from evo_ued.experiments.run import image_marks
+
+    assert image_marks(700, 1000) == {175, 350, 525}  # the README's reproduction: 3 grids and the end
+    assert image_marks(20000, 1000) == {5000, 10000, 15000}  # besides every 1000
+    assert image_marks(2, 1000) == {1} and image_marks(1, 1000) == set()  # the end is logged by the end
+    assert image_marks(700, 0) == set()  # --image-interval 0: no images at all

@@ -67,11 +67,14 @@ def cmd_ui(argv: Sequence[str]) -> int:
     parser = Parser(prog="evo-ued ui", description="Start MLflow's UI on the run store (127.0.0.1); Ctrl-C stops it and its workers.")
     parser.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
     parser.add_argument("--port", type=int, default=5000, help="port (default: 5000)")
+    parser.add_argument("--experiment", default=None,
+                        help="experiment whose comparison view to open (default: the one of the latest evo-ued run)")
+    parser.add_argument("--no-browser", action="store_true", help="print the link only; do not open a browser")
     ns = parser.parse_args(argv)
     from evo_ued.tracking.ui import serve_ui
 
     try:
-        return serve_ui(ns.tracking_uri, port=ns.port)
+        return serve_ui(ns.tracking_uri, port=ns.port, experiment=ns.experiment, browser=not ns.no_browser)
     except RuntimeError as exc:  # the server exited or did not answer
         print(f"evo-ued ui: {_one_line(exc)}", file=sys.stderr)
         return 1

@@ -46,7 +46,13 @@ def _mix(colour: str, towards: str, amount: float) -> str:
     return "#" + "".join(f"{round(x + (y - x) * amount):02x}" for x, y in zip(a, b))
 
 
+def shades_of(colour: str) -> tuple[str, str, str]:
+    """``colour``, a lighter and a darker shade of it (black's lighter shades: two greys)."""
+    if colour.lower() == "#000000":
+        return colour, "#666666", "#999999"
+    return colour, _mix(colour, "#ffffff", 0.4), _mix(colour, "#000000", 0.35)
+
+
 def seed_shades(method: str) -> tuple[str, str, str]:
     """The method's colour, a lighter and a darker shade of it."""
-    c = method_colour(method)
-    return c, _mix(c, "#ffffff", 0.4), _mix(c, "#000000", 0.35)
+    return shades_of(method_colour(method))

@@ -5,7 +5,8 @@ tags = algorithm / preset / operators / fitness / generator / versions / git com
 source, metrics once per student update at ``step`` = student gradient updates (cycles that do not
 update, e.g. the warm-up that fills the population, are merged into the next update's point: the
 last value of each metric; every cycle is in the DEAP logbook), held-out evaluation every
-``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates,
+``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates, at a
+quarter, half and three quarters of the budget and at the end (none with ``image_interval`` 0),
 checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at the end the population
 (level files + lineage table) and the DEAP logbook.
 """
@@ -38,7 +39,7 @@ from evo_ued.levels.plugin_checks import PluginError
 from evo_ued.student.evaluate import evaluate, results_metrics
 from evo_ued.tracking.tags import standard_tags
 from evo_ued.tracking.tracker import Tracker, TrackingError
-from evo_ued.tracking.uiview import ensure_saved_view, run_color
+from evo_ued.tracking.uiview import ensure_saved_view, experiment_colours, run_color, variant_colour
 
 
 @dataclass
@@ -102,12 +103,15 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         # budget a first one raised would be refused (its checkpoint holds the raised budget).
         params = {k: v for k, v in state["config"].items() if k not in RESUMABLE_KEYS}
         tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(state["config"]), cfg).items()})
-    else:
-        tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
     tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
                             params=params, tags=tags, resume_run_id=run_id)
     run_id = tracker.run_id
-    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
+    if state is None:
+        # The variant's colour, apart from every other variant's in the experiment (a resume keeps its own).
+        taken = experiment_colours(tracker.client, tracker.experiment_id, skip_run=run_id)
+        base = variant_colour(tags["variant"], algorithm_name(cfg), taken)
+        tracker.set_tags({"mlflow.runColor": run_color(base, cfg.seed)})
+    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.updates)
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
     folder = Path(cfg.checkpoint_dir) / run_id
@@ -123,6 +127,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     status = "FINISHED"
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
+    image_at = image_marks(cfg.updates, cfg.image_interval)
+    images_at = -1  # the update of the last level images: the end does not log them twice
     t_start = time.perf_counter()
     held_out: tuple[int, float] | None = None
     gifs_at = -1  # the update whose episode GIFs are logged: the end does not log them twice
@@ -167,8 +173,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                     if cfg.episode_gifs == "eval":
                         gifs_at = _log_episodes(tracker, loop.student, cfg, loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
-                if due["image"] and loop.updates >= due["image"]:
-                    _log_top_levels(tracker, loop, cfg)
+                if (due["image"] and loop.updates >= due["image"]) or loop.updates in image_at:
+                    images_at = _log_top_levels(tracker, loop, cfg)
                     due["image"] = _next_mark(loop.updates, marks["image"])
                 if due["ckpt"] and loop.updates >= due["ckpt"]:
                     last_ckpt = write_checkpoint()
@@ -195,6 +201,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         # Cycles after the last update at a stop stay unlogged (kept in the logbook): one point per update.
         if not aborted:
             last_ckpt = write_checkpoint()
+            if cfg.image_interval > 0 and images_at != loop.updates:
+                _log_top_levels(tracker, loop, cfg)  # the levels the run ended with, a stopped run's too
             _log_final(tracker, loop)
             if not stop.requested and cfg.episode_gifs != "off" and gifs_at != loop.updates:
                 _log_episodes(tracker, loop.student, cfg, loop.updates)  # a stop asked for is not kept waiting
@@ -287,6 +295,18 @@ def _next_mark(updates: int, interval: int) -> int:
     return 0 if interval <= 0 else (updates // interval + 1) * interval
 
 
+IMAGE_FRACTIONS = (0.25, 0.5, 0.75)
+
+
+def image_marks(budget: int, interval: int) -> frozenset[int]:
+    """The updates at which a run logs its level images besides every ``interval`` updates: a quarter,
+    half and three quarters of its ``budget`` (the end is logged by the run's end itself), so a run
+    shorter than the interval shows its levels too; none when ``interval`` is 0 (images off)."""
+    if interval <= 0:
+        return frozenset()
+    return frozenset(u for u in (round(budget * f) for f in IMAGE_FRACTIONS) if 0 < u < budget)
+
+
 def top_levels_caption(algorithm: str, fitness: str, updates: int, n: int) -> str:
     """What the image grid of the fittest levels shows, and what the number above each level is."""
     from evo_ued.experiments.report_figures import SCORE_NAMES
@@ -302,7 +322,9 @@ def top_levels_caption(algorithm: str, fitness: str, updates: int, n: int) -> st
     return f"Update {updates}: {what}. Number above each level: its {short} ({long}), the score it is ranked by."
 
 
-def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> None:
+def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> int:
+    """Log the image grid of the run's top levels at its current update; returns that update. It only
+    reads the levels: training draws nothing more and goes on bit for bit as without images."""
     from evo_ued.levels.render import render_grid
 
     top = loop.top_levels(cfg.image_count)
@@ -314,6 +336,7 @@ def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> None:
         tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
         # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
+    return loop.updates
 
 
 def _log_episodes(tracker: Tracker, student: Any, cfg: RunConfig, updates: int) -> int:

@@ -14,10 +14,18 @@ import sys
 import time
 import urllib.error
 import urllib.request
+import webbrowser
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
+from evo_ued.tracking.uiview import VIEW_TAG, comparison_url
 from evo_ued.tracking.uris import resolve_tracking_uri, sqlite_path
+
+# What to do when MLflow shows its GenAI pages (Traces, Sessions) instead of the runs: the global
+# switch of MLflow 3.18's sidebar, which the printed link sets only for the page it opens.
+TRAINING_MODE_HINT = ("if MLflow shows its GenAI pages (Traces, Sessions) instead of the runs, pick "
+                      "'Model training' in the switch at the top of its left sidebar; its Assistant panel, "
+                      "open on a browser's first visit, closes with its x")
 
 
 def ui_command(tracking_uri: str, host: str = "127.0.0.1", port: int = 5000, workers: int = 1) -> list[str]:
@@ -150,16 +158,74 @@ def stop_ui(proc: subprocess.Popen, timeout: float = 10.0) -> int | None:
     return proc.returncode
 
 
-def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000) -> int:
+def comparison_experiment(client: Any, name: str | None = None) -> tuple[str, str] | None:
+    """(id, name) of the experiment the UI should open on: ``name``, else the one with evo-ued's saved
+    views whose latest run started last; None when the store has no such experiment. A ``name`` the
+    store lacks is a ValueError naming the experiments it has."""
+    exps = client.search_experiments()
+    if name is not None:
+        for e in exps:
+            if e.name == name:
+                return e.experiment_id, e.name
+        have = ", ".join(sorted(repr(e.name) for e in exps)) or "none"
+        raise ValueError(f"--experiment {name!r} is not in this store (its experiments: {have})")
+    ours = [e for e in exps if VIEW_TAG in e.tags]
+    if not ours:
+        return None
+    latest = client.search_runs([e.experiment_id for e in ours], order_by=["attributes.start_time DESC"], max_results=1)
+    pick = next((e for e in ours if latest and e.experiment_id == latest[0].info.experiment_id), ours[0])
+    return pick.experiment_id, pick.name
+
+
+def has_browser() -> bool:
+    """Whether this session can show a graphical browser: never a text one, which would take over the
+    terminal the server's Ctrl-C needs, nor anything on a Linux machine without a display."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return False
+    try:
+        browser = webbrowser.get()
+    except webbrowser.Error:
+        return False
+    return type(browser) is not webbrowser.GenericBrowser  # GenericBrowser: the console browsers (lynx, w3m)
+
+
+def open_in_browser(url: str) -> bool:
+    """Open ``url`` in the user's browser when there is one; False (never an error) otherwise."""
+    if not has_browser():
+        return False
+    try:
+        return bool(webbrowser.open(url, new=2))
+    except Exception:  # noqa: BLE001 - a browser that fails to start is not the UI failing
+        return False
+
+
+def ui_lines(base: str, experiment: tuple[str, str] | None, uri: str) -> list[str]:
+    """What `evo-ued ui` prints on stdout once the server answers: the link to open first."""
+    if experiment is None:
+        return [f"MLflow UI: {base}  (Ctrl-C to stop)",
+                f"  no evo-ued run in {uri} yet: `evo-ued run` starts one; {TRAINING_MODE_HINT}"]
+    exp_id, name = experiment
+    return [f"Comparison of experiment {name!r}: {comparison_url(base, exp_id)}  (Ctrl-C to stop)",
+            f"  level images: {comparison_url(base, exp_id, levels=True)}",
+            f"  MLflow UI: {base}; {TRAINING_MODE_HINT}"]
+
+
+def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000, experiment: str | None = None,
+             browser: bool = True) -> int:
     """Run the UI until Ctrl-C or SIGTERM, then stop it and every process it started.
 
-    Returns 0 after an interrupt, else the server's exit code.
+    Prints (and with ``browser`` opens, where a browser can be shown) the comparison view of
+    ``experiment`` (default: the experiment of the latest evo-ued run). Returns 0 after an interrupt,
+    else the server's exit code.
     """
+    from mlflow.tracking import MlflowClient
+
     from evo_ued.tracking.store import open_store
 
     uri = resolve_tracking_uri(tracking_uri)
     _check_port_free(host, int(port))  # a port in use is bad input: one line, before anything starts
     open_store(uri)  # created under the store lock, not by the server racing a training run
+    target = comparison_experiment(MlflowClient(uri), experiment)  # a wrong name: one line, before the server
     print(f"Starting the MLflow UI for {uri} ...", file=sys.stderr, flush=True)
 
     def _terminate(signum, frame):
@@ -171,7 +237,10 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
     try:
         # Server logs go to stderr: stdout carries only the URL line.
         proc = start_ui(uri, host=host, port=port, output=sys.stderr)
-        print(f"MLflow UI: http://{host}:{port}  (Ctrl-C to stop)", flush=True)
+        base = f"http://{host}:{port}"
+        print("\n".join(ui_lines(base, target, uri)), flush=True)
+        if browser and target is not None:
+            open_in_browser(comparison_url(base, target[0]))
         return proc.wait()
     except KeyboardInterrupt:
         return 0
