@@ -111,7 +111,7 @@ class RunConfig:
     eval_episodes: int = 10
     """Episodes per held-out maze during training."""
     image_interval: int = 1000
-    """Log an image grid of the highest-fitness levels every this many updates (0: never)."""
+    """Log an image grid of the highest-fitness levels every this many updates, and at a quarter, half and three quarters of the budget and at the end (0: never)."""
     image_count: int = 16
     """Levels in each logged image grid."""
     episode_gifs: Literal["end", "eval", "off"] = "end"
