@@ -185,4 +185,7 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # UI (helper ui): an experiment the store lacks, named before any server starts.
+    (["ui", "--tracking-uri", "{store}", "--port", "{closed}", "--experiment", "nope"],
+     "--experiment 'nope' is not in this store (its experiments: 'Default')"),
 ]
