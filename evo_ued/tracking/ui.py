@@ -235,7 +235,7 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
     old = {s: signal.signal(s, _terminate) for s in (signal.SIGINT, signal.SIGTERM)}
     proc = None
     try:
-        # Server logs go to stderr: stdout carries only the URL line.
+        # Server logs go to stderr: stdout carries only the links.
         proc = start_ui(uri, host=host, port=port, output=sys.stderr)
         base = f"http://{host}:{port}"
         print("\n".join(ui_lines(base, target, uri)), flush=True)

@@ -78,8 +78,8 @@ TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
 MAX_RUNS = 500
 RUNS_SHOWN = "SHOW_ALL"  # MLflow's RUNS_VISIBILITY_MODE.SHOWALL; its default is FIRST_10_RUNS
 
-# The colours a variant may get, in the order they are handed out: the methods' colours first (a preset
-# keeps its method's), then more colours that stand apart from them and from each other on white.
+# The colours a variant may get: the methods' colours (the first variant of a method takes its own),
+# then spare colours that stand apart from them and from each other on white, handed out in order.
 SPARE_COLOURS: tuple[str, ...] = ("#000000", "#882255", "#44AA99", "#999933", "#332288", "#AA4499",
                                   "#117733", "#88CCEE", "#DDCC77", "#661100")
 VARIANT_COLOURS: tuple[str, ...] = (*dict.fromkeys(METHOD_COLOURS.values()), *SPARE_COLOURS)
