@@ -329,3 +329,30 @@ def test_image_marks_cover_a_run_shorter_than_the_interval():
     assert image_marks(20000, 1000) == {5000, 10000, 15000}  # besides every 1000
     assert image_marks(2, 1000) == {1} and image_marks(1, 1000) == set()  # the end is logged by the end
     assert image_marks(700, 0) == set()  # --image-interval 0: no images at all
+
+
+def test_the_browser_colour_check_sees_a_clash_and_an_undrawn_run():
+    # docs/ui_screenshots.py's check of what a browser drew, on a picture made here (no browser needed).
+    import io
+
+    from conftest import bench_module
+    from PIL import Image
+
+    shots = bench_module("../docs/ui_screenshots.py")
+    img = np.full((60, 200, 3), 255, np.uint8)
+    img[10:13, 10:190] = (0xD5, 0x5E, 0x00)  # ACCEL's line
+    img[30:33, 10:190] = (0x00, 0x72, 0xB2)  # PLR-robust's line
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    png = buf.getvalue()
+    headers = ["variant", "seed", "perf/updates", "eval/mean/solved_rate"]
+    strokes = ["rgb(213, 94, 0)", "rgb(0, 114, 178)"]
+    good = {"accel": {"accel-s0": "#D55E00"}, "plr-robust": {"plr-robust-s0": "#0072B2"}}
+    assert shots.check(good, png, strokes, headers) == []
+    clash = {"accel": {"accel-s0": "#D55E00"}, "plr-robust": {"plr-robust-s0": "#D55E00"}}
+    assert any("share the colour #d55e00" in p for p in shots.check(clash, png, strokes, headers))
+    undrawn = {**good, "dr": {"dr-s0": "#009E73"}}
+    problems = shots.check(undrawn, png, strokes, headers)
+    assert "no chart line has the run colour #009E73" in problems
+    assert any("#009E73 covers 0 pixels" in p for p in problems)
+    assert shots.check(good, png, strokes, headers[1:]) == ["the runs table has no 'variant' column"]
