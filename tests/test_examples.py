@@ -1,4 +1,4 @@
-"""The shipped examples work as the README says: the TOML configs and the user plugins through the CLI."""
+"""The shipped examples work as docs/usage.md says: the TOML configs and the user plugins through the CLI."""
 
 import os
 import subprocess
