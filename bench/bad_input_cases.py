@@ -365,4 +365,7 @@ CASES = [
     (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}", "--grid", "replay_prob=0.9"], "--resume takes only"),
     (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}"],
      "stored checkpoint root"),
+    # UI (helper ui): an experiment the store lacks, named before any server starts.
+    (["ui", "--tracking-uri", "{store}", "--port", "{closed}", "--experiment", "nope"],
+     "--experiment 'nope' is not in this store (its experiments: 'Default')"),
 ]
