@@ -19,7 +19,7 @@ commands:
   eval   zero-shot evaluation of runs or checkpoints on the held-out mazes (evo-ued eval --help)
   ui     MLflow's UI on the run store, bound to 127.0.0.1 (evo-ued ui --help)
   show   render a level to PNG and print its metrics; with --run, a GIF of the run's student playing it
-  sweep  a presets x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
+  sweep  a presets x --grid settings x seeds grid of runs on Ray, as MLflow child runs of one sweep (evo-ued sweep --help)
   report the paper's table (rliable statistics) and figures for a sweep or runs (evo-ued report --help)
   runs   list a store's runs: id, name, variant, state, updates, held-out solved, start (evo-ued runs --help)
 """

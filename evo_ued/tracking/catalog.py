@@ -9,7 +9,7 @@ from typing import Any
 from evo_ued.tracking.retry import with_retry
 
 STATES = ("RUNNING", "FINISHED", "FAILED", "KILLED", "SCHEDULED")
-SWEEP_TAG = "evo_ued.sweep"      # "true" on a sweep's parent run (evo_ued.experiments.sweep sets it)
+SWEEP_TAG = "evo_ued.sweep"      # "true" on a sweep's parent run (evo_ued.experiments.sweep sets it and reads it here)
 PARENT_TAG = "mlflow.parentRunId"
 # The held-out solved rate a run reports: its final evaluation (evo-ued eval, report) if it has one,
 # else the last training-time evaluation.

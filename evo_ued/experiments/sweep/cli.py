@@ -55,7 +55,8 @@ def _parser():
                    help="with --resume: import the module:function plugins the sweep's stored run options name "
                         "(refused without it: the store is data, not code)")
     p.add_argument("--tracking-uri", default=None,
-                   help="MLflow store shared by every worker (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+                   help="MLflow store shared by every worker (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db "
+                        "at or above the current folder)")
     p.add_argument("--experiment", default=None, help="the sweep's MLflow experiment (default: evo-ued-sweep-<date-time>)")
     p.add_argument("--checkpoint-root", default=None, metavar="DIR",
                    help="checkpoints of every run, shared by every worker (default: <store folder>/checkpoints); "

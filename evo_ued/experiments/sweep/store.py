@@ -14,9 +14,9 @@ from typing import Any
 
 from evo_ued.experiments.sweep.spec import Cell, SweepError, SweepSpec, check_run_args, check_stored, run_config, \
     run_ident, setting_flags
+from evo_ued.tracking.catalog import SWEEP_TAG
 from evo_ued.tracking.retry import is_locked
 
-SWEEP_TAG = "evo_ued.sweep"  # "true" on a sweep's parent run
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
 
 
