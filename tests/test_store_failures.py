@@ -194,7 +194,8 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     # Artifact copies follow --keep-checkpoints like the local files.
     arts = [a.path for a in client.list_artifacts(run_id, "checkpoints")]
     assert arts == ["checkpoints/ckpt-6.pt"]
-    assert [p.name for p in (tmp_path / "checkpoints" / run_id).iterdir()] == ["ckpt-6.pt"]
+    # The run lock's guard file (.run.lock.guard) stays: deleting a file lock others may wait on races.
+    assert [p.name for p in (tmp_path / "checkpoints" / run_id).iterdir() if not p.name.startswith(".")] == ["ckpt-6.pt"]
 
     # A well-formed checkpoint of this run that lacks the training state: one line, no run touched.
     from conftest import cli_error
