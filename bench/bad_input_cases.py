@@ -3,7 +3,10 @@ MLflow run: the table tests/test_bad_inputs.py runs in-process and bench/bad_inp
 would, one process per input. Needs evo_ued and mlflow only (no pytest), so it runs from an installed
 package. Placeholders in a command line: {store} (an existing, empty store), {new} (a store that must
 never be made), {sweepstore} and {sweep} (a store holding a crafted sweep whose stored options name a
-plugin), {port} (a listening socket that never answers), {closed} (a closed port)."""
+plugin), {rootsweep} (a crafted sweep in it whose stored checkpoint root only the store names),
+{truststore} and its runs {pluginrun}, {cfgrun}, {outrun}, {uidrun} (crafted stored data, see
+_trust_world), {port} (a listening socket that never answers), {closed} (a closed port), and the stores of
+:func:`_store_world`: {dangling}, {busy}, {held}, {lockstore} with {lockedrun}, {web}."""
 
 from __future__ import annotations
 
@@ -98,7 +101,106 @@ def make_world(root: Path) -> dict[str, str]:
     sweepstore = f"sqlite:///{root}/sweep.db"
     spec = SweepSpec(["accel"], [0], ["--fitness", "rel14evil:x"], checkpoint_root=str(root / "sweep-ckpt"))
     _, sweep = create_parent(client_for(sweepstore), sweepstore, "crafted", spec, "evo-ued sweep (crafted)")
-    return {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep}
+    # A sweep whose stored checkpoint root is a folder only the store names (no plugin: that check passes).
+    elsewhere = SweepSpec(["dr"], [0], checkpoint_root=str(root / "not-mine"))
+    _, rootsweep = create_parent(client_for(sweepstore), sweepstore, "crafted-root", elsewhere, "evo-ued sweep (crafted)")
+    places = {"store": store, "new": f"sqlite:///{root / 'new' / 'never.db'}", "sweepstore": sweepstore, "sweep": sweep,
+              "rootsweep": rootsweep, **_trust_world(root, to_dict(base))}
+    places.update(_store_world(root, base))
+    return places
+
+
+def _trust_world(root: Path, config: dict) -> dict[str, str]:
+    """Reliability 4's crafted stored data: checkpoint files and a store {truststore} whose runs name a
+    plugin in their params ({pluginrun}) or their checkpoint ({cfgrun}), log a checkpoint_dir outside
+    the store's checkpoint folder ({outrun}), or a lineage uid outside population/levels ({uidrun})."""
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.algorithms import checkpoint as ckpt
+
+    ckpt.save({"config": {**config, "algorithm": "this:x"}, "run_id": RUN_ID, "loop": {}}, root / "thisalgo.pt")
+    ckpt.save({"config": {**config, "checkpoint_dir": str(root / "victim")}, "run_id": RUN_ID, "loop": {}},
+              root / "victim.pt")
+    store = f"sqlite:///{root}/trust.db"
+    client = MlflowClient(store)
+    exp = client.create_experiment("crafted")
+    ids = {}
+    for name in ("pluginrun", "cfgrun", "outrun", "uidrun"):
+        ids[name] = client.create_run(exp, run_name=name).info.run_id
+        client.set_terminated(ids[name])
+    client.log_param(ids["pluginrun"], "fitness", "rel14evil:x")
+    client.log_param(ids["cfgrun"], "checkpoint_dir", str(root / "checkpoints"))
+    ckpt.save({"config": {**config, "fitness": "rel14evil:x"}, "run_id": ids["cfgrun"], "loop": {}},
+              root / "checkpoints" / ids["cfgrun"] / "ckpt-1.pt")
+    client.log_param(ids["outrun"], "checkpoint_dir", str(root / "elsewhere"))
+    ckpt.save({"config": config, "run_id": ids["outrun"], "loop": {}}, root / "elsewhere" / ids["outrun"] / "ckpt-1.pt")
+    client.log_metric(ids["uidrun"], "eval/final/SixteenRooms/solved_rate", 0.5, step=0)
+    client.log_text(ids["uidrun"], "uid,score\n../../../../../../../../../../../../../../../../../../etc/passwd,1\n",
+                    "population/lineage.csv")
+    return {"truststore": store, **ids}
+
+
+# -- stores and writers (issue 35 items 4 and 6, issue 36 item 4) ---------------------------------------------
+_HELD: list = []   # locks and servers the cases below need held while the table runs
+OTHER_RUN = "a" * 32    # its checkpoint folder holds only another run's checkpoint
+LOCKED_RUN = "d" * 32   # a run of {lockstore} whose run lock a live process (pid 1) holds
+
+
+def _store_world(root: Path, base) -> dict[str, str]:
+    """A dangling-symlink store, a store held busy, a store whose first-use lock is held, a run being
+    written by another live process, a folder holding another run's checkpoint, a non-MLflow web server."""
+    import http.server
+    import json
+    import shutil
+    import sqlite3
+    import threading
+    import time
+
+    import filelock
+    from mlflow.tracking import MlflowClient
+
+    from evo_ued.algorithms import checkpoint as ckpt
+    from evo_ued.config import to_dict
+    from evo_ued.tracking.runlock import LOCK_NAME
+    from evo_ued.tracking.store import process_identity
+
+    (root / "dangling.db").symlink_to(root / "gone" / "target.db")
+    for name in ("busy", "held", "lockstore"):   # copies of the empty store: a migration takes seconds
+        shutil.copyfile(root / "store.db", root / f"{name}.db")
+    busy = sqlite3.connect(str(root / "busy.db"), timeout=0, isolation_level=None, check_same_thread=False)
+    busy.execute("BEGIN EXCLUSIVE")   # as another program writing it would
+    held = filelock.FileLock(str(root / "held.db.lock"))
+    held.acquire()
+    lockstore = f"sqlite:///{root / 'lockstore.db'}"
+    client = MlflowClient(lockstore)
+    exp = client.create_experiment("evo-ued")
+    run_id = client.create_run(exp).info.run_id
+    client.set_terminated(run_id, "KILLED")
+    folder = root / "checkpoints" / run_id
+    ckpt.save({"config": to_dict(base), "run_id": run_id, "loop": {}}, folder / "ckpt-1.pt")
+    (folder / LOCK_NAME).write_text(json.dumps({"run_id": run_id, "process": process_identity(1), "pid": 1,
+                                                "host": process_identity(1).split(":")[0], "heartbeat": time.time()}))
+    ckpt.save({"config": to_dict(base), "run_id": "f" * 32, "loop": {}},
+              root / "runs" / "checkpoints" / OTHER_RUN / "ckpt-7.pt")
+
+    class NotMlflow(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            body = b"<html><body>a web page</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    web = http.server.ThreadingHTTPServer(("127.0.0.1", 0), NotMlflow)
+    threading.Thread(target=web.serve_forever, daemon=True).start()
+    _HELD.extend([busy, held, web])
+    return {"dangling": f"sqlite:///{root / 'dangling.db'}", "busy": f"sqlite:///{root / 'busy.db'}",
+            "held": f"sqlite:///{root / 'held.db'}", "lockstore": lockstore, "lockedrun": run_id,
+            "web": f"http://127.0.0.1:{web.server_address[1]}"}
 
 
 def case_args(args: list[str], places: dict[str, str | int]) -> list[str]:
@@ -186,6 +288,87 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
+    # Reliability 4, the trust model (docs/trust.md): stored data imports no plugin and names no path
+    # outside its folder, in every command.
+    (["eval", "e" * 32, "--tracking-uri", "{store}"], "a checkpoint is not trusted to import code: pass --trust-plugins"),
+    (["eval", f"runs/checkpoints/{'e' * 32}/ckpt-1.pt", "--no-log"], "names the plugin fitness='rel14evil:x'"),
+    (["eval", "thisalgo.pt", "--no-log"], "names the plugin algorithm='this:x'; a checkpoint is not trusted"),
+    # Trusted, the algorithm is imported before any evaluation (this checkpoint holds no student to evaluate).
+    (["eval", "thisalgo.pt", "--no-log", "--trust-plugins"], "algorithm 'this:x': module 'this' has no attribute 'x'"),
+    (["eval", "{cfgrun}", "--tracking-uri", "{truststore}"], "names the plugin fitness='rel14evil:x'"),
+    (["eval", "{outrun}", "--tracking-uri", "{truststore}"], "/elsewhere' is outside the store's checkpoint folder"),
+    (["eval", "{outrun}", "--tracking-uri", "{truststore}", "--checkpoint-dir", "adir"], "is outside the store's"),
+    (["show", "SixteenRooms", "--run", "e" * 32], "a checkpoint is not trusted to import code: pass --trust-plugins"),
+    (["show", "SixteenRooms", "--run", "thisalgo.pt"], "names the plugin algorithm='this:x'"),
+    (["show", "SixteenRooms", "--run", "{outrun}", "--tracking-uri", "{truststore}"], "is outside the store's checkpoint"),
+    (["show", "SixteenRooms", "--trust-plugins"], "--trust-plugins applies to an episode: give --run"),
+    (["report", "{pluginrun}", "-o", "out", "--tracking-uri", "{truststore}"],
+     "params names the plugin fitness='rel14evil:x'; a store is not trusted to import code: pass --trust-plugins"),
+    (["report", "{cfgrun}", "-o", "out", "--tracking-uri", "{truststore}"], "names the plugin fitness='rel14evil:x'"),
+    (["report", "{outrun}", "-o", "out", "--tracking-uri", "{truststore}"], "is outside the store's checkpoint folder"),
+    (["report", "{uidrun}", "-o", "out", "--mazes", "SixteenRooms", "--tracking-uri", "{truststore}"],
+     "lineage.csv uid '../../"),
+    (["run", "--resume", "thisalgo.pt"], "give --algorithm this:x on the command line (or --trust-plugins)"),
+    (["run", "--resume", "victim.pt"], "/victim', not the folder it was read from"),
+    # Stores named precisely, one writer per run, finding runs (issue 35 items 4 and 6, issue 36 item 4).
+    (["run", *SMALL, "--tracking-uri", "databricks"], "scheme 'databricks' is not supported by evo-ued"),
+    (["eval", RUN_ID, "--tracking-uri", "databricks://profile"], "scheme 'databricks' is not supported"),
+    (["run", *SMALL, "--tracking-uri", "sqlite:///~/evo-ued-never/m.db"], "'~' is not expanded in a URI"),
+    (["run", *SMALL, "--tracking-uri", "sqlite:///new/never.db?mode=ro"], "has a query string ('?mode=ro')"),
+    (["run", *SMALL, "--experiment", ""], "experiment name '' is empty"),
+    (["run", *SMALL, "--experiment", "  "], "is empty; give a name, or leave --experiment out"),
+    (["run", *SMALL, "--tracking-uri", "{dangling}"], "is a symbolic link to"),
+    (["runs", "--tracking-uri", "{dangling}"], "is a symbolic link to"),
+    (["run", *SMALL, "--tracking-uri", "{web}"], "answers, but it is not an MLflow tracking server"),
+    (["runs", "--tracking-uri", "{web}"], "not an MLflow tracking server (GET /api/2.0/mlflow/experiments/search"),
+    (["runs", "--tracking-uri", "{busy}"], "is busy (locked by another process"),
+    (["report", RUN_ID, "-o", "rep", "--tracking-uri", "{busy}"], "is busy (locked by another process"),
+    (["run", *SMALL, "--tracking-uri", "{held}"], "is busy (locked by another process"),
+    (["report", RUN_ID, "-o", "rep", "--tracking-uri", "{new}"], "does not exist (a command that reads creates none)"),
+    (["runs", "--tracking-uri", "{new}"], "does not exist (a command that reads creates none)"),
+    (["eval", "9" * 32, "--no-log", "--tracking-uri", "{new}"], "does not exist"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--tracking-uri", "sqlite:///new/sub/never.db?x=1"], "has a query string"),
+    (["runs", "--state", "done", "--tracking-uri", "{store}"], "state 'done' is not a run state; allowed: running"),
+    (["runs", "--sweep", "nothex", "--tracking-uri", "{store}"], "'nothex' is not a sweep id"),
+    (["runs", "--sweep", RUN_ID, "--tracking-uri", "{store}"], "no sweep 'bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb' in"),
+    (["runs", "--experiment", "nope", "--tracking-uri", "{store}"], "no experiment 'nope' in"),
+    (["runs", "--exp", "x", "--tracking-uri", "{store}"], "unrecognized arguments: --exp x"),
+    (["run", "--resume", "{lockedrun}", "--tracking-uri", "{lockstore}"], "is being written by pid 1"),
+    (["run", "--resume", OTHER_RUN], "belong to run ffffffffffffffffffffffffffffffff; resume that run by its own id"),
+    (["eval", OTHER_RUN], "belong to run ffffffffffffffffffffffffffffffff"),
+    # Sweeps: the grid, owned and abbreviated flags, where a resume writes (helper sweep).
+    (["sweep", "--presets", "dr", "--seeds", "0", "--pre", "accel"], "unrecognized arguments: --pre accel"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--checkpoint-dir", "x"],
+     "--checkpoint-dir is set by the sweep (give `evo-ued sweep` --checkpoint-root)"),
+    (["sweep", "--presets", "dr", "--seeds", "0", "--run-name", "x"], "--run-name is set by the sweep"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "nope=1,2"], "--grid nope: unknown field 'nope'; allowed: "),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "updates=1,2"], "updates does not make another variant"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "seed=1,2"], "--grid seed: use --seeds"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=x"],
+     "--grid replay_prob=x: argument --replay-prob: invalid float value: 'x'"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,0.8"], "--grid replay_prob names a value twice"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,0.80"], "are the same run (accel)"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=1.5"],
+     "--grid replay_prob=1.5: 'replay_prob' must be in [0, 1], got 1.5"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "ppo.lr=-1"], "--grid ppo.lr=-1: 'ppo.lr' must be in (0, 1]"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "editor=nope"], "cell accel+editor=nope: unknown editor 'nope'"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "fitness=--resume=x"], "unknown fitness"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "edit_levels=maybe"], "edit_levels is a switch, give true or false"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob"], "--grid 'replay_prob': give KEY=V1,V2"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.8,"], "--grid replay_prob: a value is empty"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "fitness=pvl", "--grid", "fitness=l1"], "--grid fitness is given twice"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid", "replay_prob=0.9", "--replay-prob", "0.5"],
+     "--grid replay_prob and the run flag --replay-prob both set replay_prob"),
+    (["sweep", "--presets", "accel", "--seeds", "0-99", "--grid", "num_edits=" + ",".join(map(str, range(101)))],
+     "x 101 num_edits x 100 seeds = 10,100 runs; a sweep runs at most 10,000"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--grid-file", "bin.toml"], "bin.toml: not valid TOML"),
+    (["sweep", "--presets", "accel", "--seeds", "0", "--accept-stored-root"], "--accept-stored-root goes with --resume"),
+    (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}", "--grid", "replay_prob=0.9"], "--resume takes only"),
+    (["sweep", "--resume", "{rootsweep}", "--tracking-uri", "{sweepstore}"],
+     "stored checkpoint root"),
+    # UI (helper ui): an experiment the store lacks, named before any server starts.
+    (["ui", "--tracking-uri", "{store}", "--port", "{closed}", "--experiment", "nope"],
+     "--experiment 'nope' is not in this store (its experiments: 'Default')"),
     # Inputs checked before work (issue 35 item 5, issue 36 item 5): files, ranges, unread flags, plugin results.
     (["run", "--config", "fifo.toml"], "fifo.toml: cannot read config file: it is a FIFO (named pipe)"),
     (["run", "--config", "/dev/zero"], "/dev/zero: cannot read config file: it is a device"),

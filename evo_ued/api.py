@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
 from evo_ued.config import RunConfig, apply_overrides, check_reads, from_dict, preset_config
+from evo_ued.config.trust import API_TRUST
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -22,7 +23,8 @@ if TYPE_CHECKING:
     from evo_ued.experiments.run import RunResult
     from evo_ued.student import Student
 
-__all__ = ["make_config", "train", "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "episode_gif"]
+__all__ = ["make_config", "train", "evaluate_run", "load_run", "RunCheckpoint", "load_metrics", "list_runs",
+           "episode_gif"]
 
 
 def make_config(preset: str = "accel", **values: Any) -> RunConfig:
@@ -63,10 +65,12 @@ def _check_arg(name: str, value: Any, types: type | tuple[type, ...], allowed: s
 
 @dataclass
 class RunCheckpoint:
-    """A run's newest readable checkpoint: where it is, the run's config and raw state."""
+    """A run's newest readable checkpoint: where it is, the run's config and raw state. ``trusted``:
+    the user let the plugins its config names be imported (``load_run(..., trust_plugins=True)``)."""
 
     path: Path
     state: dict[str, Any]
+    trusted: bool = False
 
     @property
     def run_id(self) -> str:
@@ -88,23 +92,43 @@ class RunCheckpoint:
         return load_student(self.state)
 
 
-def load_run(run: str, tracking_uri: str | None = None) -> RunCheckpoint:
+def load_run(run: str, tracking_uri: str | None = None, trust_plugins: bool = False,
+             checkpoint_dir: str | os.PathLike | None = None) -> RunCheckpoint:
     """The newest checkpoint of the MLflow run ``run`` (a run id, looked up in ``tracking_uri``'s store
-    as ``evo-ued eval`` does), or of the checkpoint file ``run``."""
+    as ``evo-ued eval`` does), or of the checkpoint file ``run``.
+
+    The checkpoint's config is stored data (docs/trust.md): one naming a ``module:function`` plugin is
+    a ``ConfigError`` unless ``trust_plugins=True``. ``checkpoint_dir``: a folder of yours that holds
+    the run's checkpoints (``<folder>/<run id>``), as ``--checkpoint-dir``."""
+    from evo_ued.experiments.evaluation import check_checkpoint
     from evo_ued.tracking.locate import load_checkpoint
 
     _check_arg("run", run, (str, os.PathLike), "a run id or checkpoint path")
     _check_arg("tracking_uri", tracking_uri, (str, type(None)), "a tracking URI (str) or None")
-    path, state = load_checkpoint(os.fspath(run), tracking_uri)
-    return RunCheckpoint(Path(path), state)
+    path, state = load_checkpoint(os.fspath(run), tracking_uri, checkpoint_dir)
+    check_checkpoint(path, state, trust_plugins, opt_in=API_TRUST)
+    return RunCheckpoint(Path(path), state, trusted=trust_plugins)
+
+
+def _checked(run: str | RunCheckpoint, tracking_uri: str | None, trust_plugins: bool,
+             checkpoint_dir: str | os.PathLike | None) -> RunCheckpoint:
+    """``run`` loaded, or a given RunCheckpoint held to the same trust rule (unless it was loaded trusted)."""
+    if not isinstance(run, RunCheckpoint):
+        return load_run(run, tracking_uri, trust_plugins, checkpoint_dir)
+    from evo_ued.experiments.evaluation import check_checkpoint
+
+    check_checkpoint(run.path, run.state, trust_plugins or run.trusted, opt_in=API_TRUST)
+    return run
 
 
 def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 100, seed: int = 0,
-                 tracking_uri: str | None = None) -> "pd.DataFrame":
+                 tracking_uri: str | None = None, trust_plugins: bool = False,
+                 checkpoint_dir: str | os.PathLike | None = None) -> "pd.DataFrame":
     """Zero-shot evaluation with the paper's protocol, as ``evo-ued eval`` (nothing is logged back):
     one row per maze with ``maze``, ``solved_rate``, ``return``, ``episodes``, ``run_id``, ``method``.
 
     ``mazes``: all (the run's suite), comma-separated held-out names, or level files.
+    ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
     from evo_ued.experiments.evaluation import check_episodes, check_seed, maze_list
 
@@ -117,14 +141,15 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
     from evo_ued.common.threads import torch_threads
     from evo_ued.student.evaluate import evaluate
 
-    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
+    ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
     cfg = ckpt.config
+    method = algorithm_name(cfg)  # before the evaluation: a plugin that cannot be imported fails first
     names = maze_list(mazes, "maze" if cfg.observation == "view" else "lava")
     check_episodes(episodes, names, "episodes")
     with torch_threads(cfg.act_threads):
         results = evaluate(ckpt.student, names, episodes, seed, reward=cfg.reward)
     return pd.DataFrame([{"maze": r.name, "solved_rate": r.solved_rate, "return": r.mean_return,
-                          "episodes": r.episodes, "run_id": ckpt.run_id, "method": algorithm_name(cfg)}
+                          "episodes": r.episodes, "run_id": ckpt.run_id, "method": method}
                          for r in results])
 
 
@@ -136,6 +161,7 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     """Every logged value of the runs' metrics as a long pandas DataFrame, one row per (run, key, step):
     ``run_id``, ``run_name``, ``algorithm``, ``preset``, ``seed``, ``key``, ``step`` (student updates),
     ``value``, ``timestamp`` (ms). ``keys`` keeps only those metrics (e.g. ``"eval/mean/solved_rate"``).
+    A sweep's id stands for its child runs.
 
     A curve per run: ``df[df.key == K].pivot(index="step", columns="run_name", values="value")``.
     Unknown run ids and keys no run logged are a one-line ValueError.
@@ -146,6 +172,7 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
     import pandas as pd
 
     client, uri = _reader(tracking_uri, run_ids)
+    run_ids = _expand_sweeps(client, run_ids)
     rows: list[dict[str, Any]] = []
     logged: set[str] = set()
     for run_id in run_ids:
@@ -156,6 +183,45 @@ def load_metrics(runs: str | Iterable[str], tracking_uri: str | None = None,
                          f"logged: {', '.join(sorted(logged)[:40])}")
     df = pd.DataFrame(rows, columns=_RUN_COLUMNS)
     return df.sort_values(["run_id", "key", "step"], ignore_index=True)
+
+
+def list_runs(tracking_uri: str | None = None, experiment: str | None = None, sweep: str | None = None,
+              state: str | None = None) -> list[dict[str, Any]]:
+    """The runs of a store, newest first, as ``evo-ued runs`` lists them: one dict per run with
+    ``run_id``, ``name``, ``variant``, ``state``, ``updates`` (None before the first), ``held_out_solved``
+    (the final evaluation's mean solved rate, else the last training-time one; None if none ran),
+    ``started`` (ISO local time), ``experiment``, ``sweep`` (the parent sweep's id, or "") and
+    ``is_sweep``. Filters: ``experiment`` (a name), ``sweep`` (a sweep's id: its children), ``state``
+    (running, finished, failed, killed). Reading creates nothing: a missing store is a ValueError.
+    ``pd.DataFrame(list_runs())`` makes it a table."""
+    from evo_ued.tracking.catalog import list_runs as catalog_runs
+    from evo_ued.tracking.locate import store_uri
+    from evo_ued.tracking.store import read_client
+
+    for name, value in (("experiment", experiment), ("sweep", sweep), ("tracking_uri", tracking_uri)):
+        if value is not None and (not isinstance(value, str) or not value.strip()):
+            raise ValueError(f"{name} must be a non-empty string or None, got {value!r}")
+    return catalog_runs(read_client(store_uri(tracking_uri)), experiment, sweep, state)
+
+
+def _expand_sweeps(client: Any, run_ids: list[str]) -> list[str]:
+    """``run_ids`` with each sweep's id replaced by its children's (a sweep's parent logs no metrics)."""
+    from evo_ued.tracking.catalog import SWEEP_TAG, sweep_children
+
+    out: list[str] = []
+    for run_id in run_ids:
+        try:
+            is_sweep = client.get_run(run_id).data.tags.get(SWEEP_TAG) == "true"
+        except Exception:  # noqa: BLE001 - _run_rows says "no run" in one line
+            is_sweep = False
+        if not is_sweep:
+            out.append(run_id)
+            continue
+        children = sweep_children(client, run_id)
+        if not children:
+            raise ValueError(f"sweep {run_id} has no runs yet")
+        out += [c for c in children if c not in out]
+    return out
 
 
 def _str_list(name: str, values: Any) -> list[str]:
@@ -207,11 +273,13 @@ def _run_rows(client: Any, run_id: str, wanted: list[str] | None, logged: set[st
 
 
 def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | None = None,
-                tracking_uri: str | None = None, seed: int = 0, tile_size: int | None = None) -> tuple[Path, "Episode"]:
+                tracking_uri: str | None = None, seed: int = 0, tile_size: int | None = None,
+                trust_plugins: bool = False, checkpoint_dir: str | os.PathLike | None = None) -> tuple[Path, "Episode"]:
     """Play the run's student once on ``maze`` (a held-out name or level file) with evaluation's sampled
     actions and write an animated GIF, one frame per step plus the start; returns (path, episode).
 
     ``out`` defaults to ``<maze>-<run id's first 8>.gif`` in the current folder; it must end in .gif.
+    ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
     from evo_ued.experiments.episode import write_episode_gif
     from evo_ued.experiments.evaluation import check_seed
@@ -227,8 +295,8 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     spec = resolve_maze(maze)  # a bad name or file is reported before any checkpoint is read
     if out is not None and not os.fspath(out).lower().endswith(".gif"):
         raise ValueError(f"{os.fspath(out)}: an episode is written as a GIF; give a path ending in .gif")
-    ckpt = run if isinstance(run, RunCheckpoint) else load_run(run, tracking_uri)
-    path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{ckpt.run_id[:8] or 'checkpoint'}.gif")
+    ckpt = _checked(run, tracking_uri, trust_plugins, checkpoint_dir)
+    path = Path(out) if out is not None else Path(f"{_safe(spec.name)}-{_safe(ckpt.run_id[:8]) if ckpt.run_id else 'checkpoint'}.gif")
     ep = write_episode_gif(ckpt.student, maze, path, seed=seed, reward=ckpt.config.reward, tile_size=tile_size)
     return path, ep
 

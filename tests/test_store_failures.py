@@ -93,10 +93,10 @@ def test_a_bad_newest_checkpoint_falls_back_to_the_newest_readable(tmp_path, mon
     (folder / "ckpt-4.pt").write_bytes(os.urandom(2000))  # garbage
     (folder / "ckpt-5.pt").write_bytes(b"")  # zero bytes (torch's EOFError has no message)
     path, state = load_checkpoint("a" * 32)
-    assert path == good and state["n"] == 2
+    assert path == good.resolve() and state["n"] == 2
     warnings = capsys.readouterr().err.splitlines()
     assert [w.split("ckpt-")[1][:4] for w in warnings] == ["5.pt", "4.pt", "3.pt"]
-    assert all(w.startswith("warning: skipping") and w.endswith(f"using {good}") for w in warnings)
+    assert all(w.startswith("warning: skipping") and w.endswith(f"using {good.resolve()}") for w in warnings)
     assert not any("weights_only" in w for w in warnings)
 
 
@@ -194,7 +194,8 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     # Artifact copies follow --keep-checkpoints like the local files.
     arts = [a.path for a in client.list_artifacts(run_id, "checkpoints")]
     assert arts == ["checkpoints/ckpt-6.pt"]
-    assert [p.name for p in (tmp_path / "checkpoints" / run_id).iterdir()] == ["ckpt-6.pt"]
+    # The run lock's guard file (.run.lock.guard) stays: deleting a file lock others may wait on races.
+    assert [p.name for p in (tmp_path / "checkpoints" / run_id).iterdir() if not p.name.startswith(".")] == ["ckpt-6.pt"]
 
     # A well-formed checkpoint of this run that lacks the training state: one line, no run touched.
     from conftest import cli_error
@@ -206,7 +207,7 @@ def test_kill_9_then_resume_logs_each_metric_step_once_and_stale_runs_are_marked
     state = ckpt.load(tmp_path / "checkpoints" / run_id / "ckpt-6.pt")
     ckpt.save({"config": to_dict(from_dict(state["config"])), "run_id": run_id, "loop": {"student": {}}},
               tmp_path / "hollow.pt")
-    code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri],
-                                 capsys)
+    code, lines, err = cli_error(["run", "--resume", "hollow.pt", "--fitness", "killer:pvl_kill", "--tracking-uri", uri,
+                                  "--checkpoint-dir", str(tmp_path / "checkpoints")], capsys)
     assert code == 2 and len(lines) == 1 and "does not hold a complete evo-ued state" in lines[0], err
     assert client.get_run(run_id).info.status == "FINISHED"

@@ -8,8 +8,6 @@ adds the paper's published numbers to the table (and prints that comparison) and
 
 from __future__ import annotations
 
-import csv
-import io
 import platform
 import shlex
 import sys
@@ -37,7 +35,7 @@ def _parser():
         "and it is logged back."))
     p.add_argument("targets", nargs="+", metavar="SWEEP_ID|EXPERIMENT|RUN_ID")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)")
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)")
     p.add_argument("--mazes", default="all", help="all, or comma-separated held-out maze names (default: all)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per maze for a final evaluation (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="evaluation and bootstrap seed (default: 0)")
@@ -51,6 +49,12 @@ def _parser():
     p.add_argument("--paper", action="store_true",
                    help="put the ACCEL paper's published solved rates (Table 3 for mazes, Table 2 for lava sets) "
                         "beside ours in the table, with ours minus the paper's, and as markers in figure 3")
+    p.add_argument("--trust-plugins", action="store_true",
+                   help="import the module:function plugins the runs' params, tags or checkpoints name "
+                        "(stored data is not trusted to run code otherwise; docs/trust.md)")
+    p.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                   help="the runs' checkpoints are also looked for in DIR/<run id>; a run's stored checkpoint_dir "
+                        "is followed only inside DIR or the store's checkpoint folder")
     return p
 
 
@@ -77,7 +81,7 @@ def main(argv: Sequence[str]) -> int:
     from evo_ued.config.limits import count_problem
     from evo_ued.experiments.evaluation import check_episodes, maze_list
     from evo_ued.levels.level import LevelError
-    from evo_ued.tracking.store import client_for
+    from evo_ued.tracking.store import read_client
     from evo_ued.tracking.uris import resolve_tracking_uri
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
@@ -92,8 +96,11 @@ def main(argv: Sequence[str]) -> int:
         mazes = maze_list(ns.mazes)
         check_episodes(ns.episodes, mazes)
         uri = resolve_tracking_uri(ns.tracking_uri)
-        client = client_for(uri)
+        client = read_client(uri)  # reads (and logs back into) an existing store: never makes one
         runs, parent = R.collect(client, ns.targets)
+        # Before any evaluation or write: stored data names no untrusted plugin and no path outside its folder.
+        R.check_sources(client, uri, [R.record(client, run) for run in runs], mazes, ns.trust_plugins,
+                        ns.checkpoint_dir)
     except (R.ReportError, LevelError, ValueError) as exc:
         print(f"evo-ued report: error: {exc}", file=sys.stderr)
         return 2
@@ -121,7 +128,8 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
         # A run without a final evaluation is evaluated here (minutes each): say what is happening.
         print(f"[report] {i}/{len(runs)} {rec.method} s{rec.seed} ({rec.run_id[:8]}): final scores ...",
               file=sys.stderr, flush=True, end="")
-        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed)
+        rec.final = R.final_scores(client, uri, rec, mazes, ns.episodes, ns.seed, getattr(ns, "trust_plugins", False),
+                                   getattr(ns, "checkpoint_dir", None))
         print(f" {sum(rec.final.values()) / max(len(rec.final), 1):.3f} mean solved, {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
         records.append(rec)
@@ -209,29 +217,38 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
     for a learned generator, of its last generated batch, scored by the adversary's reward."""
     import tempfile
 
+    from evo_ued.common.paths import PathEscapeError
     from evo_ued.levels.level import Level
+    from evo_ued.tracking.artifacts import download_artifact
 
     with tempfile.TemporaryDirectory(dir=tmp) as d:
-        try:
-            text = Path(client.download_artifacts(run_id, "population/lineage.csv", d)).read_text(encoding="utf-8")
-        except Exception:
+        lineage = R.lineage_rows(client, run_id, d)  # every uid checked to name a file of population/levels/
+        if lineage is None:
             return generated_levels(client, run_id, k, d)
-        rows = [r for r in csv.DictReader(io.StringIO(text)) if r["score"] not in ("", "nan", "-inf")]
+        rows = [r for r in lineage if r["score"] not in ("", "nan", "-inf")]
         rows.sort(key=lambda r: -float(r["score"]))
         out = []
         for r in rows[:k]:
-            level = Level.from_file(client.download_artifacts(run_id, f"population/levels/{r['uid']}.txt", d))
-            out.append((level, float(r["score"])))
+            try:
+                path = download_artifact(client, run_id, f"{r['uid']}.txt", d, f"run {run_id}'s lineage.csv uid",
+                                         R.LEVELS)
+            except PathEscapeError as exc:
+                raise R.ReportError(str(exc)) from None
+            out.append((Level.from_file(path), float(r["score"])))
     return out
 
 
 def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any, float]]:
     """The first k levels of a PAIRED / Minimax run's ``generated_levels.txt`` (written best first);
     none for a run without one (unfinished, or a population run that never finished)."""
+    from evo_ued.common.paths import PathEscapeError
     from evo_ued.levels.level import Level
+    from evo_ued.tracking.artifacts import download_artifact
 
     try:
-        text = Path(client.download_artifacts(run_id, "generated_levels.txt", folder)).read_text(encoding="utf-8")
+        text = download_artifact(client, run_id, "generated_levels.txt", folder, "artifact").read_text(encoding="utf-8")
+    except PathEscapeError as exc:
+        raise R.ReportError(str(exc)) from None
     except Exception:
         return []
     levels = [Level.from_text(block) for block in text.split("\n\n") if block.strip()]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Literal, get_args, get_type_hints
 
@@ -113,7 +114,7 @@ class RunConfig:
     eval_episodes: int = 10
     """Episodes per held-out maze during training."""
     image_interval: int = 1000
-    """Log an image grid of the highest-fitness levels every this many updates (0: never)."""
+    """Log an image grid of the highest-fitness levels every this many updates, and at a quarter, half and three quarters of the budget and at the end (0: never)."""
     image_count: int = 16
     """Levels in each logged image grid."""
     episode_gifs: Literal["end", "eval", "off"] = "end"
@@ -127,7 +128,7 @@ class RunConfig:
     status_every: int = 60
     """Seconds between one-line status reports on stderr when there is no progress bar (output piped, nohup, no terminal size); 0: none."""
     tracking_uri: str | None = None
-    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else sqlite:///runs/mlflow.db)."""
+    """MLflow tracking URI (default: MLFLOW_TRACKING_URI, else the nearest runs/mlflow.db at or above the current folder)."""
     experiment: str | None = None
     """MLflow experiment name (default: evo-ued, one experiment for every preset so that all runs of a study compare at once)."""
     run_name: str | None = None
@@ -522,11 +523,18 @@ def _check_maxima(cfg: RunConfig) -> None:
                 raise ConfigError(f"'{key}' must be <= {top:,}, got {value:,}")
 
 
-def plugin_specs(cfg: RunConfig) -> list[tuple[str, str]]:
-    """(key, spec) of every ``module:function`` plugin the config names: importing one runs its code."""
-    specs = [("fitness", cfg.fitness), ("generator", cfg.generator), ("selection", cfg.selection),
-             ("parents", cfg.parents), ("algorithm", cfg.algorithm)]
-    specs += [("operators", op) for op in split_list(cfg.operators)]
+PLUGIN_KEYS = ("fitness", "generator", "selection", "parents", "algorithm", "operators")
+"""The config keys that may name a ``module:function`` plugin (``operators``: a comma-separated list)."""
+
+
+def plugin_specs(cfg: RunConfig | Mapping[str, Any]) -> list[tuple[str, str]]:
+    """(key, spec) of every ``module:function`` plugin a config names, or a run's logged params or tags
+    (a mapping with the same keys): importing one runs its code. A built-in name has no ``:``."""
+    values = cfg if isinstance(cfg, Mapping) else to_dict(cfg)
+    specs: list[tuple[str, str]] = []
+    for key in PLUGIN_KEYS:
+        value = str(values.get(key) or "")
+        specs += [(key, v) for v in (split_list(value) if key == "operators" else [value.strip()])]
     return [(k, v) for k, v in specs if ":" in v]
 
 

@@ -5,7 +5,8 @@ tags = algorithm / preset / operators / fitness / generator / versions / git com
 source, metrics once per student update at ``step`` = student gradient updates (cycles that do not
 update, e.g. the warm-up that fills the population, are merged into the next update's point: the
 last value of each metric; every cycle is in the DEAP logbook), held-out evaluation every
-``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates,
+``eval_interval`` updates, an image grid of the fittest levels every ``image_interval`` updates, at a
+quarter, half and three quarters of the budget and at the end (none with ``image_interval`` 0),
 checkpoints every ``checkpoint_interval`` updates and at a clean stop, and at the end the population
 (level files + lineage table) and the DEAP logbook.
 """
@@ -31,14 +32,15 @@ from evo_ued.algorithms.registry import algorithm_name, make_algorithm
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, block_tile, changes, from_dict, replay_needs, to_dict, variant
-from evo_ued.experiments.preflight import prepare
+from evo_ued.experiments.preflight import Plan, prepare
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
 from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
 from evo_ued.student.evaluate import evaluate, results_metrics
+from evo_ued.tracking import runlock
 from evo_ued.tracking.tags import standard_tags
 from evo_ued.tracking.tracker import Tracker, TrackingError
-from evo_ued.tracking.uiview import ensure_saved_view, run_color
+from evo_ued.tracking.uiview import ensure_saved_view, experiment_colours, run_color, variant_colour
 
 
 @dataclass
@@ -74,9 +76,22 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     ``progress``: True a bar, False status lines (every ``cfg.status_every`` s), None (default) a bar
     on a terminal with a width, else lines. ``extra_tags`` join the run's tags (`evo-ued sweep` passes
     ``mlflow.parentRunId``, preset and seed)."""
+    started = time.time()
     plan = prepare(cfg, resume)
+    with contextlib.ExitStack() as held:  # the run lock, released on every way out
+        return _run(plan, progress, extra_tags, held, started)
+
+
+def _run(plan: Plan, progress: bool | None, extra_tags: dict[str, str] | None,
+         held: contextlib.ExitStack, started: float) -> RunResult:
     cfg, state = plan.cfg, plan.state
     run_id = state["run_id"] if state is not None else None
+    if run_id is not None:  # one writer per run: before anything of the run is touched
+        own = Path(cfg.checkpoint_dir) / run_id
+        held.enter_context(runlock.acquire(own, run_id))
+        if any(p.stat().st_mtime > started for p in ckpt.checkpoints(own)):
+            raise runlock.RunLockedError(f"run {run_id} wrote a checkpoint while this resume was starting (its "
+                                         "writer had just ended); resume again to continue from it")
     ckpt.remove_stale_temps(Path(cfg.checkpoint_dir))
     loop = make_algorithm(cfg)
     if state is not None:
@@ -102,12 +117,21 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         # budget a first one raised would be refused (its checkpoint holds the raised budget).
         params = {k: v for k, v in state["config"].items() if k not in RESUMABLE_KEYS}
         tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(state["config"]), cfg).items()})
-    else:
-        tags["mlflow.runColor"] = run_color(algorithm_name(cfg), cfg.seed)
     tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name,
                             params=params, tags=tags, resume_run_id=run_id)
+    if state is None:
+        try:
+            held.enter_context(runlock.acquire(Path(cfg.checkpoint_dir) / tracker.run_id, tracker.run_id))
+        except BaseException:
+            tracker.finish("FAILED")
+            raise
     run_id = tracker.run_id
-    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.image_interval)
+    if state is None:
+        # The variant's colour, apart from every other variant's in the experiment (a resume keeps its own).
+        taken = experiment_colours(tracker.client, tracker.experiment_id, skip_run=run_id)
+        base = variant_colour(tags["variant"], algorithm_name(cfg), taken)
+        tracker.set_tags({"mlflow.runColor": run_color(base, cfg.seed)})
+    ensure_saved_view(tracker.client, tracker.experiment_id, cfg.updates)
     if state is None:
         tracker.log_dict(to_dict(cfg), "config.json")
     folder = Path(cfg.checkpoint_dir) / run_id
@@ -115,7 +139,7 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     if plan.notice:
         print(plan.notice, file=sys.stderr, flush=True)
     print(banner(cfg, run_id, tracker.experiment_id, str(folder), loop.updates if state is not None else None,
-                 loop.student), file=sys.stderr, flush=True)
+                 loop.student, plan.store_origin), file=sys.stderr, flush=True)
     waits = cfg.replay_prob > 0 and not cfg.train_on_new and cfg.adversary == "none"
     bar = Status(cfg.updates, loop.updates, status_mode(progress, sys.stderr), cfg.status_every,
                  warmup=replay_needs(cfg) if waits else None, obstacle=block_tile(cfg))
@@ -124,6 +148,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     marks = {"eval": cfg.eval_interval, "image": cfg.image_interval, "ckpt": cfg.checkpoint_interval,
              "archive": cfg.archive_every}
     due = {k: _next_mark(loop.updates, v) for k, v in marks.items()}
+    image_at = image_marks(cfg.updates, cfg.image_interval)
+    images_at = -1  # the update of the last level images: the end does not log them twice
     t_start = time.perf_counter()
     held_out: tuple[int, float] | None = None
     gifs_at = -1  # the update whose episode GIFs are logged: the end does not log them twice
@@ -169,8 +195,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
                     if cfg.episode_gifs == "eval":
                         gifs_at = _log_episodes(tracker, loop.student, cfg, loop.updates)
                     due["eval"] = _next_mark(loop.updates, marks["eval"])
-                if due["image"] and loop.updates >= due["image"]:
-                    _log_top_levels(tracker, loop, cfg)
+                if (due["image"] and loop.updates >= due["image"]) or loop.updates in image_at:
+                    images_at = _log_top_levels(tracker, loop, cfg)
                     due["image"] = _next_mark(loop.updates, marks["image"])
                 if due["ckpt"] and loop.updates >= due["ckpt"]:
                     last_ckpt = write_checkpoint()
@@ -186,19 +212,23 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     except SystemExit as exc:  # from plugin code that is not wrapped (a user's algorithm): an interruption too
         aborted = True
         cut_by = f"the algorithm {cfg.algorithm!r} raised SystemExit({exc.code!r})"
-    except (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError) as exc:
+    except BaseException as exc:
         bar.close()
-        # An OSError here is a write beside the checkpoint (rotation, artifact copies): say what it means.
-        msg = write_failure(exc) if isinstance(exc, OSError) else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if not isinstance(exc, _failures()):
+            _end_failed(tracker)
+            raise
+        # An OSError here is a write beside the checkpoint (rotation, artifact copies), an MLflow error a
+        # store that refused a write (a full disk under it): say what it means.
+        msg = (write_failure(exc) if isinstance(exc, (OSError, TrackingError)) or type(exc).__name__ == "MlflowException"
+               else (str(exc).strip().splitlines() or [type(exc).__name__])[0])
         with contextlib.suppress(Exception):  # the store itself may be what failed
             steps.write(upto=loop.updates)
             tracker.set_tags({"evo_ued.failure": msg[:5000]})
-        tracker.finish("FAILED")
-        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}") from None
-    except BaseException:
-        bar.close()
-        tracker.finish("FAILED")
-        raise
+        unrecorded = _end_failed(tracker)
+        raise RuntimeError(f"run {run_id} stopped: {msg}; the last good checkpoint is {last_ckpt or 'none'}"
+                           + ("" if unrecorded is None else f"; the store could not record the run as FAILED "
+                              f"({unrecorded}): it reads RUNNING until the next evo-ued start on the store marks it "
+                              "KILLED")) from None
     bar.close()
     if stop.requested or aborted:
         status = "KILLED"
@@ -206,6 +236,8 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
         # Cycles after the last update at a stop stay unlogged (kept in the logbook): one point per update.
         if not aborted:
             last_ckpt = write_checkpoint()
+            if cfg.image_interval > 0 and images_at != loop.updates:
+                _log_top_levels(tracker, loop, cfg)  # the levels the run ended with, a stopped run's too
             _log_final(tracker, loop)
             if not stop.requested and cfg.episode_gifs != "off" and gifs_at != loop.updates:
                 _log_episodes(tracker, loop.student, cfg, loop.updates)  # a stop asked for is not kept waiting
@@ -224,6 +256,26 @@ def run(cfg: RunConfig, resume: str | None = None, progress: bool | None = None,
     return RunResult(loop.student, loop.population, loop.logbook, run_id,
                      loop.updates, status, last_ckpt, time.perf_counter() - t_start, held_out,
                      tracker.experiment_id, cfg.tracking_uri, cfg.eval_interval)
+
+
+def _failures() -> tuple[type[BaseException], ...]:
+    """What ends a run as FAILED with one line (the rest, a bug, keeps its traceback)."""
+    from mlflow.exceptions import MlflowException
+
+    from evo_ued.tracking.retry import StoreBusyError
+
+    return (FloatingPointError, LivelockError, PluginError, ckpt.CheckpointError, TrackingError, OSError,
+            MlflowException, StoreBusyError)
+
+
+def _end_failed(tracker: Tracker) -> str | None:
+    """Mark the run FAILED; None if the store took it, else why not (a full disk under the store),
+    said in the run's one line rather than raised over the failure that ended the run."""
+    try:
+        tracker.finish("FAILED")
+    except Exception as exc:  # noqa: BLE001 - the store's own error, whatever its type
+        return write_failure(exc)
+    return None
 
 
 class _StepMetrics:
@@ -301,6 +353,18 @@ def _next_mark(updates: int, interval: int) -> int:
     return 0 if interval <= 0 else (updates // interval + 1) * interval
 
 
+IMAGE_FRACTIONS = (0.25, 0.5, 0.75)
+
+
+def image_marks(budget: int, interval: int) -> frozenset[int]:
+    """The updates at which a run logs its level images besides every ``interval`` updates: a quarter,
+    half and three quarters of its ``budget`` (the end is logged by the run's end itself), so a run
+    shorter than the interval shows its levels too; none when ``interval`` is 0 (images off)."""
+    if interval <= 0:
+        return frozenset()
+    return frozenset(u for u in (round(budget * f) for f in IMAGE_FRACTIONS) if 0 < u < budget)
+
+
 def top_levels_caption(algorithm: str, fitness: str, updates: int, n: int) -> str:
     """What the image grid of the fittest levels shows, and what the number above each level is."""
     from evo_ued.experiments.report_figures import SCORE_NAMES
@@ -316,7 +380,9 @@ def top_levels_caption(algorithm: str, fitness: str, updates: int, n: int) -> st
     return f"Update {updates}: {what}. Number above each level: its {short} ({long}), the score it is ranked by."
 
 
-def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> None:
+def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> int:
+    """Log the image grid of the run's top levels at its current update; returns that update. It only
+    reads the levels: training draws nothing more and goes on bit for bit as without images."""
     from evo_ued.levels.render import render_grid
 
     top = loop.top_levels(cfg.image_count)
@@ -328,6 +394,7 @@ def _log_top_levels(tracker: Tracker, loop: Algorithm, cfg: RunConfig) -> None:
         tracker.log_image(grid, key="levels/top_fitness", step=loop.updates)
         # MLflow names a series' files levels~top_fitness+step+N+timestamp+...: keep a copy under a plain name.
         tracker.log_image_file(grid, f"levels/top_fitness/step-{loop.updates:06d}.png")
+    return loop.updates
 
 
 def _log_episodes(tracker: Tracker, student: Any, cfg: RunConfig, updates: int) -> int:

@@ -9,12 +9,15 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import os
 import sys
 import textwrap
+from pathlib import Path
 from typing import Any, Sequence
 
 from evo_ued import config as C
 from evo_ued.common.logs import VERBOSE_HELP
+from evo_ued.config.trust import refuse_stored_plugins
 
 
 class Parser(argparse.ArgumentParser):
@@ -90,6 +93,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre.add_argument("--config")
     pre.add_argument("--resume")
     pre.add_argument("--tracking-uri")
+    pre.add_argument("--checkpoint-dir")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
     resume_path = None
@@ -97,9 +101,13 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
         # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
         from evo_ued.tracking.locate import load_checkpoint
+        from evo_ued.tracking.runlock import check_free
 
-        path, state = load_checkpoint(known.resume, known.tracking_uri)
+        path, state = load_checkpoint(known.resume, known.tracking_uri, known.checkpoint_dir)
+        check_free(path.parent, str(state.get("run_id", known.resume)))  # a run still training: now, in one line
         resume_path = str(path)
+        if not (known.checkpoint_dir or file_values.get("checkpoint_dir")):
+            check_resume_folder(path, state)
         base = C.from_dict(state["config"])
         if known.preset:
             base = C.apply_overrides(base, {"preset": known.preset, **C.PRESETS.get(known.preset, {})}, "--preset")
@@ -121,7 +129,8 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
                         help="progress bar (default: when stderr is a terminal with a width; otherwise, and with "
                              "--no-progress, a status line every --status-every seconds)")
     parser.add_argument("--trust-plugins", action="store_true",
-                        help="with --resume: import the module:function plugins the checkpoint's config names")
+                        help="with --resume: import the module:function plugins the checkpoint's config names "
+                             "(docs/trust.md)")
     _add_fields(parser, C.RunConfig, base)
     ns = parser.parse_args(argv)
     flags: dict[str, Any] = {}
@@ -136,22 +145,26 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     if ppo:
         flags["ppo"] = ppo
     cfg = C.apply_overrides(base, flags, "flags")
-    if resume_path is not None and not ns.trust_plugins:
-        refuse_stored_plugins(base, {**file_values, **flags}, "the checkpoint's config", "a checkpoint")
+    if resume_path is not None:  # the command line's own values (flags, the user's --config file) are trusted
+        refuse_stored_plugins(base, "the checkpoint's config", what="a checkpoint", given={**file_values, **flags},
+                              trusted=ns.trust_plugins)
     C.check_values(cfg)  # at parse time: a bad number is refused before a store, a plugin or a run is touched
     if resume_path is None:  # a resume may change only keys every algorithm reads (budgets, intervals)
         C.check_reads(cfg, [*file_values, *flags])
     return cfg, resume_path, ns.progress
 
 
-def refuse_stored_plugins(saved: C.RunConfig, given: dict[str, Any] | None, source: str, what: str) -> None:
-    """A config read from a checkpoint or a store is data that anyone with write access to it controls:
-    a ``module:function`` plugin it names is imported (run) only when the user names it again in
-    ``given`` (the command line's values; None where the command cannot name plugins) or passes
-    --trust-plugins. ``source`` and ``what`` say where the config came from in the one-line ConfigError."""
-    for key, spec in C.plugin_specs(saved):
-        value = (given or {}).get(key, "")
-        if spec not in (C.split_list(value) if isinstance(value, str) else value):
-            flag = "--" + key.replace("_", "-")
-            way = "pass --trust-plugins" if given is None else f"give {flag} {spec} on the command line (or --trust-plugins)"
-            raise C.ConfigError(f"{source} names the plugin {key}={spec!r}; {what} is not trusted to import code: {way}")
+def check_resume_folder(path: str | os.PathLike, state: dict[str, Any]) -> None:
+    """The folder a resumed run writes its checkpoints to comes from the checkpoint's config, which is
+    stored data (docs/trust.md): it is followed only when the checkpoint was read from it (as
+    ``<checkpoint_dir>/<run id>/ckpt-N.pt``); else the user names one with --checkpoint-dir."""
+    from evo_ued.common.paths import PathEscapeError
+
+    stored = state["config"].get("checkpoint_dir")
+    if not stored:
+        return  # the store's default folder, as a new run
+    found = Path(os.path.realpath(path)).parent
+    if Path(os.path.realpath(stored)) / str(state.get("run_id") or "") != found:
+        raise PathEscapeError(f"the checkpoint's config names checkpoint_dir {stored!r}, not the folder it was read "
+                              f"from ({found.parent}); a resumed run writes only where you say: give --checkpoint-dir "
+                              f"{found.parent} (or another folder of yours)")

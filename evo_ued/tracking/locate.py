@@ -2,9 +2,13 @@
 
 Checkpoints sit beside the tracking store by default (``<store folder>/checkpoints/<run id>`` for an
 sqlite store, ``runs/checkpoints/<run id>`` otherwise) or under ``--checkpoint-dir``. A run id is
-looked up in ``./runs/checkpoints`` (the default store's folder), then in the store: the folder the
+looked up in the default store's checkpoint folder (:func:`evo_ued.tracking.uris.given_uri`), then in the store: the folder the
 run logged as its ``checkpoint_dir`` param, the default folder beside the store, and last the run's
 ``checkpoints/`` artifacts (downloaded beside the store).
+
+A logged ``checkpoint_dir`` is store data (docs/trust.md): it is followed only inside the store's
+checkpoint root (:func:`default_checkpoint_root`) or inside a folder the user names
+(``--checkpoint-dir``); anywhere else it is refused in one line.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ DEFAULT_EXPERIMENT = "evo-ued"
 
 
 def store_uri(cli_value: str | None = None) -> str:
-    """The tracking URI a command means (flag, else $MLFLOW_TRACKING_URI, else the default), creating nothing."""
-    from evo_ued.tracking.uris import DEFAULT_TRACKING_URI
+    """The tracking URI a command means (:func:`evo_ued.tracking.uris.given_uri`: the flag, else
+    $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder), creating nothing."""
+    from evo_ued.tracking.uris import given_uri
 
-    return (cli_value or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI).strip()
+    return given_uri(cli_value)[0]
 
 
 def absolute_uri(uri: str) -> str:
@@ -49,6 +54,9 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
 
     from evo_ued.tracking.uris import resolve_tracking_uri
 
+    if cfg.experiment is not None and not cfg.experiment.strip():
+        raise ValueError(f"experiment name {cfg.experiment!r} is empty; give a name, or leave --experiment out "
+                         f"for {DEFAULT_EXPERIMENT!r}")
     uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
@@ -75,9 +83,11 @@ def default_checkpoint_root(tracking_uri: str) -> Path:
     return root.resolve()
 
 
-def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, dict[str, Any]]:
+def load_checkpoint(spec: str, tracking_uri: str | None = None,
+                    checkpoint_dir: str | os.PathLike | None = None) -> tuple[Path, dict[str, Any]]:
     """A checkpoint file, or the newest *readable* checkpoint of the MLflow run ``spec`` in the store
     ``tracking_uri`` (newer unreadable files are skipped with a warning): (path, state).
+    ``checkpoint_dir``, a folder the user names, is searched first and may hold the run's logged one.
 
     Every "not found" answer comes before torch or mlflow is imported (together ~15 s on a busy
     2-core machine): an sqlite store is asked directly whether it holds the run."""
@@ -88,9 +98,10 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
-    local = FALLBACK_ROOT / spec  # the default store's folder
-    if has_checkpoints(local):
-        return _load_newest(local)
+    for local in [*([Path(checkpoint_dir) / spec] if checkpoint_dir is not None else []),
+                  default_checkpoint_root(store_uri(None)) / spec]:  # the user's folder, the default store's folder
+        if has_checkpoints(local):
+            return _load_newest(local, spec)
 
     uri, missing = missing_runs(tracking_uri, [spec])
     if missing == "store":
@@ -109,12 +120,12 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
     except MlflowException:
         raise CheckpointError(f"no checkpoint for '{spec}': no such run in {uri} (give --tracking-uri)") from None
     folders = [default_checkpoint_root(uri) / spec]
-    logged = run.data.params.get("checkpoint_dir")
-    if logged and logged != "None":
-        folders.insert(0, Path(logged) / spec)
+    logged = stored_checkpoint_dir(run.data.params, uri, spec, checkpoint_dir)
+    if logged is not None:
+        folders.insert(0, logged / spec)
     for folder in folders:
         if has_checkpoints(folder):
-            return ckpt.load_newest(folder)
+            return ckpt.load_newest(folder, spec)
     # Not on this machine's disk: the checkpoint the run logged as an artifact.
     names = [(int(m.group(1)), a.path) for a in client.list_artifacts(spec, "checkpoints")
              if (m := _CKPT.match(Path(a.path).name))]
@@ -123,13 +134,38 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None) -> tuple[Path, d
                               "and none logged as an artifact")
     import tempfile
 
+    from evo_ued.tracking.artifacts import download_artifact
+
     dest = default_checkpoint_root(uri) / spec
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
-        got = Path(client.download_artifacts(spec, max(names)[1], tmp))
+        got = download_artifact(client, spec, Path(max(names)[1]).name, tmp, f"run {spec}'s checkpoint artifact",
+                                "checkpoints")
         target = dest / got.name
         os.replace(got, target)  # same folder tree: atomic, and a resumed run keeps rotating it
-    return target, ckpt.load(target)
+    state = ckpt.load(target)
+    if state.get("run_id") not in (None, spec):
+        raise CheckpointError(f"the checkpoint logged by run {spec} ({target}) is of run {state.get('run_id')}; "
+                              "resume that run by its own id")
+    return target, state
+
+
+def stored_checkpoint_dir(params: dict[str, str], tracking_uri: str, run_id: str,
+                          user_dir: str | os.PathLike | None = None) -> Path | None:
+    """The run's logged ``checkpoint_dir`` param, resolved, if it lies inside the store's checkpoint
+    root or inside ``user_dir`` (a folder the user named); None if it logged none; else PathEscapeError."""
+    from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
+
+    logged = params.get("checkpoint_dir")
+    if not logged or logged == "None":
+        return None
+    roots = [default_checkpoint_root(tracking_uri), *([Path(user_dir)] if user_dir is not None else [])]
+    for root in roots:
+        if is_under(root, logged):
+            return resolve_under(root, logged, "checkpoint_dir")
+    raise PathEscapeError(f"run {run_id}'s stored checkpoint_dir {logged!r} is outside the store's checkpoint folder "
+                          f"{roots[0]}; a store does not choose where a command reads: if that folder is yours, give "
+                          f"--checkpoint-dir {logged} (the API: checkpoint_dir=) or the checkpoint file")
 
 
 def has_checkpoints(folder: Path) -> bool:
@@ -137,10 +173,10 @@ def has_checkpoints(folder: Path) -> bool:
     return folder.is_dir() and any(_CKPT.match(p.name) for p in folder.iterdir())
 
 
-def _load_newest(folder: Path) -> tuple[Path, dict[str, Any]]:
+def _load_newest(folder: Path, run_id: str) -> tuple[Path, dict[str, Any]]:
     from evo_ued.algorithms import checkpoint as ckpt
 
-    return ckpt.load_newest(folder)
+    return ckpt.load_newest(folder, run_id)
 
 
 def missing_runs(tracking_uri: str | None, run_ids: list[str]) -> tuple[str, str | None]:
