@@ -17,16 +17,18 @@ ALGORITHMS.register("population")(Loop)
 ALGORITHMS.register("learned_generator")(PairedLoop)
 
 
-def algorithm_class(cfg: RunConfig) -> type:
+def algorithm_class(cfg: RunConfig, needs: tuple[str, ...] = ("display_name",)) -> type:
     """The class ``cfg`` runs: ``auto`` is the population loop, or the learned generator when
-    ``cfg.adversary`` names one; otherwise ``cfg.algorithm`` (a name above or ``module:Class``)."""
+    ``cfg.adversary`` names one; otherwise ``cfg.algorithm`` (a name above or ``module:Class``), which
+    must be a class with the methods in ``needs`` (naming a run needs only ``display_name``; training,
+    :data:`CONTRACT`). ValueError, one line, otherwise."""
     if cfg.algorithm == "auto":
         return ALGORITHMS.get("population" if cfg.adversary == "none" else "learned_generator")
     cls = ALGORITHMS.get(cfg.algorithm)
     if not isinstance(cls, type):
         raise ValueError(f"algorithm {cfg.algorithm!r} is a {type(cls).__name__}, not a class; --algorithm names a "
                          "class meeting evo_ued/algorithms/contract.py (e.g. a subclass of evo_ued.algorithms.loop.Loop)")
-    missing = [m for m in CLASS_METHODS + INSTANCE_METHODS if not callable(getattr(cls, m, None))]
+    missing = [m for m in needs if not callable(getattr(cls, m, None))]
     if missing:
         raise ValueError(f"algorithm {cfg.algorithm!r} has no {', '.join(missing)}; an algorithm meets "
                          "evo_ued/algorithms/contract.py (e.g. a subclass of evo_ued.algorithms.loop.Loop)")
@@ -36,10 +38,11 @@ def algorithm_class(cfg: RunConfig) -> type:
 # What run, the dry run and reports call on an algorithm's class and its instances (the contract's methods).
 CLASS_METHODS = ("display_name", "dry_run")
 INSTANCE_METHODS = ("cycle", "state_dict", "load_state_dict", "top_levels", "final_artifacts")
+CONTRACT = CLASS_METHODS + INSTANCE_METHODS
 
 
 def make_algorithm(cfg: RunConfig) -> Algorithm:
-    return algorithm_class(cfg)(cfg)
+    return algorithm_class(cfg, CONTRACT)(cfg)
 
 
 def algorithm_name(cfg: RunConfig) -> str:
