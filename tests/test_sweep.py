@@ -106,7 +106,7 @@ def test_bad_grids_are_one_line_before_any_work(capsys, tmp_path):
                                                         "value: 'x'"),
                        (["--grid", "replay_prob=0.8,0.80"], "cells accel+replay_prob=0.8 and accel+replay_prob=0.80 "
                                                            "are the same run (accel)"),
-                       (["--grid", "replay_prob=0.5,1.5"], "cell accel+replay_prob=1.5: 'replay_prob' must be in [0, 1]"),
+                       (["--grid", "replay_prob=0.5,1.5"], "--grid replay_prob=1.5: 'replay_prob' must be in [0, 1]"),
                        (["--grid", "editor=zzz"], "cell accel+editor=zzz: unknown editor 'zzz'; allowed:"),
                        (["--grid", "edit_levels=yes"], "--grid edit_levels=yes: edit_levels is a switch, give true or false"),
                        (["--grid", "replay_prob=0.9", "--replay-prob", "0.5"], "--grid replay_prob and the run flag "
