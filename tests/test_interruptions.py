@@ -59,10 +59,9 @@ def _assert_same_training_state(a: dict, b: dict) -> None:
 def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir(), b.mkdir()
-    full = subprocess.run(evo_cmd("run", "--updates", "4", "--tracking-uri", f"sqlite:///{a}/s.db", *SMALL),
-                          cwd=a, env=_env(), capture_output=True, text=True, timeout=400)
-    assert full.returncode == 0, full.stderr[-2000:]
-
+    # The uninterrupted run trains beside the killed one (one thread each): the suite waits for one, not two.
+    full = subprocess.Popen(evo_cmd("run", "--updates", "4", "--tracking-uri", f"sqlite:///{a}/s.db", *SMALL),
+                            cwd=a, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc = subprocess.Popen(evo_cmd("run", "--updates", "4", "--tracking-uri", f"sqlite:///{b}/s.db", *SMALL),
                             cwd=b, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(b / "checkpoints", "ckpt-1.pt", proc)
@@ -75,6 +74,8 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
                              cwd=b, env=_env(), capture_output=True, text=True, timeout=400)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"run {run_id}: finished at 4 updates" in resumed.stdout
+    _, err = full.communicate(timeout=400)
+    assert full.returncode == 0, err[-2000:]
     _assert_same_training_state(_final_state(a), _final_state(b))
 
     from mlflow.tracking import MlflowClient

@@ -124,9 +124,8 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
 
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir(), b.mkdir()
-    full = subprocess.run(cmd(a, *tiny), cwd=a, env=env, capture_output=True, text=True, timeout=300)
-    assert full.returncode == 0, full.stderr[-2000:]
-    assert re.search(r"walls \d+\.\d  path \d+\.\d", full.stderr), full.stderr[-2000:]   # the generated levels'
+    # The uninterrupted run trains beside the killed one (one thread each): the suite waits for one, not two.
+    full = subprocess.Popen(cmd(a, *tiny), cwd=a, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc = subprocess.Popen(cmd(b, *tiny), cwd=b, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.time()
     while not list((b / "checkpoints").glob("*/ckpt-1.pt")):
@@ -138,6 +137,9 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, preset):
     resumed = subprocess.run(cmd(b, "--resume", run_dir.name), cwd=b, env=env, capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
+    _, err = full.communicate(timeout=300)
+    assert full.returncode == 0, err[-2000:]
+    assert re.search(r"walls \d+\.\d  path \d+\.\d", err), err[-2000:]   # the generated levels'
     (ra,) = list((a / "checkpoints").iterdir())
     la, lb = (ckpt.load(ckpt.latest(d))["loop"] for d in (ra, run_dir))
     nets = ["student", "adversary"] + (["antagonist"] if preset == "paired" else [])

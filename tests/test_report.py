@@ -140,7 +140,8 @@ def test_figures_are_pdf_and_300_dpi_png_of_the_expected_size(report):
         assert img.format == "PNG" and img.size == size, (name, img.size)
         assert all(d >= 299.5 for d in img.info["dpi"]), (name, img.info.get("dpi"))
         px = np.asarray(img.convert("RGB"))
-        assert px.std() > 10 and len(np.unique(px.reshape(-1, 3), axis=0)) > 20, name  # drawn, not blank
+        # Drawn, not blank (colours counted on every 4th pixel a side: np.unique over 6M pixels takes seconds).
+        assert px.std() > 10 and len(np.unique(px[::4, ::4].reshape(-1, 3), axis=0)) > 20, name
         pdf = (out / f"{name}.pdf").read_bytes()
         assert pdf.startswith(b"%PDF-") and b"/CreationDate" not in pdf, name
         if name != "fig4_levels":  # curves and bars are vector: no raster image in the PDF
