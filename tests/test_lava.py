@@ -410,3 +410,16 @@ def test_lava_accel_grows_lava_while_the_student_keeps_solving():
     assert probes[0][3] < 0.3 and probes[0][4] < 0.0, figures            # which it was not at the start
     empty_b, empty_a = before[0], after[0]
     assert empty_b.solved_rate < 0.5 and empty_a.solved_rate >= 0.9 and empty_a.mean_return >= 0.8, figures
+
+
+def test_a_whole_grid_student_refuses_levels_of_another_size_in_one_line(tmp_path):
+    from evo_ued.levels.level import LevelError
+    from evo_ued.student.network import Student
+
+    student = Student(observation="centred", grid_shape=(9, 9))  # the lava setting's: a 13 x 13 input
+    small = tmp_path / "small.txt"
+    small.write_text("#####\n#A..#\n#...#\n#..G#\n#####\n")
+    with pytest.raises(LevelError, match=r"small.txt: its 5x5 levels give a centred observation of shape \(5, 5, 3\), "
+                                         r"and this student reads \(13, 13, 3\)"):
+        evaluate(student, [str(small)], 2)
+    assert evaluate(student, ["LavaEmpty"], 2)[0].episodes == 2  # its own setting's levels play

@@ -14,7 +14,7 @@ import torch
 
 from evo_ued.envs import BatchedMaze
 from evo_ued.levels.heldout import FileMaze, resolve_maze  # noqa: F401 - re-exported: they live torch-free in heldout
-from evo_ued.levels.level import Level
+from evo_ued.levels.level import Level, LevelError
 from evo_ued.student.collect import actor_for
 from evo_ued.student.network import Student
 
@@ -28,13 +28,21 @@ class MazeResult:
 
 
 def play_episodes(student: Student, levels: list[Level], max_steps: int, see_through_walls: bool = True,
-                  generator: torch.Generator | None = None, reward: str = "minigrid") -> np.ndarray:
-    """One episode per level, all in parallel; returns each episode's return."""
+                  generator: torch.Generator | None = None, reward: str = "minigrid",
+                  name: str = "the levels") -> np.ndarray:
+    """One episode per level, all in parallel; returns each episode's return. LevelError (``name``
+    names the levels) when the student cannot read their observation."""
     actor = actor_for(student)
     observation = student.observation
     env = BatchedMaze(levels, view_size=student.view_size, see_through_walls=see_through_walls, max_steps=max_steps,
                       observation=observation, reward=reward)
     obs = env.reset()
+    if tuple(obs["image"].shape[1:]) != tuple(student.image_shape):
+        # A whole-grid student (full or centred view) reads grids of its training size only.
+        h, w = levels[0].walls.shape
+        raise LevelError(f"{name}: its {w}x{h} levels give a {observation} observation of shape "
+                         f"{tuple(obs['image'].shape[1:])}, and this student reads {tuple(student.image_shape)}: "
+                         "evaluate it on levels of its own setting's size (e.g. --mazes all)")
     n = len(levels)
     state = student.initial_state(n)
     returns = np.zeros(n, dtype=np.float64)
@@ -57,7 +65,7 @@ def evaluate(student: Student, mazes: list[str], episodes: int, seed: int = 0,
     for spec in mazes:
         maze = resolve_maze(spec)
         levels = maze.levels(episodes, seed)
-        rets = play_episodes(student, levels, maze.max_steps, maze.see_through_walls, gen, reward)
+        rets = play_episodes(student, levels, maze.max_steps, maze.see_through_walls, gen, reward, maze.name)
         # Solved = return > 0 (the paper's protocol); under the lava reward a failure's return is <= 0 too.
         results.append(MazeResult(maze.name, float((rets > 0).mean()), float(rets.mean()), len(rets)))
     return results
