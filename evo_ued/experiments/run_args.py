@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import os
 import sys
@@ -39,6 +40,11 @@ class Parser(argparse.ArgumentParser):
 
 def field_docs(cls: type) -> dict[str, str]:
     """Attribute docstrings (a string literal right after a field) of a dataclass."""
+    return dict(_field_docs(cls))
+
+
+@functools.cache  # parsing the class's source takes ~100 ms, and a sweep's grid builds a parser per cell
+def _field_docs(cls: type) -> tuple[tuple[str, str], ...]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
@@ -47,7 +53,7 @@ def field_docs(cls: type) -> dict[str, str]:
                 and isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
                 and isinstance(node.value.value, str)):
             docs[prev.target.id] = " ".join(node.value.value.split())
-    return docs
+    return tuple(docs.items())
 
 
 def _int_or_all(text: str) -> int:
