@@ -111,7 +111,7 @@ def make_world(root: Path) -> dict[str, str]:
 
 
 def _trust_world(root: Path, config: dict) -> dict[str, str]:
-    """Reliability 4's crafted stored data: checkpoint files and a store {truststore} whose runs name a
+    """Crafted stored data for the trust model: checkpoint files and a store {truststore} whose runs name a
     plugin in their params ({pluginrun}) or their checkpoint ({cfgrun}), log a checkpoint_dir outside
     the store's checkpoint folder ({outrun}), or a lineage uid outside population/levels ({uidrun})."""
     from mlflow.tracking import MlflowClient
@@ -140,7 +140,7 @@ def _trust_world(root: Path, config: dict) -> dict[str, str]:
     return {"truststore": store, **ids}
 
 
-# -- stores and writers (issue 35 items 4 and 6, issue 36 item 4) ---------------------------------------------
+# -- stores and writers: busy and broken stores, run locks, another run's checkpoints -------------------------
 _HELD: list = []   # locks and servers the cases below need held while the table runs
 OTHER_RUN = "a" * 32    # its checkpoint folder holds only another run's checkpoint
 LOCKED_RUN = "d" * 32   # a run of {lockstore} whose run lock a live process (pid 1) holds
@@ -288,7 +288,7 @@ CASES = [
     (["eval", RUN_ID, "--mazes", ""], "--mazes '' names no maze"),
     (["run", "--view-size", "513"], "'view_size' must be <= 511"),
     (["run", "--config", "bin.toml"], "bin.toml: not valid TOML (not UTF-8 text"),
-    # Reliability 4, the trust model (docs/trust.md): stored data imports no plugin and names no path
+    # The trust model (docs/trust.md): stored data imports no plugin and names no path
     # outside its folder, in every command.
     (["eval", "e" * 32, "--tracking-uri", "{store}"], "a checkpoint is not trusted to import code: pass --trust-plugins"),
     (["eval", f"runs/checkpoints/{'e' * 32}/ckpt-1.pt", "--no-log"], "names the plugin fitness='rel14evil:x'"),
@@ -310,7 +310,7 @@ CASES = [
      "lineage.csv uid '../../"),
     (["run", "--resume", "thisalgo.pt"], "give --algorithm this:x on the command line (or --trust-plugins)"),
     (["run", "--resume", "victim.pt"], "/victim', not the folder it was read from"),
-    # Stores named precisely, one writer per run, finding runs (issue 35 items 4 and 6, issue 36 item 4).
+    # Stores named precisely, one writer per run, finding runs (docs/stores.md).
     (["run", *SMALL, "--tracking-uri", "databricks"], "scheme 'databricks' is not supported by evo-ued"),
     (["eval", RUN_ID, "--tracking-uri", "databricks://profile"], "scheme 'databricks' is not supported"),
     (["run", *SMALL, "--tracking-uri", "sqlite:///~/evo-ued-never/m.db"], "'~' is not expanded in a URI"),
@@ -369,7 +369,7 @@ CASES = [
     # UI (helper ui): an experiment the store lacks, named before any server starts.
     (["ui", "--tracking-uri", "{store}", "--port", "{closed}", "--experiment", "nope"],
      "--experiment 'nope' is not in this store (its experiments: 'Default')"),
-    # Inputs checked before work (issue 35 item 5, issue 36 item 5): files, ranges, unread flags, plugin results.
+    # Inputs checked before work (docs/inputs.md): files, ranges, unread flags, plugin results.
     (["run", "--config", "fifo.toml"], "fifo.toml: cannot read config file: it is a FIFO (named pipe)"),
     (["run", "--config", "/dev/zero"], "/dev/zero: cannot read config file: it is a device"),
     (["run", "--config", "adir"], "adir: cannot read config file: it is a directory"),

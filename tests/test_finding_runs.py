@@ -1,4 +1,4 @@
-"""Finding runs (issue 36 item 4) and stores named precisely (issue 35 item 6): `evo-ued runs`, the
+"""Finding runs and stores named precisely: `evo-ued runs`, the
 API's `list_runs` and `load_metrics` of a sweep, the default store found above the current folder,
 a busy store named with its holder. The one-line refusals are rows of bench/bad_input_cases.py."""
 

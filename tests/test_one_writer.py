@@ -1,4 +1,4 @@
-"""One writer per run (issue 35 item 4): the run lock, a resume that takes its own run's checkpoint,
+"""One writer per run: the run lock, a resume that takes its own run's checkpoint,
 and a run that dies on a full disk is FAILED. The two-process case is in test_interruptions.py
 (test_ctrl_c_stops_cleanly_and_marks_the_run_killed), beside the run it borrows."""
 

@@ -1,4 +1,4 @@
-"""Reliability 4, the trust model (docs/trust.md): no plugin named in stored data is imported by any
+"""The trust model (docs/trust.md): no plugin named in stored data is imported by any
 command without --trust-plugins (the API: trust_plugins=True), and no path read from stored data
 leaves its folder. Each entry point is tried with a crafted checkpoint or store naming a module whose
 import leaves a marker file."""
