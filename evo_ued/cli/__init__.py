@@ -70,13 +70,9 @@ def cmd_eval(argv: Sequence[str]) -> int:
 
 
 def _add_trust_flags(parser: Parser) -> None:
-    """The two opt-ins of every command that reads a run's stored data (docs/trust.md)."""
-    parser.add_argument("--trust-plugins", action="store_true",
-                        help="import the module:function plugins a checkpoint's config or a store names "
-                             "(stored data is not trusted to run code otherwise; docs/trust.md)")
-    parser.add_argument("--checkpoint-dir", default=None, metavar="DIR",
-                        help="a run id's checkpoints are also looked for in DIR/<run id>; a run's stored "
-                             "checkpoint_dir is followed only inside DIR or the store's checkpoint folder")
+    from evo_ued.experiments.run_args import add_trust_flags
+
+    add_trust_flags(parser, "a checkpoint's config or a store names", "a run id's")
 
 
 def cmd_ui(argv: Sequence[str]) -> int:

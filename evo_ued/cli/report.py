@@ -24,7 +24,7 @@ FILES = ("table.md", "table.csv", *(f"{f}.{ext}" for f in FIGURES for ext in ("p
 
 
 def _parser():
-    from evo_ued.experiments.run_args import Parser
+    from evo_ued.experiments.run_args import Parser, add_trust_flags
 
     p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
@@ -49,12 +49,7 @@ def _parser():
     p.add_argument("--paper", action="store_true",
                    help="put the ACCEL paper's published solved rates (Table 3 for mazes, Table 2 for lava sets) "
                         "beside ours in the table, with ours minus the paper's, and as markers in figure 3")
-    p.add_argument("--trust-plugins", action="store_true",
-                   help="import the module:function plugins the runs' params, tags or checkpoints name "
-                        "(stored data is not trusted to run code otherwise; docs/trust.md)")
-    p.add_argument("--checkpoint-dir", default=None, metavar="DIR",
-                   help="the runs' checkpoints are also looked for in DIR/<run id>; a run's stored checkpoint_dir "
-                        "is followed only inside DIR or the store's checkpoint folder")
+    add_trust_flags(p, "the runs' params, tags or checkpoints name", "the runs'")
     return p
 
 

@@ -38,6 +38,17 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def add_trust_flags(parser: argparse.ArgumentParser, named_by: str, where: str) -> None:
+    """The two opt-ins of every command that reads a run's stored data (docs/trust.md): ``named_by``
+    says which stored data names the plugins --trust-plugins imports, ``where`` whose checkpoints DIR holds."""
+    parser.add_argument("--trust-plugins", action="store_true",
+                        help=f"import the module:function plugins {named_by} "
+                             "(stored data is not trusted to run code otherwise; docs/trust.md)")
+    parser.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                        help=f"{where} checkpoints are also looked for in DIR/<run id>; a run's stored "
+                             "checkpoint_dir is followed only inside DIR or the store's checkpoint folder")
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """Attribute docstrings (a string literal right after a field) of a dataclass."""
     return dict(_field_docs(cls))

@@ -143,26 +143,24 @@ DEFAULT_STORE_WAIT_S = 60.0
 
 def connect_timeout() -> float:
     """Seconds a tracking server may take to answer the check before work ($EVO_UED_CONNECT_TIMEOUT, default 10)."""
-    text = os.environ.get(CONNECT_TIMEOUT_ENV, "").strip()
-    try:
-        value = float(text) if text else DEFAULT_CONNECT_TIMEOUT_S
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{CONNECT_TIMEOUT_ENV}={text!r} must be a number of seconds > 0")
-    return value
+    return _env_seconds(CONNECT_TIMEOUT_ENV, DEFAULT_CONNECT_TIMEOUT_S)
 
 
 def store_wait() -> float:
     """Seconds to wait for an sqlite store another process holds locked before saying it is busy
     ($EVO_UED_STORE_WAIT, default 60: long enough for another process to create a fresh store)."""
-    text = os.environ.get(STORE_WAIT_ENV, "").strip()
+    return _env_seconds(STORE_WAIT_ENV, DEFAULT_STORE_WAIT_S)
+
+
+def _env_seconds(name: str, default: float) -> float:
+    """The environment variable ``name`` as seconds > 0 (``default`` when unset); ValueError naming it."""
+    text = os.environ.get(name, "").strip()
     try:
-        value = float(text) if text else DEFAULT_STORE_WAIT_S
+        value = float(text) if text else default
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{STORE_WAIT_ENV}={text!r} must be a number of seconds > 0")
+        raise ValueError(f"{name}={text!r} must be a number of seconds > 0")
     return value
 
 
