@@ -254,7 +254,7 @@ def _mutate(text: str, edits) -> str:
 
 
 def test_the_resume_hint_names_a_command_that_runs(monkeypatch, tmp_path):
-    from evo_ued.experiments import run as R
+    from evo_ued.experiments import recorder as R
 
     venv = tmp_path / "my venv" / "bin" / "evo-ued"
     monkeypatch.setattr(R.sys, "argv", [str(venv), "run"])

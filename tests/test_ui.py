@@ -225,7 +225,8 @@ class _Images:
 def test_level_grid_cells_and_caption():
     from evo_ued import Level
     from evo_ued.config import preset_config
-    from evo_ued.experiments.run import _log_top_levels, top_levels_caption
+    from evo_ued.algorithms.registry import describe
+    from evo_ued.experiments.recorder import Recorder, levels_caption
     from evo_ued.levels.individual import make_individual, set_fitness
     from evo_ued.levels.render import GRID_TILE, render_grid, render_level
 
@@ -235,12 +236,17 @@ def test_level_grid_cells_and_caption():
     loop = type("Loop", (), {"updates": 6, "top_levels": lambda self, k: levels[:k]})()
     cfg = dataclasses.replace(preset_config("accel"), image_count=4)
     tracker = _Images()
-    _log_top_levels(tracker, loop, cfg)  # type: ignore[arg-type]
+    rec = Recorder.__new__(Recorder)  # only what drawing the levels reads
+    rec.cfg, rec.algo, rec.tracker, rec.desc = cfg, loop, tracker, describe(cfg)
+    rec._log_top_levels()
     (grid, key, step), = tracker.series
     assert (key, step, tracker.files) == ("levels/top_fitness", 6, ["levels/top_fitness/step-000006.png"])
-    caption = top_levels_caption("ACCEL", "pvl", 6, 4)
-    assert "PVL (positive value loss)" in caption and "above each level" in caption
-    assert top_levels_caption("PAIRED", "pvl", 6, 4).count("adv. reward") == 1
+    caption = levels_caption(describe(cfg), 6, 4)
+    assert "PVL (positive value loss)" in caption and "fittest levels of the population" in caption
+    assert "above each level" in caption
+    paired = levels_caption(describe(preset_config("paired")), 6, 4)
+    assert paired.count("adv. reward") == 1 and "the adversary scored highest" in paired
+    assert "not on these" in levels_caption(describe(preset_config("dr")), 6, 4)
     # >= 16 px a cell: the level's own drawing sits in the grid at GRID_TILE px a cell.
     assert GRID_TILE >= 16
     tile = render_level(levels[0], GRID_TILE)
@@ -323,7 +329,7 @@ def test_ui_prints_and_opens_the_comparison_view(monkeypatch):
 
 
 def test_image_marks_cover_a_run_shorter_than_the_interval():
-    from evo_ued.experiments.run import image_marks
+    from evo_ued.experiments.recorder import image_marks
 
     assert image_marks(700, 1000) == {175, 350, 525}  # the README's reproduction: 3 grids and the end
     assert image_marks(20000, 1000) == {5000, 10000, 15000}  # besides every 1000

@@ -31,9 +31,9 @@ from evo_ued.algorithms.checkpoint import (
     restore_logbook,
     restore_rng,
 )
-from evo_ued.algorithms.contract import CycleStats
+from evo_ued.algorithms.contract import AlgorithmError, CycleStats, Description
 from evo_ued.algorithms.learner import Learner, seed_all
-from evo_ued.config import RunConfig, block_tile, replay_needs, split_list
+from evo_ued.config import OPERATORS_EDITOR, RunConfig, block_tile, drawn_operators, replay_needs
 from evo_ued.envs import BatchedMaze
 from evo_ued.envs.rollout import Rollout
 from evo_ued.evolution.population import Population
@@ -45,22 +45,12 @@ from evo_ued.evolution.records import (
     population_record,
     population_statistics,
 )
-from evo_ued.evolution.selection import get_parents, get_selection
-from evo_ued.fitness import FitnessContext, get_fitness
-from evo_ued.levels.generators import get_generator
+from evo_ued.evolution.plugins import plugins_of
+from evo_ued.fitness import FitnessContext
 from evo_ued.levels.individual import clone_child, make_individual, set_fitness
 from evo_ued.levels.level import Level
-from evo_ued.levels.plugin_checks import (
-    PluginError,
-    check_scores,
-    checked_fitness,
-    checked_generator,
-    checked_operator,
-    checked_parents,
-    checked_selection,
-    is_user_plugin,
-)
-from evo_ued.operators import EDITORS, get_operator
+from evo_ued.levels.plugin_checks import PluginError, check_scores
+from evo_ued.operators import EDITORS
 from evo_ued.student.collect import Refill
 from evo_ued.student.learned_editor import LearnedEditor
 
@@ -69,7 +59,7 @@ from evo_ued.student.learned_editor import LearnedEditor
 STALL_CYCLES = 50
 
 
-class LivelockError(RuntimeError):
+class LivelockError(AlgorithmError):
     """The loop can make no progress (no update and no population growth); one line naming the cause."""
 
 
@@ -95,6 +85,7 @@ class Loop:
                                      staleness_coef=cfg.staleness_coef, min_fill=cfg.min_fill,
                                      replay_prob=cfg.replay_prob, schedule=cfg.replay_schedule)
         self._stall = {"cycles": 0, "size": 0, "scored": False}
+        self.plugins = plugins_of(cfg)
         self.toolbox = self._toolbox()
         # After the student: its initial weights do not depend on the editor.
         self.editor = (LearnedEditor(cfg.grid_size, cfg.num_edits, block_tile(cfg), cfg.ppo, self.rng,
@@ -175,15 +166,15 @@ class Loop:
     def _toolbox(self) -> base.Toolbox:
         cfg = self.cfg
         tb = base.Toolbox()
-        tb.register("generate", _plugin(get_generator, cfg.generator, checked_generator), self.rng, size=cfg.grid_size)
-        if cfg.editor == "random_ops":
-            ops = [_plugin(get_operator, o, checked_operator) for o in split_list(cfg.operators)]
-            tb.register("edit_level", EDITORS[cfg.editor], rng=self.rng, operators=ops, num_edits=cfg.num_edits)
+        tb.register("generate", self.plugins.generator, self.rng, size=cfg.grid_size)
+        if cfg.editor == OPERATORS_EDITOR:
+            tb.register("edit_level", EDITORS[cfg.editor], rng=self.rng, operators=list(self.plugins.operators),
+                        num_edits=cfg.num_edits)
         elif cfg.editor != "learned":  # the learned editor edits a whole batch (self.editor)
             tb.register("edit_level", EDITORS[cfg.editor], rng=self.rng, num_edits=cfg.num_edits)
-        tb.register("select", _plugin(get_selection, cfg.selection, checked_selection), rng=self.rng)
-        tb.register("select_parents", _plugin(get_parents, cfg.parents, checked_parents))
-        tb.register("fitness", _plugin(get_fitness, cfg.fitness, checked_fitness))
+        tb.register("select", self.plugins.selection, rng=self.rng)
+        tb.register("select_parents", self.plugins.parents)
+        tb.register("fitness", self.plugins.fitness)
         return tb
 
     def individual(self) -> Level:
@@ -319,6 +310,24 @@ class Loop:
         return "PLR" if cfg.train_on_new else "PLR-robust"
 
     @classmethod
+    def describe(cls, cfg: RunConfig) -> Description:
+        """Its fitness, generator and editor; the warm-up of a method that trains on replayed levels only
+        (silent until the population is ``min_fill`` full: hundreds of cycles at a small --num-envs with
+        the paper's capacity); and what its level images show."""
+        warmup, note = None, ""
+        if cfg.replay_prob > 0 and not cfg.train_on_new:
+            warmup = replay_needs(cfg)
+            cycles = -(-warmup // cfg.num_envs)
+            note = (f"no update before the population holds {warmup} levels (--min-fill {cfg.min_fill} x --capacity "
+                    f"{cfg.capacity}): at least {cycles} cycle{'s' * (cycles != 1)} of {cfg.num_envs} new levels")
+        shown = "the {n} fittest levels of the population"
+        if cfg.replay_prob == 0:
+            shown += f" ({cls.display_name(cfg)} trains on new random levels, not on these)"
+        return Description(cls.display_name(cfg), fitness=cfg.fitness, generator=cfg.generator,
+                           editor=cfg.editor if cfg.edit_levels else "", operators=",".join(drawn_operators(cfg)),
+                           warmup_levels=warmup, warmup_note=note, top_levels=shown, score=cfg.fitness)
+
+    @classmethod
     def dry_run(cls, cfg: RunConfig) -> None:
         """Call the configured generator, editor, every operator, the fitness, the parent choice and the
         replay selection on a 2-level batch, as the loop does (a tiny copy of the loop, no gradient
@@ -330,9 +339,8 @@ class Loop:
         loop.cycle()  # the population is empty, so this is a "new" cycle: generate, roll out, score, curate
         if cfg.edit_levels:
             parents = [loop.individual() for _ in range(small.num_envs)]
-            if cfg.editor == "random_ops":  # the editor draws at random: call each operator once for sure
-                for spec in split_list(cfg.operators):
-                    checked_operator(get_operator(spec), spec)(loop.clone(parents[0]), loop.rng)
+            for op in loop.plugins.operators if drawn_operators(cfg) else ():  # drawn at random: each once for sure
+                op(loop.clone(parents[0]), loop.rng)
             loop.edit(parents)
             # Parent choice on what the loop would give it.
             rollout, played = loop.play(parents, replay=False)
@@ -404,8 +412,3 @@ class Loop:
         if self.editor is not None:
             self.editor.load_state_dict(state["editor"])
 
-
-def _plugin(lookup: Callable, spec: str, wrap: Callable) -> Callable:
-    """The registered function for ``spec``; a user ``module:function`` comes wrapped in its contract check."""
-    fn = lookup(spec)
-    return wrap(fn, spec) if is_user_plugin(spec) else fn

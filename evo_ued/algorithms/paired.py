@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from evo_ued.algorithms.checkpoint import capture_rng, restore_rng
-from evo_ued.algorithms.contract import CycleStats
+from evo_ued.algorithms.contract import CycleStats, Description
 from evo_ued.algorithms.learner import Learner, seed_all
 from evo_ued.config import RunConfig, block_tile
 from evo_ued.envs import BatchedMaze
@@ -104,6 +104,13 @@ class PairedLoop:
     @classmethod
     def display_name(cls, cfg: RunConfig) -> str:
         return {"paired": "PAIRED", "minimax": "Minimax"}[cfg.adversary]
+
+    @classmethod
+    def describe(cls, cfg: RunConfig) -> Description:
+        """No fitness, generator or editor of the population's: the adversary builds every level."""
+        return Description(cls.display_name(cfg),
+                           top_levels="the {n} levels of the latest batch that the adversary scored highest",
+                           score="adversary")
 
     @classmethod
     def dry_run(cls, cfg: RunConfig) -> None:

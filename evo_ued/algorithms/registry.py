@@ -4,7 +4,9 @@ an algorithm only through :mod:`evo_ued.algorithms.contract`'s contract."""
 
 from __future__ import annotations
 
-from evo_ued.algorithms.contract import Algorithm
+from typing import Any
+
+from evo_ued.algorithms.contract import Algorithm, Description, settings
 from evo_ued.algorithms.loop import Loop
 from evo_ued.algorithms.paired import PairedLoop
 from evo_ued.common.plugins import Registry
@@ -48,3 +50,16 @@ def make_algorithm(cfg: RunConfig) -> Algorithm:
 def algorithm_name(cfg: RunConfig) -> str:
     """The method's name in tags, the UI and reports (ACCEL, PLR-robust, PLR, DR, PAIRED, Minimax, ...)."""
     return algorithm_class(cfg).display_name(cfg)
+
+
+def describe(cfg: RunConfig) -> Description:
+    """What a run of ``cfg`` is (the contract's optional ``describe``; without one, only its name)."""
+    cls = algorithm_class(cfg)
+    own = getattr(cls, "describe", None)
+    return own(cfg) if callable(own) else Description(cls.display_name(cfg))
+
+
+def algorithm_settings(cfg: RunConfig) -> Any:
+    """The algorithm's own settings (its ``Settings`` dataclass) for ``cfg``'s ``algo`` values, checked;
+    None for an algorithm that declares none (and ConfigError if ``cfg`` sets some)."""
+    return settings(algorithm_class(cfg), cfg.algo)

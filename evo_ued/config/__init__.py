@@ -57,6 +57,8 @@ class RunConfig:
     """Fitness (regret estimate): pvl, maxmc, l1, learnability, oracle_regret, or module:function."""
     algorithm: str = "auto"
     """The algorithm that runs the cycles: auto (the population loop of ACCEL, PLR and DR, or with --adversary the learned generator's loop), population, learned_generator, or module:Class (a user algorithm meeting evo_ued/algorithms/contract.py's contract; examples/my_algorithm.py)."""
+    algo: dict[str, Any] = field(default_factory=dict)
+    """The algorithm's own settings that were set (its Settings dataclass declares them and their defaults): --algo.NAME flags, an [algo] TOML table, algo.NAME params."""
     adversary: Literal["none", "paired", "minimax"] = "none"
     """A learned generator instead of the population loop: paired (an adversary trained on the regret between an antagonist and the student) or minimax (an adversary trained on minus the student's return); none for ACCEL / PLR / DR."""
     adversary_blocks: int = 50
@@ -251,12 +253,23 @@ def choices(cls: type) -> dict[str, tuple[str, ...]]:
             if getattr(t, "__origin__", None) is Literal}
 
 
+# The editor that draws from --operators; naming operators without an editor asks for it.
+OPERATORS_EDITOR = "random_ops"
+
+
+def drawn_operators(cfg: RunConfig) -> list[str]:
+    """The operators a run's edits draw from: ``--operators`` when it edits with the editor that draws
+    them, none otherwise (every other editor is its own rule)."""
+    return split_list(cfg.operators) if cfg.edit_levels and cfg.editor == OPERATORS_EDITOR else []
+
+
 def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunConfig:
-    """Return a copy of ``cfg`` with ``values`` set; unknown keys and wrong types are ConfigError."""
+    """Return a copy of ``cfg`` with ``values`` set; unknown keys and wrong types are ConfigError.
+    The ``algo`` table's values are kept as given: the algorithm's Settings check them
+    (:func:`evo_ued.algorithms.contract.settings`)."""
     changes: dict[str, Any] = {}
     if "operators" in values and "editor" not in values:
-        # Naming operators asks for the editor that draws them (`evo-ued run --operators add,remove`).
-        changes["editor"] = "random_ops"
+        changes["editor"] = OPERATORS_EDITOR
     for key, value in values.items():
         if key not in field_names():
             raise ConfigError(f"{source}: unknown config key '{key}'; allowed: {', '.join(field_names())}")
@@ -267,12 +280,16 @@ def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunC
             if unknown:
                 raise ConfigError(f"{source}: unknown config key 'ppo.{sorted(unknown)[0]}'; allowed: "
                                   + ", ".join(f"ppo.{n}" for n in field_names(PPOConfig)))
-            value = dataclasses.replace(cfg.ppo, **{k: _coerce(f"ppo.{k}", getattr(cfg.ppo, k), v, source)
+            value = dataclasses.replace(cfg.ppo, **{k: coerce_value(f"ppo.{k}", getattr(cfg.ppo, k), v, source)
                                                     for k, v in value.items()})
+        elif key == "algo":
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{source}: 'algo' must be a table of the algorithm's settings")
+            value = {**cfg.algo, **value}
         elif value is None and key in _OPTIONAL:
             pass
         else:
-            value = _coerce(key, getattr(cfg, key), value, source)
+            value = coerce_value(key, getattr(cfg, key), value, source)
         changes[key] = value
     return dataclasses.replace(cfg, **changes)
 
@@ -281,7 +298,8 @@ def apply_overrides(cfg: RunConfig, values: dict[str, Any], source: str) -> RunC
 ALL_KEYS = frozenset({"keep_checkpoints"})
 
 
-def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
+def coerce_value(key: str, current: Any, value: Any, source: str) -> Any:
+    """``value`` as the type of ``current`` (the key's default), ConfigError naming ``key`` and ``source``."""
     if isinstance(current, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
@@ -353,11 +371,9 @@ def validate(cfg: RunConfig) -> RunConfig:
 
     The one complete check of a configuration: :func:`evo_ued.experiments.run.run` calls it once, before the
     MLflow run is created. ConfigError (one line naming the key and what is allowed)."""
-    from evo_ued.evolution.selection import get_parents, get_selection
-    from evo_ued.fitness import get_fitness
+    from evo_ued.evolution.plugins import plugins_of
     from evo_ued.levels import heldout
-    from evo_ued.levels.generators import get_generator
-    from evo_ued.operators import EDITORS, get_operator
+    from evo_ued.operators import EDITORS
 
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset '{cfg.preset}'; allowed: {', '.join(PRESETS)}")
@@ -379,19 +395,13 @@ def validate(cfg: RunConfig) -> RunConfig:
     for key, allowed in choices(RunConfig).items():
         if getattr(cfg, key) not in allowed:
             raise ConfigError(f"unknown {key} '{getattr(cfg, key)}'; allowed: {', '.join(allowed)}")
-    get_parents(cfg.parents)
-    get_selection(cfg.selection)
     if cfg.editor not in EDITORS and cfg.editor != "learned":
         raise ConfigError(f"unknown editor '{cfg.editor}'; allowed: {', '.join(EDITORS.names())}, learned")
     if cfg.editor == "learned" and cfg.edit_levels and cfg.num_edits < 1:
         raise ConfigError(f"'num_edits' must be >= 1 with --editor learned (an episode of edits), got {cfg.num_edits}")
-    ops = split_list(cfg.operators)
-    if cfg.edit_levels and cfg.editor == "random_ops" and not ops:
+    if cfg.edit_levels and cfg.editor == OPERATORS_EDITOR and not drawn_operators(cfg):
         raise ConfigError("'operators' is empty; give at least one, e.g. add,remove,move_goal")
-    for op in ops:
-        get_operator(op)
-    get_fitness(cfg.fitness)
-    get_generator(cfg.generator)
+    plugins_of(cfg)  # every name known, every user plugin importable
     mazes = heldout.eval_mazes(cfg.eval_mazes, cfg.observation)
     if cfg.eval_interval > 0 and not mazes:
         raise ConfigError("'eval_mazes' is empty while 'eval_interval' > 0; give held-out names (e.g. "
@@ -500,8 +510,8 @@ def check_reads(cfg: RunConfig, given: Iterable[str] = ()) -> None:
                                   "places blocks")
     if not cfg.edit_levels:
         refuse(EDIT_KEYS, f"preset {cfg.preset} without --edit-levels (it edits no level)")
-    elif cfg.editor != "random_ops":
-        refuse(("operators",), f"--editor {cfg.editor} (only --editor random_ops draws --operators)")
+    elif cfg.editor != OPERATORS_EDITOR:
+        refuse(("operators",), f"--editor {cfg.editor} (only --editor {OPERATORS_EDITOR} draws --operators)")
     if cfg.replay_prob == 0:
         refuse(REPLAY_KEYS, f"preset {cfg.preset} with --replay-prob 0 (it never replays)")
 
@@ -551,7 +561,7 @@ def from_dict(values: dict[str, Any]) -> RunConfig:
 def changes(a: RunConfig, b: RunConfig) -> dict[str, Any]:
     """Dotted keys whose values differ, with ``b``'s values."""
     da, db = _flatten(to_dict(a)), _flatten(to_dict(b))
-    return {k: db.get(k) for k in sorted(da) if da[k] != db.get(k)}
+    return {k: db.get(k) for k in sorted(set(da) | set(db)) if da.get(k) != db.get(k)}  # algo keys may be one-sided
 
 
 def diff(a: RunConfig, b: RunConfig) -> list[str]:

@@ -81,6 +81,8 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefi
     docs = field_docs(cls)
     allowed = C.choices(cls)
     for f in dataclasses.fields(cls):
+        if f.name == "algo":  # the algorithm's own settings: _add_algorithm_settings
+            continue
         if f.name == "ppo":
             group = parser.add_argument_group("PPO settings")
             _add_fields(group, type(defaults.ppo), defaults.ppo, prefix="ppo.")
@@ -111,6 +113,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     pre.add_argument("--resume")
     pre.add_argument("--tracking-uri")
     pre.add_argument("--checkpoint-dir")
+    pre.add_argument("--algorithm")
     known, _ = pre.parse_known_args(argv)
     file_values = C.load_toml(known.config) if known.config else {}
     resume_path = None
@@ -149,18 +152,20 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
                         help="with --resume: import the module:function plugins the checkpoint's config names "
                              "(docs/trust.md)")
     _add_fields(parser, C.RunConfig, base)
+    if resume_path is None:  # a resume keeps the run's algorithm and its settings
+        _add_algorithm_settings(parser, known.algorithm or base.algorithm, base.algo)
     ns = parser.parse_args(argv)
     flags: dict[str, Any] = {}
-    ppo: dict[str, Any] = {}
+    sections: dict[str, dict[str, Any]] = {"ppo": {}, "algo": {}}
     for key, value in vars(ns).items():
         if value is None or key in ("config", "resume", "progress", "trust_plugins", "verbose"):
             continue
-        if key.startswith("ppo__"):
-            ppo[key[5:]] = value
+        section, _, name = key.partition("__")
+        if name:
+            sections[section][name] = value
         else:
             flags[key] = value
-    if ppo:
-        flags["ppo"] = ppo
+    flags.update({k: v for k, v in sections.items() if v})
     cfg = C.apply_overrides(base, flags, "flags")
     if resume_path is not None:  # the command line's own values (flags, the user's --config file) are trusted
         refuse_stored_plugins(base, "the checkpoint's config", what="a checkpoint", given={**file_values, **flags},
@@ -169,6 +174,22 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     if resume_path is None:  # a resume may change only keys every algorithm reads (budgets, intervals)
         C.check_reads(cfg, [*file_values, *flags])
     return cfg, resume_path, ns.progress
+
+
+def _add_algorithm_settings(parser: argparse.ArgumentParser, spec: str, given: dict[str, Any]) -> None:
+    """``--algo.NAME`` flags for the settings a user's ``module:Class`` algorithm declares (its
+    ``Settings`` dataclass), shown in --help as its own group. The built-in algorithms declare none, and
+    their names are not imported here: `evo-ued run --help` stays free of torch."""
+    if ":" not in spec:
+        return
+    from evo_ued.algorithms.contract import settings
+    from evo_ued.algorithms.registry import algorithm_class
+
+    cls = algorithm_class(C.RunConfig(algorithm=spec))
+    current = settings(cls, given)
+    if current is not None:
+        group = parser.add_argument_group(f"settings of the algorithm {spec} (--algo.NAME; an [algo] TOML table)")
+        _add_fields(group, type(current), current, prefix="algo.")
 
 
 def check_resume_folder(path: str | os.PathLike, state: dict[str, Any]) -> None:

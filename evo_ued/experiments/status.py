@@ -48,10 +48,11 @@ def ui_url(experiment_id: str, run_id: str, port: int = 5000) -> str:
 
 
 def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_at: int | None = None,
-           student: Any = None, store_origin: str = "given") -> str:
+           student: Any = None, store_origin: str = "given", warmup_note: str = "") -> str:
     """The lines a run prints at its start: what it is, where it is recorded (and, for the default
-    store, whether it was found above the current folder: ``store_origin``), how to look at it, and
-    (given the ``student``) where and in which precision it computes."""
+    store, whether it was found above the current folder: ``store_origin``), how to look at it,
+    (given the ``student``) where and in which precision it computes, and a new run's warm-up before
+    its first update in the algorithm's words (``warmup_note``)."""
     diff = config_changes(cfg)
     shown = ", ".join(f"{k}={v}" for k, v in diff.items()) or "none"
     start = f"resumed at update {resumed_at}" if resumed_at is not None else "new run"
@@ -67,16 +68,8 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
 
         lines.append(f"  student      {student.backend} backend on {student.device}, precision "
                      f"{describe(student.precision, student.device)} (--precision {cfg.precision})")
-    if resumed_at is None and cfg.replay_prob > 0 and not cfg.train_on_new:
-        # A method that trains on replayed levels only is silent until replay starts; at a small
-        # --num-envs with the paper's capacity that is hundreds of cycles.
-        from evo_ued.config import replay_needs
-
-        need = replay_needs(cfg)
-        cycles = -(-need // cfg.num_envs)
-        lines.append(f"  warm-up      no update before the population holds {need} levels (--min-fill {cfg.min_fill}"
-                     f" x --capacity {cfg.capacity}): at least {cycles} cycle{'s' * (cycles != 1)} of"
-                     f" {cfg.num_envs} new levels")
+    if resumed_at is None and warmup_note:
+        lines.append(f"  warm-up      {warmup_note}")
     return "\n".join(lines)
 
 
