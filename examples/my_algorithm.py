@@ -6,21 +6,23 @@ become the buffer, and every cycle trains on a batch drawn uniformly from it.
     PYTHONPATH=examples evo-ued run --preset dr --algorithm my_algorithm:SamplingForLearnability
 
 It reuses the population loop's parts (generator, rollouts, PPO through the shared Learner, level
-statistics) and meets the contract of evo_ued/algorithms/contract.py: ``cycle``, ``state_dict`` /
-``load_state_dict``, ``top_levels``, ``final_artifacts``, ``display_name`` and ``dry_run``.
+statistics) and its ``cycle``, overriding two of the cycle's steps (``decide``: every cycle replays;
+``replay_step``: refresh the buffer, train on it), so the loop still owns the logbook row, the
+livelock guard and the perf metrics. With ``state_dict`` / ``load_state_dict``, ``top_levels``,
+``final_artifacts``, ``display_name`` and ``dry_run`` it meets the contract of
+evo_ued/algorithms/contract.py.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from evo_ued.algorithms.contract import CycleStats
 from evo_ued.config import RunConfig
 from evo_ued.fitness import FitnessContext, get_fitness
 from evo_ued.levels.individual import make_individual, set_fitness
 from evo_ued.levels.level import Level
-from evo_ued.algorithms.loop import Loop
-from evo_ued.evolution.records import level_metrics, level_record, metrics
+from evo_ued.algorithms.loop import Loop, Step
+from evo_ued.evolution.records import level_metrics, level_record
 
 
 class SamplingForLearnability(Loop):
@@ -43,19 +45,18 @@ class SamplingForLearnability(Loop):
         """The generator is the only plugin this algorithm calls: try it."""
         cls(cfg).individual()
 
-    def cycle(self) -> CycleStats:
-        cfg = self.cfg
-        record: dict[str, dict] = {}
+    def decide(self) -> str:
+        return "replay"  # every cycle trains on the buffer
+
+    def replay_step(self, record: dict[str, dict]) -> Step:
         if self.updates - self.refreshed_at >= self.REFRESH:
             record["new"] = self._refresh()
-        batch = [self.buffer[i] for i in self.rng.integers(len(self.buffer), size=cfg.num_envs)]
-        rollout, played = self.play(batch, replay=False, for_training=True)
+        batch = [self.buffer[i] for i in self.rng.integers(len(self.buffer), size=self.cfg.num_envs)]
+        rollout, played = self.play(batch, for_training=True)
         record["student"] = self.train(rollout)
-        record["replay"] = level_record(rollout, played, self._scores(rollout))
-        self.cycles += 1
-        out = metrics(record)
-        out["loop/cycles"] = float(self.cycles)
-        return CycleStats("replay", True, out)
+        scores = self._scores(rollout)
+        record["replay"] = level_record(rollout, played, scores)
+        return Step(played, scores, len(played))
 
     def _scores(self, rollout) -> np.ndarray:
         ctx = FitnessContext(gamma=self.cfg.ppo.gamma, lam=self.cfg.ppo.gae_lambda, max_steps=self.cfg.max_steps)
@@ -67,7 +68,7 @@ class SamplingForLearnability(Loop):
         scored: list[tuple[float, Level]] = []
         last = {}
         for _ in range(self.ROUNDS):
-            rollout, played = self.play([self.individual() for _ in range(self.cfg.num_envs)], replay=False)
+            rollout, played = self.play([self.individual() for _ in range(self.cfg.num_envs)])
             scores = self._scores(rollout)
             scored += list(zip(scores.tolist(), played))
             last = level_record(rollout, played, scores)

@@ -86,7 +86,7 @@ def test_a_run_lives_on_its_device_and_trains(device):
     assert _devices_of(loop) == {loop.student.device}
     assert any(not torch.equal(a, p.detach().cpu()) for a, p in zip(before, loop.student.parameters()))
     # The rollout's arrays stay on the host for the env and the fitness functions.
-    rollout, _ = loop.play([loop.individual() for _ in range(4)], replay=False)
+    rollout, _ = loop.play([loop.individual() for _ in range(4)])
     assert isinstance(rollout.values, np.ndarray) and np.isfinite(rollout.values).all()
 
 
@@ -94,8 +94,8 @@ def test_the_reference_backend_acts_with_the_fast_backends_draws():
     # Same seed, same uniforms: the two backends pick the same actions on the same levels.
     fast, ref = small("dr", seed=2, backend="fast"), small("dr", seed=2, backend="reference")
     ref.student.load_state_dict(fast.student.state_dict())
-    a, _ = fast.play([fast.individual() for _ in range(4)], replay=False)
-    b, _ = ref.play([ref.individual() for _ in range(4)], replay=False)
+    a, _ = fast.play([fast.individual() for _ in range(4)])
+    b, _ = ref.play([ref.individual() for _ in range(4)])
     np.testing.assert_array_equal(a.actions, b.actions)
     np.testing.assert_allclose(a.values, b.values, atol=1e-5)
 

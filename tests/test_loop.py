@@ -99,7 +99,7 @@ def test_easy_parents_are_highest_return_minus_score():
     loop = small("accel")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop.play(batch, replay=True)
+    rollout, owners = loop.play(batch, loop.replay_refill())
     scores = np.linspace(0.1, 0.9, len(owners))
     ret = rollout.level_returns()
     parents = loop.toolbox.select_parents(owners, scores, rollout, loop.cfg.num_envs)
@@ -115,7 +115,7 @@ def test_original_parents_are_lowest_return_minus_l1():
     loop = small("accel", parents="original")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, owners = loop.play(batch, replay=True)
+    rollout, owners = loop.play(batch, loop.replay_refill())
     parents = loop.toolbox.select_parents(owners, np.zeros(len(owners)), rollout, loop.cfg.num_envs)
     # By hand: per complete episode, mean |advantage| over its steps; per level, the mean of those.
     per_level = {}
@@ -179,7 +179,7 @@ def _replay_rollout(refill: str):
     loop = small("accel", replay_refill=refill)
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    return loop, batch, *loop.play(batch, replay=True)
+    return loop, batch, *loop.play(batch, loop.replay_refill())
 
 
 def test_replay_refill_same_replays_each_level_for_the_whole_rollout():
@@ -199,7 +199,7 @@ def test_replay_refill_same_replays_each_level_for_the_whole_rollout():
 def _new_rollout(refill: str):
     loop = small("dr", new_refill=refill)
     batch = [loop.individual() for _ in range(loop.cfg.num_envs)]
-    return loop, batch, *loop.play(batch, replay=False, new=True)
+    return loop, batch, *loop.play(batch, loop.new_refill())
 
 
 def test_new_refill_draw_gives_every_episode_a_fresh_generator_level():
@@ -218,7 +218,7 @@ def test_new_refill_draw_gives_every_episode_a_fresh_generator_level():
     assert len(rollout.levels) == n and played == batch
     assert all((rollout.ep_env == e).sum() >= 2 for e in range(n))
     loop = small("dr", new_refill="draw")
-    rollout, played = loop.play([loop.individual() for _ in range(n)], replay=False)
+    rollout, played = loop.play([loop.individual() for _ in range(n)])
     assert len(rollout.levels) == n
 
 
@@ -232,7 +232,7 @@ def test_start_direction_keep_plays_each_level_facing_its_own_direction(refill):
     loop = small("accel", replay_refill=refill, start_direction="keep")
     run_cycles(loop, 2)
     batch = loop.toolbox.select(loop.population, loop.cfg.num_envs)
-    rollout, played = loop.play(batch, replay=True)
+    rollout, played = loop.play(batch, loop.replay_refill())
     starts = [(int(e), int(t)) for e, t in zip(rollout.ep_env, rollout.ep_start)]
     # Every episode, first or refilled, starts facing its level's own direction.
     for (e, t), lv in zip(starts, rollout.ep_level):

@@ -17,7 +17,7 @@ import dataclasses
 import io
 import json
 import time
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -69,6 +69,14 @@ from evo_ued.student.learned_editor import LearnedEditor
 STALL_CYCLES = 50
 
 
+class Step(NamedTuple):
+    """What a cycle's step hands the template: the levels it played (scored ones join the hall of
+    fame), their scores (the livelock guard's evidence) and the number of levels evaluated."""
+    played: list[Level]
+    scores: np.ndarray
+    nevals: int
+
+
 class LivelockError(RuntimeError):
     """The loop can make no progress (no update and no population growth); one line naming the cause."""
 
@@ -79,9 +87,12 @@ class Loop:
     The parts a researcher swaps are the toolbox's verbs (DEAP's convention), each the configured
     plugin: ``generate`` (a new level), ``edit_level`` (the editor), ``select`` (replay levels),
     ``select_parents`` and ``fitness``; register another function under a verb's name to swap it.
-    The loop's own steps are methods: ``individual`` (a new generated level with its lineage),
-    ``play`` (a student rollout), ``evaluate`` (fitness onto the individuals), ``train`` (a PPO
-    update), ``clone``, ``mutate`` and ``curate``; a subclass overrides them.
+    :meth:`cycle` is the template of one generation: a subclass overrides its steps, ``decide``
+    (replay or new), ``replay_step`` and ``new_step``, and keeps the framework's part (hall of fame,
+    livelock guard, logbook row, perf metrics). The loop's own parts are methods too: ``individual``
+    (a new generated level with its lineage), ``play`` (a student rollout), ``evaluate`` (fitness onto
+    the individuals), ``train`` (a PPO update), ``clone``, ``mutate``, ``edit`` and ``curate``; a
+    subclass overrides them.
 
     ``cfg`` must be valid (:func:`evo_ued.config.validate`; :func:`evo_ued.experiments.run.run` checks it once)."""
 
@@ -112,45 +123,65 @@ class Loop:
 
     # ----------------------------------------------------------------- one cycle (Algorithm 1)
     def cycle(self) -> CycleStats:
-        """One generation: replay (train on selected levels, then edit them: ACCEL) or new levels."""
-        t0, steps0, tb, cfg = time.perf_counter(), self.env_steps, self.toolbox, self.cfg
-        replay = cfg.replay_prob > 0 and self.population.replay_decision(self.rng)
-        trained = replay or cfg.train_on_new
+        """One generation; the template method, which a subclass does not override (it overrides the
+        steps). :meth:`decide` names the kind, :meth:`replay_step` or :meth:`new_step` does the
+        generation's work and fills the cycle's record; the framework then updates the hall of fame,
+        counts the cycle, runs the livelock guard, records the population, writes the logbook row and
+        returns ``metrics(record)`` with the perf metrics."""
+        t0, steps0, updates0 = time.perf_counter(), self.env_steps, self.updates
         record: dict[str, dict] = {}
-        if replay:
-            rollout, played = self.play(tb.select(self.population, cfg.num_envs), replay=True, for_training=True)
-            scores, max_returns = self.evaluate(rollout, played, replayed=True)
-            record["student"] = self.train(rollout)
-            self.population.rescore(played, scores, max_returns)
-            record["replay"] = level_record(rollout, played, scores)
-            nevals = len(played)
-            if cfg.edit_levels:
-                children, record["edited"] = self.edit(tb.select_parents(played, scores, rollout, cfg.num_envs))
-                nevals += len(children)
-                if self.editor is not None:
-                    record["editor"] = self.editor.stats
-        else:
-            rollout, played = self.play([self.individual() for _ in range(cfg.num_envs)], replay=False,
-                                        for_training=cfg.train_on_new, new=True)
-            scores, max_returns = self.evaluate(rollout, played, replayed=False)
-            if cfg.train_on_new:
-                record["student"] = self.train(rollout)
-            accepted = self.curate(played, scores, max_returns)
-            record["new"] = level_record(rollout, played, scores, accepted)
-            nevals = len(played)
-        self.halloffame.update([ind for ind in played if ind.fitness.valid])
+        kind = self.decide()
+        step = (self.replay_step if kind == "replay" else self.new_step)(record)
+        # Read off the update counter rather than asked of the step, so the guard sees every update.
+        trained = self.updates > updates0
+        self.halloffame.update([ind for ind in step.played if ind.fitness.valid])
         self.cycles += 1
-        self._check_progress(trained, scores)
+        self._check_progress(trained, step.scores)
         dt = time.perf_counter() - t0
         record["population"] = population_record(self.stats, self.population.members,
                                                  self.population.staleness_mean())
-        self.logbook.record(gen=self.cycles, nevals=nevals, updates=self.updates,
-                            kind="replay" if replay else "new", **record)
+        self.logbook.record(gen=self.cycles, nevals=step.nevals, updates=self.updates, kind=kind, **record)
         out = metrics(record)
         out.update({"perf/env_steps_per_s": (self.env_steps - steps0) / dt, "perf/cycle_seconds": dt,
-                    "perf/env_steps": float(self.env_steps), "loop/replay": float(replay),
+                    "perf/env_steps": float(self.env_steps), "loop/replay": float(kind == "replay"),
                     "loop/cycles": float(self.cycles)})
-        return CycleStats("replay" if replay else "new", trained, out)
+        return CycleStats(kind, trained, out)
+
+    def decide(self) -> str:
+        """The cycle's kind, "replay" or "new": no replay until the population is ``min_fill`` full,
+        then replay with probability min(fill, p)."""
+        return "replay" if self.cfg.replay_prob > 0 and self.population.replay_decision(self.rng) else "new"
+
+    def replay_step(self, record: dict[str, dict]) -> Step:
+        """Train on selected levels and re-score them (chapters ``student``, ``replay``); with editing
+        (ACCEL), edit them too (``edited``, and ``editor`` for the learned editor)."""
+        cfg = self.cfg
+        rollout, played = self.play(self.toolbox.select(self.population, cfg.num_envs), self.replay_refill(),
+                                    for_training=True)
+        scores, max_returns = self.evaluate(rollout, played, replayed=True)
+        record["student"] = self.train(rollout)
+        self.population.rescore(played, scores, max_returns)
+        record["replay"] = level_record(rollout, played, scores)
+        nevals = len(played)
+        if cfg.edit_levels:
+            children, record["edited"] = self.edit(self.toolbox.select_parents(played, scores, rollout, cfg.num_envs))
+            nevals += len(children)
+            if self.editor is not None:
+                record["editor"] = self.editor.stats
+        return Step(played, scores, nevals)
+
+    def new_step(self, record: dict[str, dict]) -> Step:
+        """Play a batch of generator levels (training on them when ``train_on_new``: PLR, DR), score
+        and curate them (chapters ``new``, and ``student`` when trained)."""
+        cfg = self.cfg
+        rollout, played = self.play([self.individual() for _ in range(cfg.num_envs)], self.new_refill(),
+                                    for_training=cfg.train_on_new)
+        scores, max_returns = self.evaluate(rollout, played, replayed=False)
+        if cfg.train_on_new:
+            record["student"] = self.train(rollout)
+        accepted = self.curate(played, scores, max_returns)
+        record["new"] = level_record(rollout, played, scores, accepted)
+        return Step(played, scores, len(played))
 
     def edit(self, parents: list[Level]) -> tuple[list[Level], dict[str, float]]:
         """ACCEL's editing step: mutate clones of ``parents``, play the children with the gradient
@@ -158,11 +189,11 @@ class Loop:
         editor edits the whole batch in one episode and learns from the children's scores (its
         statistics: ``self.editor.stats``)."""
         if self.editor is None:
-            rollout, children = self.play([self.mutate(self.clone(p)) for p in parents], replay=False)
+            rollout, children = self.play([self.mutate(self.clone(p)) for p in parents])
         else:
             batch = [self.clone(p) for p in parents]
             self.editor.edit(batch, self.torch_gen)
-            rollout, children = self.play([self._checked_child(c, "learned") for c in batch], replay=False)
+            rollout, children = self.play([self._checked_child(c, "learned") for c in batch])
         scores, max_returns = self.evaluate(rollout, children, replayed=False)
         if self.editor is not None:
             score_of = {id(c): s for c, s in zip(children, scores)}
@@ -218,32 +249,36 @@ class Loop:
         direction = level.agent_dir if self.cfg.start_direction == "keep" else int(self.rng.integers(4))
         return Level(level.walls, level.goal, level.agent, direction, level.lava)
 
-    def play(self, individuals: list[Level], replay: bool, for_training: bool = False,
-             new: bool = False) -> tuple[Rollout, list[Level]]:
-        """Roll the student out on ``individuals`` (one per env). Each finished episode draws a fresh
-        replay level in a replay rollout (``replay_refill`` draw) and a fresh generator level in a
-        rollout of ``new`` levels (``new_refill`` draw); otherwise an env replays its level until the
-        rollout ends. ``for_training``: :meth:`train` follows on this rollout. Returns the rollout and,
-        per rollout level, its individual."""
+    def play(self, individuals: list[Level], refill: Callable[[int], list[Level]] | None = None,
+             for_training: bool = False) -> tuple[Rollout, list[Level]]:
+        """Roll the student out on ``individuals`` (one per env). When an env's episode ends,
+        ``refill(k)`` gives the k individuals for the k envs that finished (:meth:`replay_refill`,
+        :meth:`new_refill`); None: each env replays its level until the rollout ends. ``for_training``:
+        :meth:`train` follows on this rollout. Returns the rollout and, per rollout level, its individual."""
         pool = list(individuals)  # each level is tagged with its individual's position in the pool
         self.env.set_levels(np.arange(len(pool)), [self._play_copy(ind) for ind in pool], tags=np.arange(len(pool)))
-        draw: Callable[[int], list[Level]] | None = None
-        if replay and self.cfg.replay_refill == "draw":
-            def draw(k: int) -> list[Level]:
-                return self.toolbox.select(self.population, k)
-        elif new and self.cfg.new_refill == "draw":
-            def draw(k: int) -> list[Level]:
-                return [self.individual() for _ in range(k)]
         on_end: Callable | None = None
-        if draw is not None:
+        if refill is not None:
             def on_end(env_idx: np.ndarray) -> Refill:
-                picks = draw(len(env_idx))
+                picks = refill(len(env_idx))
                 tags = list(range(len(pool), len(pool) + len(picks)))
                 pool.extend(picks)
                 return Refill([self._play_copy(ind) for ind in picks], tags)
         rollout = self.learner.rollout(self.env, self.torch_gen, on_end, for_training)
         self.env_steps += rollout.num_steps * rollout.num_envs
         return rollout, [pool[t] for t in rollout.level_tags]
+
+    def replay_refill(self) -> Callable[[int], list[Level]] | None:
+        """The refill of a replay rollout: fresh replay levels with ``replay_refill`` draw, else None."""
+        if self.cfg.replay_refill != "draw":
+            return None
+        return lambda k: self.toolbox.select(self.population, k)
+
+    def new_refill(self) -> Callable[[int], list[Level]] | None:
+        """The refill of a rollout of new levels: fresh generator levels with ``new_refill`` draw, else None."""
+        if self.cfg.new_refill != "draw":
+            return None
+        return lambda k: [self.individual() for _ in range(k)]
 
     def evaluate(self, rollout: Rollout, played: list[Level], replayed: bool) -> tuple[np.ndarray, np.ndarray]:
         """Fitness per played level, written onto each scored individual, and the highest return seen
@@ -335,7 +370,7 @@ class Loop:
                     checked_operator(get_operator(spec), spec)(loop.clone(parents[0]), loop.rng)
             loop.edit(parents)
             # Parent choice on what the loop would give it.
-            rollout, played = loop.play(parents, replay=False)
+            rollout, played = loop.play(parents)
             scores, _ = loop.evaluate(rollout, played, replayed=False)
             loop.toolbox.select_parents(played, scores, rollout, small.num_envs)
         if cfg.replay_prob > 0:  # every preset that replays selects, editing or not
