@@ -122,3 +122,54 @@ def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
     for name, value in algo.state_dict()["student"].items():
         assert torch.equal(value, end["loop"]["student"][name]), name
     assert algo.state_dict()["sfl"] == end["loop"]["sfl"]
+
+
+# The metrics the population loop's cycle adds whatever its steps do.
+FRAMEWORK_METRICS = ("perf/cycle_seconds", "perf/env_steps_per_s", "perf/env_steps", "loop/cycles")
+
+
+def _tiny_dr():
+    from evo_ued.config import apply_overrides, preset_config
+
+    return apply_overrides(preset_config("dr"), dict(num_envs=4, num_steps=16, capacity=8, grid_size=7, max_steps=20,
+                                                     threads=1, act_threads=1, eval_interval=0, image_interval=0,
+                                                     seed=3), "test")
+
+
+def test_the_user_algorithm_keeps_the_loops_metrics_logbook_and_livelock_guard(monkeypatch):
+    # SFL overrides steps of the cycle, not the cycle: the framework's part stays. A guard of one stalled
+    # cycle would stop it at once if its training (every cycle; its population stays empty) went unseen.
+    from evo_ued.algorithms import loop as loop_module
+
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        import my_algorithm
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    monkeypatch.setattr(loop_module, "STALL_CYCLES", 1)
+    algo = my_algorithm.SamplingForLearnability(_tiny_dr())
+    stats = [algo.cycle() for _ in range(3)]
+    for n, st in enumerate(stats, 1):
+        assert set(FRAMEWORK_METRICS) <= st.metrics.keys(), sorted(st.metrics)
+        assert st.metrics["loop/cycles"] == n and st.trained and st.kind == "replay"
+    assert stats[-1].metrics["perf/env_steps"] == algo.env_steps > 0
+    assert [row["gen"] for row in algo.logbook] == [1, 2, 3] and algo.updates == 3
+    assert "replay" in algo.logbook.chapters and len(algo.logbook.chapters["replay"]) == 3
+
+
+def test_a_subclass_overriding_a_step_keeps_the_framework_part(monkeypatch):
+    from evo_ued.algorithms import loop as loop_module
+    from evo_ued.algorithms.loop import LivelockError, Loop, Step
+
+    class PlayOnly(Loop):
+        def new_step(self, record):
+            rollout, played = self.play([self.individual() for _ in range(self.cfg.num_envs)])
+            return Step(played, np.full(len(played), -np.inf), len(played))
+
+    algo = PlayOnly(_tiny_dr())
+    st = algo.cycle()
+    assert set(FRAMEWORK_METRICS) <= st.metrics.keys() and not st.trained and len(algo.logbook) == 1
+    # It never trains and stores nothing: the guard still stops it.
+    monkeypatch.setattr(loop_module, "STALL_CYCLES", 1)
+    with pytest.raises(LivelockError, match="scored no level"):
+        algo.cycle()
