@@ -14,6 +14,12 @@ TINY = ["--updates", "2", "--grid-size", "7", "--num-envs", "4", "--num-steps", 
         "--checkpoint-interval", "0"]
 
 
+
+def _examples_path() -> str:
+    """examples/ ahead of the caller's PYTHONPATH, which may name the checkout under test."""
+    return os.pathsep.join(p for p in (str(EXAMPLES), os.environ.get("PYTHONPATH", "")) if p)
+
+
 @pytest.mark.parametrize("preset", ["accel", "plr-robust", "dr"])
 def test_example_config_is_its_preset_and_valid(preset):
     from evo_ued.cli import parse_run_args
@@ -66,7 +72,7 @@ def test_user_plugins_run_through_the_cli(tmp_path):
     from mlflow.tracking import MlflowClient
 
     uri = f"sqlite:///{tmp_path}/m.db"
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(EXAMPLES)}
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": _examples_path()}
     proc = subprocess.run(
         [sys.executable, "-m", "evo_ued.cli", "run", "--config", str(EXAMPLES / "accel.toml"),
          "--operators", "add,remove,my_operators:add_wall_pair", "--fitness", "my_fitness:pvl_times_uncertainty",
@@ -96,7 +102,7 @@ def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
     finally:
         sys.path.remove(str(EXAMPLES))
     uri = f"sqlite:///{tmp_path}/m.db"
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(EXAMPLES)}
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": _examples_path()}
     proc = subprocess.run(
         [sys.executable, "-m", "evo_ued.cli", "run", "--preset", "dr", *TINY, "--algorithm",
          "my_algorithm:SamplingForLearnability", "--updates", "4", "--checkpoint-interval", "2", "--tracking-uri", uri],
