@@ -105,7 +105,8 @@ def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": _examples_path()}
     proc = subprocess.run(
         [sys.executable, "-m", "evo_ued.cli", "run", "--preset", "dr", *TINY, "--algorithm",
-         "my_algorithm:SamplingForLearnability", "--updates", "4", "--checkpoint-interval", "2", "--tracking-uri", uri],
+         "my_algorithm:SamplingForLearnability", "--algo.keep", "8", "--updates", "4", "--checkpoint-interval", "2",
+         "--tracking-uri", uri],
         cwd=tmp_path, env=env,
         capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -113,6 +114,10 @@ def test_a_user_algorithm_runs_through_the_cli_and_resumes_exactly(tmp_path):
     run = MlflowClient(uri).get_run(run_id)
     assert run.info.status == "FINISHED" and run.data.tags["algorithm"] == "SFL"
     assert run.data.params["algorithm"] == "my_algorithm:SamplingForLearnability"
+    # Its own settings are params, the one set and the defaults; its description names what it scores by.
+    assert (run.data.params["algo.keep"], run.data.params["algo.rounds"], run.data.params["algo.refresh"]) == ("8", "2", "10")
+    assert run.data.tags["fitness"] == "learnability" and "+algo.keep=8" in run.data.tags["variant"]
+    assert "warm-up" not in proc.stderr  # it trains from its first cycle: no population warm-up to announce
     assert "student/replay_levels_solved" in run.data.metrics and "levels/new/walls" in run.data.metrics
     arts = {a.path for a in MlflowClient(uri).list_artifacts(run_id)}
     assert "sfl_buffer.txt" in arts
@@ -179,3 +184,37 @@ def test_a_subclass_overriding_a_step_keeps_the_framework_part(monkeypatch):
     monkeypatch.setattr(loop_module, "STALL_CYCLES", 1)
     with pytest.raises(LivelockError, match="scored no level"):
         algo.cycle()
+
+
+def test_a_user_algorithms_settings_are_flags_toml_keys_and_checked_once(tmp_path, monkeypatch, capsys):
+    from evo_ued.config import ConfigError
+    from evo_ued.experiments.preflight import prepare
+    from evo_ued.experiments.run_args import parse_run_args
+
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    algo = ["--preset", "dr", "--algorithm", "my_algorithm:SamplingForLearnability"]
+    with pytest.raises(SystemExit):
+        parse_run_args([*algo, "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "--algo.keep N Levels kept in the buffer. (default: 32)" in help_text
+    assert "settings of the algorithm my_algorithm:SamplingForLearnability" in help_text
+    cfg, _, _ = parse_run_args([*algo, "--algo.keep", "8"])
+    assert cfg.algo == {"keep": 8}
+    toml = tmp_path / "sfl.toml"
+    toml.write_text('preset = "dr"\nalgorithm = "my_algorithm:SamplingForLearnability"\n[algo]\nkeep = 8\n',
+                    encoding="utf-8")
+    assert parse_run_args(["--config", str(toml)])[0].algo == {"keep": 8}
+    assert parse_run_args(["--config", str(toml), "--algo.keep", "4"])[0].algo == {"keep": 4}  # flags win
+    # A key it does not declare, or a value of the wrong type, is one line before anything runs.
+    for bad, message in (('[algo]\nkep = 8\n', "unknown config key 'algo.kep'; allowed: algo.refresh, algo.rounds, "
+                                                "algo.keep"),
+                         ('[algo]\nkeep = "many"\n', "'algo.keep' must be an integer")):
+        toml.write_text(f'preset = "dr"\nalgorithm = "my_algorithm:SamplingForLearnability"\n{bad}', encoding="utf-8")
+        with pytest.raises(ConfigError, match=message):
+            parse_run_args(["--config", str(toml)])
+    # A built-in algorithm declares none: an [algo] table for it is refused at the check (prepare) too.
+    from evo_ued.config import apply_overrides, preset_config
+
+    with pytest.raises(ConfigError, match="algorithm Loop declares no settings"):
+        prepare(apply_overrides(preset_config("dr"), {"algo": {"keep": 8}, "tracking_uri": f"sqlite:///{tmp_path}/s.db"},
+                                "test"))

@@ -92,12 +92,15 @@ def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) ->
 
 
 def dry_run(cfg: RunConfig) -> None:
-    """The algorithm's own dry run: every plugin the configuration names called once on a tiny batch,
-    so a broken one fails now, by name (an unknown ``--algorithm`` is one line too)."""
+    """The algorithm's own settings checked (the one check of the ``algo`` section), then its dry run:
+    every plugin the configuration names called once on a tiny batch, so a broken one fails now, by
+    name (an unknown ``--algorithm`` is one line too)."""
+    from evo_ued.algorithms.contract import settings
     from evo_ued.algorithms.registry import CONTRACT, algorithm_class
     from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
 
     cls = algorithm_class(cfg, CONTRACT)
+    settings(cls, cfg.algo)
     try:
         cls.dry_run(cfg)
     except PluginInterrupt as exc:  # a plugin that exits is broken: bad input, found before any run exists

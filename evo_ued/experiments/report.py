@@ -307,7 +307,7 @@ def _aggregates(x: np.ndarray) -> np.ndarray:
     return np.array([metrics.aggregate_iqm(x), metrics.aggregate_optimality_gap(x)])
 
 
-def table(records: Sequence[RunRecord], mazes: Sequence[str], baseline: str = "ACCEL", reps: int = 2000,
+def table(records: Sequence[RunRecord], mazes: Sequence[str], baseline: str = P.PAPER_METHOD, reps: int = 2000,
           seed: int = 0) -> list[Row]:
     from rliable import library as rly
     from rliable import metrics
@@ -419,15 +419,12 @@ def paper_columns(records: Sequence[RunRecord], setting: str) -> dict[str, str |
     return {m: P.column(setting, *next(iter(g))) if len(g) == 1 else None for m, g in runs.items()}
 
 
-# The paper tests every method against PLR (Table 3: PLR-robust; Table 2 has two PLRs: the uniform
-# one, whose generator matches ACCEL's lava_empty start least badly, then the Binomial one).
-PLR_COLUMNS = {"maze": ("PLR-robust",), "lava": ("PLR uniform", "PLR binomial")}
 SIGNIFICANCE = 0.05
 
 
 def plr_method(columns: dict[str, str | None], setting: str) -> str | None:
     """Our method in the paper's PLR column of ``setting`` (``columns``: method -> column), or None."""
-    for col in PLR_COLUMNS[setting]:
+    for col in P.PLR_COLUMNS[setting]:  # Table 2's uniform PLR first: its start is nearest the empty rooms'
         for method, c in columns.items():
             if c == col:
                 return method
