@@ -183,9 +183,9 @@ def _add_algorithm_settings(parser: argparse.ArgumentParser, spec: str, given: d
     if ":" not in spec:
         return
     from evo_ued.algorithms.contract import settings
-    from evo_ued.algorithms.registry import algorithm_class
+    from evo_ued.algorithms.registry import CONTRACT, algorithm_class
 
-    cls = algorithm_class(C.RunConfig(algorithm=spec))
+    cls = algorithm_class(C.RunConfig(algorithm=spec), CONTRACT)  # a class missing a method: said in full, now
     current = settings(cls, given)
     if current is not None:
         group = parser.add_argument_group(f"settings of the algorithm {spec} (--algo.NAME; an [algo] TOML table)")
