@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from evo_ued.common.version import __version__
 
 # name -> the submodule that defines it
 _EXPORTS = {

@@ -31,9 +31,7 @@ def _git(folder: Path, *args: str) -> str | None:
 
 def package_dir() -> Path:
     """The folder of the imported evo_ued package."""
-    from evo_ued import __file__ as init_file
-
-    return Path(init_file).resolve().parent
+    return Path(__file__).resolve().parents[1]
 
 
 def source_revision(folder: Path | None = None) -> SourceRevision:
