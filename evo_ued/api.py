@@ -15,6 +15,14 @@ from typing import TYPE_CHECKING, Any, Iterable
 
 from evo_ued.config import RunConfig, apply_overrides, check_reads, from_dict, preset_config
 from evo_ued.config.trust import API_TRUST
+from evo_ued.experiments.episode import write_episode_gif
+from evo_ued.experiments.evaluation import check_checkpoint, check_episodes, check_seed, maze_list
+from evo_ued.levels.heldout import resolve_maze
+from evo_ued.levels.render import check_tile
+from evo_ued.tracking.catalog import SWEEP_TAG, sweep_children
+from evo_ued.tracking.catalog import list_runs as catalog_runs
+from evo_ued.tracking.locate import RUN_ID, load_checkpoint, missing_runs, store_uri
+from evo_ued.tracking.store import read_client
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -100,9 +108,6 @@ def load_run(run: str, tracking_uri: str | None = None, trust_plugins: bool = Fa
     The checkpoint's config is stored data (docs/trust.md): one naming a ``module:function`` plugin is
     a ``ConfigError`` unless ``trust_plugins=True``. ``checkpoint_dir``: a folder of yours that holds
     the run's checkpoints (``<folder>/<run id>``), as ``--checkpoint-dir``."""
-    from evo_ued.experiments.evaluation import check_checkpoint
-    from evo_ued.tracking.locate import load_checkpoint
-
     _check_arg("run", run, (str, os.PathLike), "a run id or checkpoint path")
     _check_arg("tracking_uri", tracking_uri, (str, type(None)), "a tracking URI (str) or None")
     path, state = load_checkpoint(os.fspath(run), tracking_uri, checkpoint_dir)
@@ -115,7 +120,6 @@ def _checked(run: str | RunCheckpoint, tracking_uri: str | None, trust_plugins: 
     """``run`` loaded, or a given RunCheckpoint held to the same trust rule (unless it was loaded trusted)."""
     if not isinstance(run, RunCheckpoint):
         return load_run(run, tracking_uri, trust_plugins, checkpoint_dir)
-    from evo_ued.experiments.evaluation import check_checkpoint
 
     check_checkpoint(run.path, run.state, trust_plugins or run.trusted, opt_in=API_TRUST)
     return run
@@ -130,8 +134,6 @@ def evaluate_run(run: str | RunCheckpoint, mazes: str = "all", episodes: int = 1
     ``mazes``: all (the run's suite), comma-separated held-out names, or level files.
     ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
-    from evo_ued.experiments.evaluation import check_episodes, check_seed, maze_list
-
     _check_arg("mazes", mazes, str, "all, comma-separated held-out names or level files (a str)")
     check_episodes(episodes, [], "episodes")  # the count now; its memory once the run's mazes are known
     check_seed(seed, "seed")
@@ -194,10 +196,6 @@ def list_runs(tracking_uri: str | None = None, experiment: str | None = None, sw
     ``is_sweep``. Filters: ``experiment`` (a name), ``sweep`` (a sweep's id: its children), ``state``
     (running, finished, failed, killed). Reading creates nothing: a missing store is a ValueError.
     ``pd.DataFrame(list_runs())`` makes it a table."""
-    from evo_ued.tracking.catalog import list_runs as catalog_runs
-    from evo_ued.tracking.locate import store_uri
-    from evo_ued.tracking.store import read_client
-
     for name, value in (("experiment", experiment), ("sweep", sweep), ("tracking_uri", tracking_uri)):
         if value is not None and (not isinstance(value, str) or not value.strip()):
             raise ValueError(f"{name} must be a non-empty string or None, got {value!r}")
@@ -206,8 +204,6 @@ def list_runs(tracking_uri: str | None = None, experiment: str | None = None, sw
 
 def _expand_sweeps(client: Any, run_ids: list[str]) -> list[str]:
     """``run_ids`` with each sweep's id replaced by its children's (a sweep's parent logs no metrics)."""
-    from evo_ued.tracking.catalog import SWEEP_TAG, sweep_children
-
     out: list[str] = []
     for run_id in run_ids:
         try:
@@ -236,8 +232,6 @@ def _str_list(name: str, values: Any) -> list[str]:
 def _reader(tracking_uri: str | None, run_ids: list[str]) -> tuple[Any, str]:
     """An MLflow client on the store, after checking that it exists and holds every run: reading
     creates nothing (no store, no migration, no stale-run marking)."""
-    from evo_ued.tracking.locate import RUN_ID, missing_runs
-
     if not run_ids:
         raise ValueError("load_metrics needs at least one run id")
     for run_id in run_ids:
@@ -281,11 +275,6 @@ def episode_gif(maze: str, run: str | RunCheckpoint, out: str | os.PathLike | No
     ``out`` defaults to ``<maze>-<run id's first 8>.gif`` in the current folder; it must end in .gif.
     ``trust_plugins``, ``checkpoint_dir``: as :func:`load_run`.
     """
-    from evo_ued.experiments.episode import write_episode_gif
-    from evo_ued.experiments.evaluation import check_seed
-    from evo_ued.levels.heldout import resolve_maze
-    from evo_ued.levels.render import check_tile
-
     _check_arg("maze", maze, (str, os.PathLike), "a held-out maze name or a level file")
     _check_arg("out", out, (str, os.PathLike, type(None)), "a path ending in .gif, or None")
     check_seed(seed, "seed")

@@ -351,7 +351,7 @@ def test_help_is_fast_and_imports_no_heavy_library():
     import time
 
     probe = ("import sys\nfrom evo_ued.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
-             "print(sorted(m for m in ('torch', 'mlflow', 'numba', 'minigrid', 'scipy') if m in sys.modules))")
+             "print(sorted(m for m in ('torch', 'mlflow', 'numba', 'minigrid', 'scipy', 'ray', 'matplotlib') if m in sys.modules))")
     for args in (["--help"], ["run", "--help"], ["eval", "--help"]):
         times = []
         for _ in range(3):

@@ -24,6 +24,8 @@ from evo_ued.common.errors import (
     CheckpointError,  # re-exported; defined torch-free for the CLI
     write_failure,
 )
+from evo_ued.levels.individual import lineage, make_individual, set_fitness
+from evo_ued.levels.level import Level
 
 FORMAT_VERSION = 1
 CHECKSUM = "sha256"  # the payload's checksum (:func:`checksum`), verified by :func:`load`
@@ -112,17 +114,12 @@ def restore_logbook(state: dict[str, Any] | list[dict[str, Any]]) -> Any:
 
 def halloffame_state(halloffame: Any) -> list[dict[str, Any]]:
     """The hall of fame's levels, fitness, scoring update and lineage, best first."""
-    from evo_ued.levels.individual import lineage
-
     return [{"level": ind.to_text(), "fitness": float(ind.fitness.values[0]),
              "scored_at": int(getattr(ind, "scored_at", -1)), **lineage(ind)} for ind in halloffame]
 
 
 def restore_halloffame(halloffame: Any, state: list[dict[str, Any]]) -> None:
     """Refill ``halloffame`` (emptied first) from :func:`halloffame_state`."""
-    from evo_ued.levels.individual import make_individual, set_fitness
-    from evo_ued.levels.level import Level
-
     halloffame.clear()
     entries = []
     for entry in state:

@@ -10,8 +10,11 @@ import os
 import sys
 from typing import Sequence
 
+from evo_ued.common.errors import CheckpointError
 from evo_ued.common.logs import quiet_third_party
-from evo_ued.experiments.run_args import Parser, parse_run_args  # noqa: F401 - parse_run_args is part of the CLI's API
+from evo_ued.experiments.run_args import Parser, add_trust_flags, parse_run_args  # noqa: F401 - parse_run_args is part of the CLI's API
+from evo_ued.tracking.catalog import table
+from evo_ued.tracking.locate import load_checkpoint, store_uri
 
 USAGE = """usage: evo-ued COMMAND [options]
 
@@ -29,8 +32,6 @@ every command takes --verbose: third-party INFO logs (MLflow, alembic, Ray, Star
 
 
 def cmd_run(argv: Sequence[str]) -> int:
-    from evo_ued.common.errors import CheckpointError
-
     cfg, resume, progress = parse_run_args(argv)  # before the heavy imports: `run --help` stays fast
     from evo_ued.experiments.run import run
 
@@ -70,8 +71,6 @@ def cmd_eval(argv: Sequence[str]) -> int:
 
 
 def _add_trust_flags(parser: Parser) -> None:
-    from evo_ued.experiments.run_args import add_trust_flags
-
     add_trust_flags(parser, "a checkpoint's config or a store names", "a run id's")
 
 
@@ -118,7 +117,6 @@ def cmd_show(argv: Sequence[str]) -> int:
     from evo_ued.api import RunCheckpoint, episode_gif
     from evo_ued.experiments.evaluation import check_checkpoint
     from evo_ued.levels.heldout import resolve_maze
-    from evo_ued.tracking.locate import load_checkpoint
 
     resolve_maze(ns.target)  # a bad name or file before any checkpoint is read
     found, state = load_checkpoint(ns.run, ns.tracking_uri, ns.checkpoint_dir)
@@ -155,14 +153,11 @@ def cmd_runs(argv: Sequence[str]) -> int:
     import json
 
     from evo_ued.api import list_runs
-    from evo_ued.tracking.locate import store_uri
 
     rows = list_runs(ns.tracking_uri, experiment=ns.experiment, sweep=ns.sweep, state=ns.state)
     if ns.json:
         print(json.dumps(rows, indent=1))
         return 0
-    from evo_ued.tracking.catalog import table
-
     if rows:
         print(table(rows))
     print(f"{len(rows)} run{'s' * (len(rows) != 1)} in {store_uri(ns.tracking_uri)}")
@@ -188,7 +183,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if verbose:
         argv.remove("--verbose")
     quiet_third_party(verbose)
-    from evo_ued.common.errors import CheckpointError
 
     try:
         return cmd(argv[1:])

@@ -15,17 +15,26 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+from evo_ued.common.paths import PathEscapeError
+from evo_ued.config import MAX_SEED
+from evo_ued.config.limits import count_problem
 from evo_ued.experiments import report as R
 from evo_ued.experiments import report_figures as F
+from evo_ued.experiments.evaluation import check_episodes, maze_list
+from evo_ued.experiments.run_args import Parser, add_trust_flags
 from evo_ued.experiments.stats import MIN_CI_RUNS
+from evo_ued.experiments.sweep import machine_description
+from evo_ued.levels.heldout import resolve_maze
+from evo_ued.levels.level import Level, LevelError
+from evo_ued.tracking.artifacts import download_artifact
+from evo_ued.tracking.store import read_client
+from evo_ued.tracking.uris import resolve_tracking_uri
 
 FIGURES = ("fig1_solved_rate", "fig2_complexity", "fig3_per_maze", "fig4_levels")
 FILES = ("table.md", "table.csv", *(f"{f}.{ext}" for f in FIGURES for ext in ("pdf", "png")), "report.md")
 
 
 def _parser():
-    from evo_ued.experiments.run_args import Parser, add_trust_flags
-
     p = Parser(prog="evo-ued report", allow_abbrev=False, description=(
         "The paper's evaluation of a sweep (its parent run id), an experiment or runs: solved rate per held-out "
         "maze (mean ± s.e. over seeds, as the paper's Table 3), rliable's IQM and optimality gap with 95% "
@@ -71,13 +80,6 @@ def labels(pairs: Sequence[str]) -> dict[str, str]:
 
 def main(argv: Sequence[str]) -> int:
     import os
-
-    from evo_ued.config import MAX_SEED
-    from evo_ued.config.limits import count_problem
-    from evo_ued.experiments.evaluation import check_episodes, maze_list
-    from evo_ued.levels.level import LevelError
-    from evo_ued.tracking.store import read_client
-    from evo_ued.tracking.uris import resolve_tracking_uri
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per downloaded level file
     ns = _parser().parse_args(list(argv))
@@ -131,7 +133,6 @@ def build(client, uri: str, runs: Sequence[Any], parent: Any, mazes: list[str], 
     for warning in R.label_methods(records, ns.group_by, labels(ns.label)):
         print(f"evo-ued report: warning: {warning}", file=sys.stderr, flush=True)
     print("[report] tables and figures ...", file=sys.stderr, flush=True)
-    from evo_ued.student.evaluate import resolve_maze
 
     mazes = [resolve_maze(m).name for m in mazes]
     methods = R.method_order(records, ns.baseline)
@@ -212,10 +213,6 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
     for a learned generator, of its last generated batch, scored by the adversary's reward."""
     import tempfile
 
-    from evo_ued.common.paths import PathEscapeError
-    from evo_ued.levels.level import Level
-    from evo_ued.tracking.artifacts import download_artifact
-
     with tempfile.TemporaryDirectory(dir=tmp) as d:
         lineage = R.lineage_rows(client, run_id, d)  # every uid checked to name a file of population/levels/
         if lineage is None:
@@ -236,10 +233,6 @@ def fittest_levels(client, run_id: str, k: int, tmp: Path) -> list[tuple[Any, fl
 def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any, float]]:
     """The first k levels of a PAIRED / Minimax run's ``generated_levels.txt`` (written best first);
     none for a run without one (unfinished, or a population run that never finished)."""
-    from evo_ued.common.paths import PathEscapeError
-    from evo_ued.levels.level import Level
-    from evo_ued.tracking.artifacts import download_artifact
-
     try:
         text = download_artifact(client, run_id, "generated_levels.txt", folder, "artifact").read_text(encoding="utf-8")
     except PathEscapeError as exc:
@@ -251,8 +244,6 @@ def generated_levels(client, run_id: str, k: int, folder: str) -> list[tuple[Any
 
 
 def report_md(records: Sequence[R.RunRecord], parent: Any, md_table: str, ns, argv: Sequence[str]) -> str:
-    from evo_ued.experiments.sweep import machine_description
-
     tags = parent.data.tags if parent is not None else {}
     lines = ["# evo-ued report", ""]
     if parent is not None:

@@ -12,6 +12,7 @@ from minigrid.core.world_object import Goal, Lava, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
 from evo_ued.envs.gym_registration import ENV_ID, register_env  # noqa: F401 - re-exported
+from evo_ued.levels.heldout import resolve_maze
 from evo_ued.levels.level import MAX_EPISODE_STEPS, MAX_SIZE, Level
 
 MISSION = "get to the green goal square"
@@ -34,8 +35,6 @@ class LevelEnv(MiniGridEnv):
             raise ValueError(f"unknown argument {unknown[0]!r}; allowed: level, view_size, see_through_walls, max_steps, "
                              f"render_mode, {', '.join(sorted(_MINIGRID_KWARGS))}")
         if isinstance(level, (str, os.PathLike)):
-            from evo_ued.levels.heldout import resolve_maze
-
             maze = resolve_maze(os.fspath(level))
             level = maze.levels(1, 0)[0]
             max_steps = maze.max_steps if max_steps is None else max_steps

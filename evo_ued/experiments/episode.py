@@ -18,7 +18,7 @@ import numpy as np
 
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.levels.level import DIR_VEC, Level
-from evo_ued.levels.render import write_picture
+from evo_ued.levels.render import check_tile, to_grid, write_picture
 
 if TYPE_CHECKING:
     from evo_ued.student import Student
@@ -126,8 +126,6 @@ def episode_frames(ep: Episode, tile_size: int = 16) -> list[np.ndarray]:
     """uint8 RGB frames, one per pose (``ep.steps + 1``; every k-th pose past :data:`MAX_FRAMES`): the
     level with the agent, and below it the maze's name and the step, the return so far, the outcome."""
     from minigrid.core.grid import Grid
-
-    from evo_ued.levels.render import check_tile, to_grid
 
     tile = check_tile(tile_size)
     grid = to_grid(ep.level)

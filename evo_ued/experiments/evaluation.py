@@ -16,7 +16,8 @@ from evo_ued.config.trust import TRUST_FLAG, refuse_stored_plugins
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
-from evo_ued.tracking.uris import check_tracking_uri
+from evo_ued.tracking.store import open_store
+from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
 if TYPE_CHECKING:
     from evo_ued.student import Student
@@ -190,9 +191,6 @@ def log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], s
 
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
-
-    from evo_ued.tracking.store import open_store
-    from evo_ued.tracking.uris import resolve_tracking_uri, sqlite_path
 
     uri = resolve_tracking_uri(tracking_uri, create=False)
     path = sqlite_path(uri)

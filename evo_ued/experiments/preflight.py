@@ -15,7 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from evo_ued.algorithms import checkpoint as ckpt
+from evo_ued.algorithms.registry import CONTRACT, algorithm_class
+from evo_ued.common.device import backend_for
+from evo_ued.common.device import resolve as resolve_device
+from evo_ued.common.precision import for_student
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
+from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
 from evo_ued.tracking.locate import load_checkpoint, resolve_locations
 from evo_ued.tracking.lookup import resumable_run
 from evo_ued.tracking.runlock import check_free
@@ -75,10 +80,6 @@ def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) ->
     """The line a resume in another precision prints; CheckpointError when the precision would change
     without being asked for (``auto`` resolving differently on this machine). A checkpoint from before
     precisions existed trained in fp32."""
-    from evo_ued.common.device import backend_for
-    from evo_ued.common.device import resolve as resolve_device
-    from evo_ued.common.precision import for_student
-
     trained = state.get("precision", "fp32")
     device = resolve_device(cfg.device)
     now = for_student(cfg.precision, backend_for(cfg.backend, device), device)
@@ -94,9 +95,6 @@ def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) ->
 def dry_run(cfg: RunConfig) -> None:
     """The algorithm's own dry run: every plugin the configuration names called once on a tiny batch,
     so a broken one fails now, by name (an unknown ``--algorithm`` is one line too)."""
-    from evo_ued.algorithms.registry import CONTRACT, algorithm_class
-    from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
-
     cls = algorithm_class(cfg, CONTRACT)
     try:
         cls.dry_run(cfg)

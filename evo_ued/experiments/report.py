@@ -25,9 +25,17 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from evo_ued.common.errors import CheckpointError
+from evo_ued.common.paths import PathEscapeError
+from evo_ued.config import from_dict
+from evo_ued.config.trust import refuse_stored_run
 from evo_ued.experiments import paper_numbers as P
+from evo_ued.experiments.evaluation import check_checkpoint, load_student, log_back
 from evo_ued.experiments.stats import mean_stderr, welch
 from evo_ued.experiments.sweep import SWEEP_TAG
+from evo_ued.levels.heldout import resolve_maze
+from evo_ued.tracking.artifacts import artifact_name, download_artifact, local_artifact_root
+from evo_ued.tracking.locate import load_checkpoint
 
 FINAL = "eval/final"
 
@@ -182,8 +190,6 @@ def label_methods(records: Sequence[RunRecord], group_by: str | None = None,
 
 def logged_final(client, rec: RunRecord, mazes: list[str]) -> dict[str, float] | None:
     """maze -> the solved rate the run logged as final, if logged at (or after) its last update; else None."""
-    from evo_ued.student.evaluate import resolve_maze
-
     # A maze is a held-out name or a level file; its metrics are keyed by the maze's name.
     hist = {resolve_maze(k).name: client.get_metric_history(rec.run_id, f"{FINAL}/{resolve_maze(k).name}/solved_rate")
             for k in mazes}
@@ -196,10 +202,6 @@ def checkpoint_to_evaluate(tracking_uri: str, rec: RunRecord, trusted: bool = Fa
                            checkpoint_dir: str | None = None) -> dict[str, Any]:
     """The state of the run's newest checkpoint, held to the trust rule (docs/trust.md); ReportError
     when there is none (or it is refused: stored data names a plugin, or a path leaves its folder)."""
-    from evo_ued.common.errors import CheckpointError
-    from evo_ued.experiments.evaluation import check_checkpoint
-    from evo_ued.tracking.locate import load_checkpoint
-
     try:
         path, state = load_checkpoint(rec.run_id, tracking_uri, checkpoint_dir)
         check_checkpoint(path, state, trusted)
@@ -216,9 +218,6 @@ LEVELS = "population/levels"
 def lineage_rows(client, run_id: str, folder: str | Path) -> list[dict[str, str]] | None:
     """The rows of the run's ``population/lineage.csv`` (downloaded into ``folder``, a temp folder),
     None if it has none; ReportError when a uid, which names its level file, leaves population/levels/."""
-    from evo_ued.common.paths import PathEscapeError
-    from evo_ued.tracking.artifacts import artifact_name, download_artifact, local_artifact_root
-
     try:
         text = download_artifact(client, run_id, "lineage.csv", folder, "artifact", "population").read_text(encoding="utf-8")
     except PathEscapeError as exc:
@@ -240,8 +239,6 @@ def check_sources(client, tracking_uri: str, records: Sequence[RunRecord], mazes
     """Before any evaluation or write: every run's params and tags, and the checkpoint of every run
     that will be evaluated, pass the trust rule, and every lineage uid names a file of its folder
     (docs/trust.md); else ReportError, one line."""
-    from evo_ued.config.trust import refuse_stored_run
-
     for rec in records:
         try:
             refuse_stored_run(rec.params, rec.tags, rec.run_id, trusted=trusted)
@@ -265,8 +262,6 @@ def final_scores(client, tracking_uri: str, rec: RunRecord, mazes: list[str], ep
     if logged is not None:
         return logged
     from evo_ued.common.threads import torch_threads
-    from evo_ued.config import from_dict
-    from evo_ued.experiments.evaluation import load_student, log_back
     from evo_ued.student.evaluate import evaluate, results_metrics
 
     state = checkpoint_to_evaluate(tracking_uri, rec, trusted, checkpoint_dir)

@@ -26,6 +26,7 @@ import numpy as np
 
 from evo_ued.common.palette import METHOD_COLOURS, OTHER
 from evo_ued.experiments.stats import MIN_CI_RUNS, mean_ci
+from evo_ued.levels.render import render_level
 
 PNG_DPI = 300
 CONFIDENCE = 0.95
@@ -262,8 +263,6 @@ def level_grid(levels: Mapping[str, Sequence[tuple[object, float]]], path: Path,
     is the fitness name its levels are ranked by (a key of SCORE_NAMES); ``generated``: the methods
     whose levels are a learned generator's last batch rather than a population."""
     from matplotlib.patches import Patch
-
-    from evo_ued.levels.render import render_level
 
     scores = scores or {}
     ncols = max(1, max((len(v) for v in levels.values()), default=1))

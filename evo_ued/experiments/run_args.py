@@ -18,7 +18,10 @@ from typing import Any, Sequence
 
 from evo_ued import config as C
 from evo_ued.common.logs import VERBOSE_HELP
+from evo_ued.common.paths import PathEscapeError
 from evo_ued.config.trust import refuse_stored_plugins
+from evo_ued.tracking.locate import load_checkpoint
+from evo_ued.tracking.runlock import check_free
 
 
 class Parser(argparse.ArgumentParser):
@@ -117,9 +120,6 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     if known.resume:
         # Resuming starts from the checkpoint's own config; flags may change only the resumable keys.
         # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
-        from evo_ued.tracking.locate import load_checkpoint
-        from evo_ued.tracking.runlock import check_free
-
         path, state = load_checkpoint(known.resume, known.tracking_uri, known.checkpoint_dir)
         check_free(path.parent, str(state.get("run_id", known.resume)))  # a run still training: now, in one line
         resume_path = str(path)
@@ -175,8 +175,6 @@ def check_resume_folder(path: str | os.PathLike, state: dict[str, Any]) -> None:
     """The folder a resumed run writes its checkpoints to comes from the checkpoint's config, which is
     stored data (docs/trust.md): it is followed only when the checkpoint was read from it (as
     ``<checkpoint_dir>/<run id>/ckpt-N.pt``); else the user names one with --checkpoint-dir."""
-    from evo_ued.common.paths import PathEscapeError
-
     stored = state["config"].get("checkpoint_dir")
     if not stored:
         return  # the store's default folder, as a new run

@@ -25,6 +25,7 @@ from evo_ued.envs.batched import OBSERVATIONS, centred_view_size
 from evo_ued.common.precision import native_bf16
 from evo_ued.student.fast.lstm import LSTMRecord, lstm_masked, lstm_recorded
 from evo_ued.student.products import Products
+from evo_ued.student.sequences import lstm_episodes
 
 BACKENDS = ("fast", "reference")
 COMPUTE_PRECISIONS = ("fp32", "bf16")  # what --precision resolves to (evo_ued.common.precision)
@@ -248,8 +249,6 @@ class Student(nn.Module):
         ``record``: the acting pass's LSTM activations on these inputs at the current parameters,
         used instead of recomputing the recurrent forward (the caller checks that they match)."""
         if self.backend == "reference":
-            from evo_ued.student.sequences import lstm_episodes
-
             with self.autocast():
                 h = lstm_episodes(self.lstm, self.features(images, directions), starts)
             return self.heads(h)

@@ -19,6 +19,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from evo_ued.common.errors import CheckpointError
+from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
+from evo_ued.config import ConfigError, variant
+from evo_ued.tracking.artifacts import download_artifact
+from evo_ued.tracking.uris import check_tracking_uri, given_uri, resolve_tracking_uri, sqlite_path
 
 if TYPE_CHECKING:
     from evo_ued.config import RunConfig
@@ -32,15 +36,11 @@ DEFAULT_EXPERIMENT = "evo-ued"
 def store_uri(cli_value: str | None = None) -> str:
     """The tracking URI a command means (:func:`evo_ued.tracking.uris.given_uri`: the flag, else
     $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder), creating nothing."""
-    from evo_ued.tracking.uris import given_uri
-
     return given_uri(cli_value)[0]
 
 
 def absolute_uri(uri: str) -> str:
     """An sqlite URI with its database path made absolute (other URIs unchanged): runs record where they went."""
-    from evo_ued.tracking.uris import sqlite_path
-
     path = sqlite_path(uri)
     if path is None or Path(path).is_absolute():
         return uri
@@ -51,8 +51,6 @@ def absolute_uri(uri: str) -> str:
 def resolve_locations(cfg: "RunConfig") -> "RunConfig":
     """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None."""
     import dataclasses
-
-    from evo_ued.tracking.uris import resolve_tracking_uri
 
     if cfg.experiment is not None and not cfg.experiment.strip():
         raise ValueError(f"experiment name {cfg.experiment!r} is empty; give a name, or leave --experiment out "
@@ -66,8 +64,6 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
 def default_run_name(cfg: "RunConfig") -> str:
     """``<variant>-s<seed>`` (:func:`evo_ued.config.variant`), e.g. ``accel+fitness=maxmc-s0``: runs of
     different settings never share a name."""
-    from evo_ued.config import ConfigError, variant
-
     try:
         return f"{variant(cfg)}-s{cfg.seed}"
     except ConfigError:  # an unknown preset: validation names it next
@@ -76,8 +72,6 @@ def default_run_name(cfg: "RunConfig") -> str:
 
 def default_checkpoint_root(tracking_uri: str) -> Path:
     """``<store folder>/checkpoints`` for an sqlite store, else ``./runs/checkpoints`` (absolute)."""
-    from evo_ued.tracking.uris import sqlite_path
-
     path = sqlite_path(tracking_uri)
     root = Path(path).parent / "checkpoints" if path is not None else FALLBACK_ROOT
     return root.resolve()
@@ -134,8 +128,6 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
                               "and none logged as an artifact")
     import tempfile
 
-    from evo_ued.tracking.artifacts import download_artifact
-
     dest = default_checkpoint_root(uri) / spec
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
@@ -154,8 +146,6 @@ def stored_checkpoint_dir(params: dict[str, str], tracking_uri: str, run_id: str
                           user_dir: str | os.PathLike | None = None) -> Path | None:
     """The run's logged ``checkpoint_dir`` param, resolved, if it lies inside the store's checkpoint
     root or inside ``user_dir`` (a folder the user named); None if it logged none; else PathEscapeError."""
-    from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
-
     logged = params.get("checkpoint_dir")
     if not logged or logged == "None":
         return None
@@ -183,8 +173,6 @@ def missing_runs(tracking_uri: str | None, run_ids: list[str]) -> tuple[str, str
     """(the checked store URI, what it lacks): ``"store"`` when an sqlite store's file does not exist,
     else the first of ``run_ids`` its file does not record, else None. Answered from the file without
     importing mlflow; other stores answer None (their client decides and explains)."""
-    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
-
     uri = check_tracking_uri(store_uri(tracking_uri))
     db = sqlite_path(uri)
     if db is None:

@@ -5,6 +5,9 @@ from __future__ import annotations
 import importlib.metadata
 from collections.abc import Iterable
 
+from evo_ued.common.version import __version__
+from evo_ued.tracking.provenance import source_revision
+
 
 def _version(dist: str) -> str:
     try:
@@ -17,9 +20,6 @@ def standard_tags(
     algorithm: str, operators: str | Iterable[str], fitness: str, generator: str
 ) -> dict[str, str]:
     """The tags every evo-ued run carries: what ran, and which code and library versions ran it."""
-    from evo_ued import __version__
-    from evo_ued.tracking.provenance import source_revision
-
     ops = operators if isinstance(operators, str) else ",".join(operators)
     rev = source_revision()
     return {

@@ -23,6 +23,7 @@ from evo_ued.tracking.params import (
     truncate_param,
 )
 from evo_ued.tracking.retry import with_retry
+from evo_ued.tracking.store import PROCESS_TAG, open_store, process_identity
 
 RUN_STATUSES = ("FINISHED", "KILLED", "FAILED")
 
@@ -83,8 +84,6 @@ class Tracker:
             check_key("tag", key)
 
         from mlflow.tracking import MlflowClient
-
-        from evo_ued.tracking.store import PROCESS_TAG, open_store, process_identity
 
         _refresh_telemetry()
         open_store(tracking_uri)  # creation and migration serialised across processes

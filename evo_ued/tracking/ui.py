@@ -18,6 +18,7 @@ import webbrowser
 from pathlib import Path
 from typing import IO, Any
 
+from evo_ued.tracking.store import open_store
 from evo_ued.tracking.uiview import VIEW_TAG, comparison_url
 from evo_ued.tracking.uris import resolve_tracking_uri, sqlite_path
 
@@ -219,8 +220,6 @@ def serve_ui(tracking_uri: str | None, host: str = "127.0.0.1", port: int = 5000
     else the server's exit code.
     """
     from mlflow.tracking import MlflowClient
-
-    from evo_ued.tracking.store import open_store
 
     uri = resolve_tracking_uri(tracking_uri)
     _check_port_free(host, int(port))  # a port in use is bad input: one line, before anything starts

@@ -10,6 +10,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from evo_ued import config as C
+from evo_ued.common.errors import CheckpointError
+from evo_ued.experiments.run_args import Parser
 from evo_ued.experiments.sweep.driver import run_sweep
 from evo_ued.experiments.sweep.grid import check_grid, load_grid_file, parse_grid_flags
 from evo_ued.experiments.sweep.ray_cluster import check_address, check_fits
@@ -17,6 +19,7 @@ from evo_ued.experiments.sweep.roots import resume_root
 from evo_ued.experiments.sweep.spec import SweepError, SweepSpec, cell_configs, check_run_args, parse_presets, \
     parse_seeds
 from evo_ued.experiments.sweep.store import create_parent, load_sweep, refuse_stored_plugins, store_spec
+from evo_ued.levels.level import LevelError
 from evo_ued.tracking.locate import absolute_uri, default_checkpoint_root
 from evo_ued.tracking.store import client_for
 from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri
@@ -26,8 +29,6 @@ RESUME_TAKES = ("--address", "--cpus", "--tracking-uri", "--checkpoint-root", "-
 
 
 def _parser():
-    from evo_ued.experiments.run_args import Parser
-
     p = Parser(prog="evo-ued sweep", allow_abbrev=False, description=(
         "Run every (preset, grid setting, seed) as its own training run (the code path of `evo-ued run`), each a "
         "Ray task and an MLflow child run of the sweep's parent run, named and tagged by its variant. Every other "
@@ -72,9 +73,6 @@ def _parser():
 
 def main(argv: Sequence[str]) -> int:
     """`evo-ued sweep`; every bad input is one line and status 2 before Ray or any run starts."""
-    from evo_ued.algorithms.checkpoint import CheckpointError
-    from evo_ued.levels.level import LevelError
-
     ns, run_args = _parser().parse_known_args(list(argv))
     try:
         uri = check_tracking_uri(absolute_uri(resolve_tracking_uri(ns.tracking_uri)))

@@ -20,6 +20,7 @@ from evo_ued.experiments.sweep.ray_cluster import start_ray, task_options
 from evo_ued.experiments.sweep.spec import Cell, SweepSpec, cell_configs, run_ident
 from evo_ued.experiments.sweep.store import children, poll_children
 from evo_ued.experiments.sweep.task import task_job, train_cell
+from evo_ued.experiments.sweep_progress import SweepProgress
 from evo_ued.tracking.locate import default_checkpoint_root
 from evo_ued.tracking.retry import with_retry
 
@@ -44,8 +45,6 @@ def resume_command(sweep_id: str, uri: str, spec: SweepSpec) -> str:
 def run_sweep(client, uri: str, exp_id: str, sweep_id: str, experiment: str, spec: SweepSpec,
               address: str | None, poll: float = 10.0, stream=None, cpus: int | None = None) -> int:
     """Submit every cell that is not FINISHED, follow them, end the parent run; the exit status."""
-    from evo_ued.experiments.sweep_progress import SweepProgress
-
     stream = stream or sys.stderr
     cells = spec.cells()
     configs = cell_configs(spec, uri, experiment)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from evo_ued import config as C
+from evo_ued.experiments.run_args import parse_run_args
 
 MAX_CELLS = 10_000  # runs in one sweep: each is a training run and an MLflow child run
 # Run flags the sweep sets itself, and what to give `evo-ued sweep` instead.
@@ -149,8 +150,6 @@ def check_run_args(run_args: Sequence[str]) -> None:
 def run_config(argv: Sequence[str]) -> C.RunConfig:
     """The RunConfig of `evo-ued run ARGV`, parsed by `evo-ued run`'s own parser; its argparse error
     becomes a SweepError (one line, said as the sweep's) instead of `evo-ued run: error: ...`."""
-    from evo_ued.experiments.run_args import parse_run_args
-
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):

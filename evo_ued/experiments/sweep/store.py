@@ -12,9 +12,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from evo_ued.common.errors import CheckpointError
+from evo_ued.config.trust import refuse_stored_plugins as refuse
 from evo_ued.experiments.sweep.spec import Cell, SweepError, SweepSpec, check_run_args, check_stored, run_config, \
     run_ident, setting_flags
 from evo_ued.tracking.catalog import SWEEP_TAG
+from evo_ued.tracking.locate import load_checkpoint
+from evo_ued.tracking.lookup import get_or_create_experiment
 from evo_ued.tracking.retry import is_locked
 
 SPEC_TAG = "sweep.spec"      # the grid and flags, JSON: what --resume rebuilds the cells from
@@ -28,8 +32,6 @@ def grid_text(spec: SweepSpec) -> str:
 def create_parent(client, uri: str, experiment: str, spec: SweepSpec, command: str) -> tuple[str, str]:
     """(experiment id, parent run id): the sweep's experiment and its parent run, before any task."""
     from mlflow.entities import Param
-
-    from evo_ued.tracking.lookup import get_or_create_experiment
 
     exp_id = get_or_create_experiment(client, uri, experiment)
     tags = {
@@ -78,8 +80,6 @@ def refuse_stored_plugins(spec: SweepSpec, sweep_id: str) -> None:
     """The spec is store data: a plugin its run options or grid values name is imported only with
     --trust-plugins (`evo-ued run --resume`'s rule, the same check). Building a config reads values and
     imports nothing."""
-    from evo_ued.config.trust import refuse_stored_plugins as refuse
-
     check_run_args(spec.run_args)
     settings = [[]] + [setting_flags(k, v) for k, values in spec.grid for v in values]
     for preset in spec.presets:
@@ -129,9 +129,6 @@ def newest_checkpoint(uri: str, run_id: str, checkpoint_root: str | None = None)
     """The run's newest readable checkpoint (found through the store, else its downloaded artifact:
     a worker on another node than the one that wrote it); None if it has none. ``checkpoint_root``:
     the sweep's own folder, where the run's logged checkpoint_dir may lie (docs/trust.md)."""
-    from evo_ued.common.errors import CheckpointError
-    from evo_ued.tracking.locate import load_checkpoint
-
     try:
         return load_checkpoint(run_id, uri, checkpoint_root)[0]
     except CheckpointError:
