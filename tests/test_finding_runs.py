@@ -161,3 +161,49 @@ def test_a_store_still_locked_after_the_retries_is_busy_not_a_raw_sqlite_error(t
         retry.with_retry(Client().search_experiments, attempts=3)
     with pytest.raises(sqlite3.OperationalError):   # no sqlite store to name: the error as it came
         retry.with_retry(lambda: Client().search_experiments(), attempts=2)
+
+
+def test_the_store_and_a_resume_target_are_looked_up_once(tmp_path, monkeypatch):
+    import pickle
+
+    from evo_ued import config as C
+    from evo_ued.common.errors import CheckpointError
+    from evo_ued.experiments import preflight
+    from evo_ued.tracking import locate, uris
+
+    calls = []  # the lookups of the default store (a given URI is only read back)
+
+    def counted(cli_value=None):
+        calls.extend([] if cli_value else [cli_value])
+        return uris.given_uri(cli_value)
+
+    monkeypatch.setattr(locate, "given_uri", counted)
+    monkeypatch.setattr(preflight, "given_uri", counted)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    # A run id with no store: the default store is decided once, for its checkpoint folder and the store asked.
+    with pytest.raises(CheckpointError, match="the store sqlite:///runs/mlflow.db does not exist"):
+        locate.load_checkpoint("0" * 32)
+    assert calls == [None]
+
+    # What `run --resume`'s parser found is handed on: the run's checks neither read the checkpoint again
+    # nor look the store up again.
+    cfg = C.preset_config("dr")
+    state = {"run_id": "a" * 32, "config": C.to_dict(cfg)}
+    (tmp_path / "c" / state["run_id"]).mkdir(parents=True)
+    found = locate.LoadedCheckpoint(tmp_path / "c" / state["run_id"] / "ckpt-1.pt", state)
+    assert found == str(tmp_path / "c" / state["run_id"] / "ckpt-1.pt") and found.state is state
+    assert type(pickle.loads(pickle.dumps(found))) is str
+
+    class Checked(Exception):
+        pass
+
+    def validated(checked):
+        raise Checked
+
+    monkeypatch.setattr(preflight, "load_checkpoint", lambda *a, **k: pytest.fail("the checkpoint was read again"))
+    monkeypatch.setattr(preflight, "validate", validated)
+    calls.clear()
+    with pytest.raises(Checked):
+        preflight.prepare(cfg, found)
+    assert calls == [None]

@@ -99,8 +99,10 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     evaluation; ``checkpoint_dir`` is a folder the user names (``--checkpoint-dir``)."""
     check_episodes(episodes, maze_list(mazes_spec))  # a bad count, name or file before any checkpoint is read
     check_seed(seed)
+    if not tracking_uri:  # the default store, looked up once for every target and the log-back
+        tracking_uri = store_uri(None)
     if log:  # a dead server or a missing driver before the evaluation, not after it
-        check_tracking_uri(store_uri(tracking_uri))
+        check_tracking_uri(tracking_uri)
     loaded = []
     for t in targets:
         path, state = load_checkpoint(t, tracking_uri, checkpoint_dir)

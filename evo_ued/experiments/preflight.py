@@ -21,11 +21,11 @@ from evo_ued.common.device import resolve as resolve_device
 from evo_ued.common.precision import for_student
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, diff, from_dict, validate
 from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
-from evo_ued.tracking.locate import load_checkpoint, resolve_locations
+from evo_ued.tracking.locate import LoadedCheckpoint, load_checkpoint, resolve_locations
 from evo_ued.tracking.lookup import resumable_run
 from evo_ued.tracking.runlock import check_free
 from evo_ued.tracking.store import StoreError, open_store
-from evo_ued.tracking.uris import check_tracking_uri, given_uri, resolve_tracking_uri, sqlite_path
+from evo_ued.tracking.uris import check_tracking_uri, given_uri, make_store_folder, sqlite_path
 
 
 @dataclass
@@ -44,16 +44,21 @@ class Plan:
 
 def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     """Check everything about a run that can be checked before it starts (see the module docstring);
-    the plan's config has its store, experiment, run name and checkpoint folder resolved."""
+    the plan's config has its store, experiment, run name and checkpoint folder resolved. ``resume``: a
+    checkpoint file or run id, or the :class:`~evo_ued.tracking.locate.LoadedCheckpoint` the run's parser
+    found (not read again)."""
     state = None
     experiment_given = cfg.experiment
-    origin = given_uri(cfg.tracking_uri)[1]
-    cfg = resolve_locations(cfg)
+    store = given_uri(cfg.tracking_uri)  # the one lookup: cfg.tracking_uri is this store's absolute URI from here
+    cfg = resolve_locations(cfg, store)
     check_tracking_uri(cfg.tracking_uri)  # a dead server or a missing driver: seconds, not minutes
-    if resume is not None:
+    if isinstance(resume, LoadedCheckpoint):
+        path, state = Path(resume), resume.state
+    elif resume is not None:
         if Path(resume).is_file():  # its writer may rotate it away while it trains: say so first
             check_free(Path(resume).parent, Path(resume).parent.name)
         path, state = load_checkpoint(resume, cfg.tracking_uri, cfg.checkpoint_dir)  # the caller's folder
+    if state is not None:
         check_free(path.parent, str(state.get("run_id", resume)))
         saved = from_dict(state["config"])
         if saved.experiment is None:
@@ -69,11 +74,12 @@ def prepare(cfg: RunConfig, resume: str | None = None) -> Plan:
     notice = resume_precision(cfg, saved, state) if state is not None else None
     dry_run(cfg)
     if state is not None:  # the run's store must exist already: nothing is created to find out
-        _check_resumable(resolve_tracking_uri(cfg.tracking_uri, create=False), state["run_id"], cfg.experiment)
-    uri = resolve_tracking_uri(cfg.tracking_uri, create=True)
+        _check_resumable(cfg.tracking_uri, state["run_id"], cfg.experiment)
+    uri = cfg.tracking_uri
+    make_store_folder(uri)
     _check_writable(sqlite_path(uri), "tracking store")
     _check_writable(str(Path(cfg.checkpoint_dir) / "x"), "checkpoint")
-    return Plan(cfg, state, uri, cfg.experiment, notice, origin)
+    return Plan(cfg, state, uri, cfg.experiment, notice, store.origin)
 
 
 def resume_precision(cfg: RunConfig, saved: RunConfig, state: dict[str, Any]) -> str | None:

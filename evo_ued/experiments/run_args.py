@@ -20,7 +20,7 @@ from evo_ued import config as C
 from evo_ued.common.logs import VERBOSE_HELP
 from evo_ued.common.paths import PathEscapeError
 from evo_ued.config.trust import refuse_stored_plugins
-from evo_ued.tracking.locate import load_checkpoint
+from evo_ued.tracking.locate import LoadedCheckpoint, load_checkpoint
 from evo_ued.tracking.runlock import check_free
 
 
@@ -122,7 +122,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
         # The checkpoint's config names its store; --tracking-uri (a flag like any other) overrides it.
         path, state = load_checkpoint(known.resume, known.tracking_uri, known.checkpoint_dir)
         check_free(path.parent, str(state.get("run_id", known.resume)))  # a run still training: now, in one line
-        resume_path = str(path)
+        resume_path = LoadedCheckpoint(path, state)  # run() checks it without reading the file again
         if not (known.checkpoint_dir or file_values.get("checkpoint_dir")):
             check_resume_folder(path, state)
         base = C.from_dict(state["config"])

@@ -22,7 +22,7 @@ from evo_ued.common.errors import CheckpointError
 from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
 from evo_ued.config import ConfigError, variant
 from evo_ued.tracking.artifacts import download_artifact
-from evo_ued.tracking.uris import check_tracking_uri, given_uri, resolve_tracking_uri, sqlite_path
+from evo_ued.tracking.uris import Store, check_tracking_uri, check_uri_form, given_uri, sqlite_path
 
 if TYPE_CHECKING:
     from evo_ued.config import RunConfig
@@ -36,7 +36,7 @@ DEFAULT_EXPERIMENT = "evo-ued"
 def store_uri(cli_value: str | None = None) -> str:
     """The tracking URI a command means (:func:`evo_ued.tracking.uris.given_uri`: the flag, else
     $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder), creating nothing."""
-    return given_uri(cli_value)[0]
+    return given_uri(cli_value).uri
 
 
 def absolute_uri(uri: str) -> str:
@@ -48,14 +48,16 @@ def absolute_uri(uri: str) -> str:
     return "sqlite:///" + str(Path(path).resolve()) + (f"?{query}" if query else "")
 
 
-def resolve_locations(cfg: "RunConfig") -> "RunConfig":
-    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None."""
+def resolve_locations(cfg: "RunConfig", store: Store | None = None) -> "RunConfig":
+    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None.
+    ``store``: ``given_uri(cfg.tracking_uri)`` where the caller has it already."""
     import dataclasses
 
     if cfg.experiment is not None and not cfg.experiment.strip():
         raise ValueError(f"experiment name {cfg.experiment!r} is empty; give a name, or leave --experiment out "
                          f"for {DEFAULT_EXPERIMENT!r}")
-    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
+    store = given_uri(cfg.tracking_uri) if store is None else store
+    uri = absolute_uri(check_uri_form(store.uri))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
                                run_name=cfg.run_name or default_run_name(cfg), checkpoint_dir=str(folder))
@@ -92,12 +94,13 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
+    default_store = store_uri(None)  # looked up once: it is also the store asked when no --tracking-uri is given
     for local in [*([Path(checkpoint_dir) / spec] if checkpoint_dir is not None else []),
-                  default_checkpoint_root(store_uri(None)) / spec]:  # the user's folder, the default store's folder
+                  default_checkpoint_root(default_store) / spec]:  # the user's folder, the default store's folder
         if has_checkpoints(local):
             return _load_newest(local, spec)
 
-    uri, missing = missing_runs(tracking_uri, [spec])
+    uri, missing = missing_runs(tracking_uri or default_store, [spec])
     if missing == "store":
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
                               "(give --tracking-uri)")
@@ -140,6 +143,22 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
         raise CheckpointError(f"the checkpoint logged by run {spec} ({target}) is of run {state.get('run_id')}; "
                               "resume that run by its own id")
     return target, state
+
+
+class LoadedCheckpoint(str):
+    """A checkpoint file's path carrying the state read from it: the caller that found the checkpoint
+    (`evo-ued run --resume`'s parser) hands it on, and the run's checks do not read the file again. It
+    compares and prints as the path, and pickles as a plain path (the state stays in this process)."""
+
+    state: dict[str, Any]
+
+    def __new__(cls, path: str | os.PathLike, state: dict[str, Any]) -> "LoadedCheckpoint":
+        self = super().__new__(cls, os.fspath(path))
+        self.state = state
+        return self
+
+    def __reduce__(self) -> tuple[type, tuple[str]]:
+        return str, (str(self),)
 
 
 def stored_checkpoint_dir(params: dict[str, str], tracking_uri: str, run_id: str,

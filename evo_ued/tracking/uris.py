@@ -7,6 +7,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 DEFAULT_TRACKING_URI = "sqlite:///runs/mlflow.db"
 DEFAULT_STORE = Path("runs") / "mlflow.db"   # the default store's file, relative to a folder
@@ -33,21 +34,31 @@ def find_default_store(start: str | os.PathLike | None = None) -> Path | None:
     return None
 
 
-def given_uri(cli_value: str | None = None) -> tuple[str, str]:
-    """(the tracking URI a command means, where it came from), creating nothing: the flag, else
-    $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder, else
-    ``runs/mlflow.db`` in the current folder. The one place the default store is decided."""
+class Store(NamedTuple):
+    """The store a command means, decided once (:func:`given_uri`) and handed on: a tuple, so
+    ``uri, origin = given_uri(flag)`` reads it too."""
+
+    uri: str
+    origin: str
+    """Where it came from, for the banner: "given", "from $MLFLOW_TRACKING_URI", "in the current folder",
+    "made in the current folder" or "found above the current folder"."""
+
+
+def given_uri(cli_value: str | None = None) -> Store:
+    """The store a command means, creating nothing: the flag, else $MLFLOW_TRACKING_URI, else the
+    nearest ``runs/mlflow.db`` at or above the current folder, else ``runs/mlflow.db`` in the current
+    folder. The one place the default store is decided."""
     if cli_value:
-        return cli_value.strip(), "given"
+        return Store(cli_value.strip(), "given")
     env = os.environ.get("MLFLOW_TRACKING_URI", "").strip()
     if env:
-        return env, "from $MLFLOW_TRACKING_URI"
+        return Store(env, "from $MLFLOW_TRACKING_URI")
     found = find_default_store()
     if found is None:
-        return DEFAULT_TRACKING_URI, "made in the current folder"
+        return Store(DEFAULT_TRACKING_URI, "made in the current folder")
     if found.parent.parent == Path.cwd().resolve():
-        return DEFAULT_TRACKING_URI, "in the current folder"
-    return f"sqlite:///{found}", "found above the current folder"
+        return Store(DEFAULT_TRACKING_URI, "in the current folder")
+    return Store(f"sqlite:///{found}", "found above the current folder")
 
 
 def resolve_tracking_uri(cli_value: str | None = None, create: bool = False) -> str:
@@ -56,7 +67,7 @@ def resolve_tracking_uri(cli_value: str | None = None, create: bool = False) -> 
     With ``create``, an sqlite store's folder is created (ValueError if that is impossible); by
     default nothing is made: :func:`evo_ued.tracking.store.open_store`, the first write, makes it.
     """
-    uri = check_uri_form(given_uri(cli_value)[0])
+    uri = check_uri_form(given_uri(cli_value).uri)
     if create:
         make_store_folder(uri)
     return uri
