@@ -16,7 +16,8 @@ from evo_ued.config.trust import TRUST_FLAG, refuse_stored_plugins
 from evo_ued.levels import heldout
 from evo_ued.levels.heldout import resolve_maze
 from evo_ued.tracking.locate import load_checkpoint, store_uri
-from evo_ued.tracking.uris import check_tracking_uri
+from evo_ued.tracking.store import open_store
+from evo_ued.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
 if TYPE_CHECKING:
     from evo_ued.student import Student
@@ -98,8 +99,10 @@ def run_eval(targets: list[str], mazes_spec: str, episodes: int, seed: int, trac
     evaluation; ``checkpoint_dir`` is a folder the user names (``--checkpoint-dir``)."""
     check_episodes(episodes, maze_list(mazes_spec))  # a bad count, name or file before any checkpoint is read
     check_seed(seed)
+    if not tracking_uri:  # the default store, looked up once for every target and the log-back
+        tracking_uri = store_uri(None)
     if log:  # a dead server or a missing driver before the evaluation, not after it
-        check_tracking_uri(store_uri(tracking_uri))
+        check_tracking_uri(tracking_uri)
     loaded = []
     for t in targets:
         path, state = load_checkpoint(t, tracking_uri, checkpoint_dir)
@@ -190,9 +193,6 @@ def log_back(tracking_uri: str | None, run_id: str, metrics: dict[str, float], s
 
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
-
-    from evo_ued.tracking.store import open_store
-    from evo_ued.tracking.uris import resolve_tracking_uri, sqlite_path
 
     uri = resolve_tracking_uri(tracking_uri, create=False)
     path = sqlite_path(uri)

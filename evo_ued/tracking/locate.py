@@ -19,6 +19,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from evo_ued.common.errors import CheckpointError
+from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
+from evo_ued.config import ConfigError, variant
+from evo_ued.tracking.artifacts import download_artifact
+from evo_ued.tracking.uris import Store, check_tracking_uri, check_uri_form, given_uri, sqlite_path
 
 if TYPE_CHECKING:
     from evo_ued.config import RunConfig
@@ -32,15 +36,11 @@ DEFAULT_EXPERIMENT = "evo-ued"
 def store_uri(cli_value: str | None = None) -> str:
     """The tracking URI a command means (:func:`evo_ued.tracking.uris.given_uri`: the flag, else
     $MLFLOW_TRACKING_URI, else the nearest ``runs/mlflow.db`` at or above the current folder), creating nothing."""
-    from evo_ued.tracking.uris import given_uri
-
-    return given_uri(cli_value)[0]
+    return given_uri(cli_value).uri
 
 
 def absolute_uri(uri: str) -> str:
     """An sqlite URI with its database path made absolute (other URIs unchanged): runs record where they went."""
-    from evo_ued.tracking.uris import sqlite_path
-
     path = sqlite_path(uri)
     if path is None or Path(path).is_absolute():
         return uri
@@ -48,16 +48,16 @@ def absolute_uri(uri: str) -> str:
     return "sqlite:///" + str(Path(path).resolve()) + (f"?{query}" if query else "")
 
 
-def resolve_locations(cfg: "RunConfig") -> "RunConfig":
-    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None."""
+def resolve_locations(cfg: "RunConfig", store: Store | None = None) -> "RunConfig":
+    """``cfg`` with its store (absolute), experiment, run name and checkpoint folder filled in, never None.
+    ``store``: ``given_uri(cfg.tracking_uri)`` where the caller has it already."""
     import dataclasses
-
-    from evo_ued.tracking.uris import resolve_tracking_uri
 
     if cfg.experiment is not None and not cfg.experiment.strip():
         raise ValueError(f"experiment name {cfg.experiment!r} is empty; give a name, or leave --experiment out "
                          f"for {DEFAULT_EXPERIMENT!r}")
-    uri = absolute_uri(resolve_tracking_uri(cfg.tracking_uri, create=False))  # nothing made before the checks
+    store = given_uri(cfg.tracking_uri) if store is None else store
+    uri = absolute_uri(check_uri_form(store.uri))  # nothing made before the checks
     folder = Path(cfg.checkpoint_dir).resolve() if cfg.checkpoint_dir else default_checkpoint_root(uri)
     return dataclasses.replace(cfg, tracking_uri=uri, experiment=cfg.experiment or DEFAULT_EXPERIMENT,
                                run_name=cfg.run_name or default_run_name(cfg), checkpoint_dir=str(folder))
@@ -66,8 +66,6 @@ def resolve_locations(cfg: "RunConfig") -> "RunConfig":
 def default_run_name(cfg: "RunConfig") -> str:
     """``<variant>-s<seed>`` (:func:`evo_ued.config.variant`), e.g. ``accel+fitness=maxmc-s0``: runs of
     different settings never share a name."""
-    from evo_ued.config import ConfigError, variant
-
     try:
         return f"{variant(cfg)}-s{cfg.seed}"
     except ConfigError:  # an unknown preset: validation names it next
@@ -76,8 +74,6 @@ def default_run_name(cfg: "RunConfig") -> str:
 
 def default_checkpoint_root(tracking_uri: str) -> Path:
     """``<store folder>/checkpoints`` for an sqlite store, else ``./runs/checkpoints`` (absolute)."""
-    from evo_ued.tracking.uris import sqlite_path
-
     path = sqlite_path(tracking_uri)
     root = Path(path).parent / "checkpoints" if path is not None else FALLBACK_ROOT
     return root.resolve()
@@ -98,12 +94,13 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
         return p, ckpt.load(p)
     if not RUN_ID.match(spec):
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and not an MLflow run id (32 hex digits)")
+    default_store = store_uri(None)  # looked up once: it is also the store asked when no --tracking-uri is given
     for local in [*([Path(checkpoint_dir) / spec] if checkpoint_dir is not None else []),
-                  default_checkpoint_root(store_uri(None)) / spec]:  # the user's folder, the default store's folder
+                  default_checkpoint_root(default_store) / spec]:  # the user's folder, the default store's folder
         if has_checkpoints(local):
             return _load_newest(local, spec)
 
-    uri, missing = missing_runs(tracking_uri, [spec])
+    uri, missing = missing_runs(tracking_uri or default_store, [spec])
     if missing == "store":
         raise CheckpointError(f"no checkpoint for '{spec}': not a file, and the store {uri} does not exist "
                               "(give --tracking-uri)")
@@ -134,8 +131,6 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
                               "and none logged as an artifact")
     import tempfile
 
-    from evo_ued.tracking.artifacts import download_artifact
-
     dest = default_checkpoint_root(uri) / spec
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
@@ -150,12 +145,26 @@ def load_checkpoint(spec: str, tracking_uri: str | None = None,
     return target, state
 
 
+class LoadedCheckpoint(str):
+    """A checkpoint file's path carrying the state read from it: the caller that found the checkpoint
+    (`evo-ued run --resume`'s parser) hands it on, and the run's checks do not read the file again. It
+    compares and prints as the path, and pickles as a plain path (the state stays in this process)."""
+
+    state: dict[str, Any]
+
+    def __new__(cls, path: str | os.PathLike, state: dict[str, Any]) -> "LoadedCheckpoint":
+        self = super().__new__(cls, os.fspath(path))
+        self.state = state
+        return self
+
+    def __reduce__(self) -> tuple[type, tuple[str]]:
+        return str, (str(self),)
+
+
 def stored_checkpoint_dir(params: dict[str, str], tracking_uri: str, run_id: str,
                           user_dir: str | os.PathLike | None = None) -> Path | None:
     """The run's logged ``checkpoint_dir`` param, resolved, if it lies inside the store's checkpoint
     root or inside ``user_dir`` (a folder the user named); None if it logged none; else PathEscapeError."""
-    from evo_ued.common.paths import PathEscapeError, is_under, resolve_under
-
     logged = params.get("checkpoint_dir")
     if not logged or logged == "None":
         return None
@@ -183,8 +192,6 @@ def missing_runs(tracking_uri: str | None, run_ids: list[str]) -> tuple[str, str
     """(the checked store URI, what it lacks): ``"store"`` when an sqlite store's file does not exist,
     else the first of ``run_ids`` its file does not record, else None. Answered from the file without
     importing mlflow; other stores answer None (their client decides and explains)."""
-    from evo_ued.tracking.uris import check_tracking_uri, sqlite_path
-
     uri = check_tracking_uri(store_uri(tracking_uri))
     db = sqlite_path(uri)
     if db is None:
