@@ -46,8 +46,8 @@ LAZY_IMPORTS = {
                               "the worker that trains the cell",
     "tracking.locate": "on the run --help and eval RUN_ID paths: the checkpoint reader (torch) loads when a "
                        "checkpoint is read",
-    "experiments.run": "not moved yet: edited on a parallel branch (its lazy imports are light)",
-    "experiments.status": "not moved yet: edited on a parallel branch (its lazy imports are light)",
+    "experiments.run_args": "`evo-ued run --help` loads no torch: a user's --algorithm class (and the registry, "
+                            "which imports the built-ins) loads only to add its --algo.NAME flags",
 }
 # Libraries too slow for the fast paths (seconds of start-up each, or a server's worth of modules).
 HEAVY = ("torch", "mlflow", "numba", "ray", "matplotlib", "scipy", "minigrid", "sqlalchemy")

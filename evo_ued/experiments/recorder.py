@@ -32,17 +32,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
+from mlflow.exceptions import MlflowException
+
 from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.algorithms.contract import Algorithm, AlgorithmError, CycleStats, Description
 from evo_ued.algorithms.registry import algorithm_settings
 from evo_ued.common.errors import write_failure
 from evo_ued.common.threads import torch_threads
 from evo_ued.config import RESUMABLE_KEYS, RunConfig, block_tile, changes, from_dict, to_dict, variant
+from evo_ued.experiments.episode import write_episode_gif
 from evo_ued.experiments.preflight import Plan
 from evo_ued.experiments.report_figures import SCORE_NAMES
 from evo_ued.experiments.status import Status, banner, status_mode, summary
 from evo_ued.levels.heldout import eval_mazes
 from evo_ued.levels.plugin_checks import PluginError, PluginInterrupt
+from evo_ued.levels.render import render_grid
 from evo_ued.student.evaluate import evaluate, results_metrics
 from evo_ued.tracking import runlock
 from evo_ued.tracking.retry import StoreBusyError
@@ -219,8 +223,6 @@ class Recorder:
     def _log_top_levels(self) -> None:
         """The image grid of the algorithm's top levels at its current update. It only reads the levels:
         training draws nothing more and goes on bit for bit as without images."""
-        from evo_ued.levels.render import render_grid
-
         updates = self.images_at = self.algo.updates
         top = self.algo.top_levels(self.cfg.image_count)
         if not top:
@@ -236,8 +238,6 @@ class Recorder:
         """One episode GIF per training-time held-out maze, as artifacts episodes/update-<N>/<maze>.gif
         (the MLflow UI previews GIFs); returns the update. A GIF is a view of the run, not its data: a
         failure to draw or store one is a warning, never the end of the run."""
-        from evo_ued.experiments.episode import write_episode_gif
-
         cfg, updates = self.cfg, self.algo.updates
         mazes = eval_mazes(cfg.eval_mazes, cfg.observation) if cfg.eval_interval > 0 else []
         with tempfile.TemporaryDirectory() as tmp, torch_threads(cfg.act_threads):
@@ -328,8 +328,6 @@ def _params(config: dict[str, Any]) -> dict[str, Any]:
 
 def _failures() -> tuple[type[BaseException], ...]:
     """What ends a run as FAILED with one line (the rest, a bug, keeps its traceback)."""
-    from mlflow.exceptions import MlflowException
-
     return (FloatingPointError, AlgorithmError, PluginError, ckpt.CheckpointError, TrackingError, OSError,
             MlflowException, StoreBusyError)
 

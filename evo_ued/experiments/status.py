@@ -15,6 +15,9 @@ import sys
 import time
 from typing import IO, Any, Mapping
 
+from evo_ued.common.precision import describe
+from evo_ued.config import changes, preset_config
+
 # A location is shown on its own banner line, so it is not a "difference from the preset".
 _LOCATION_KEYS = ("tracking_uri", "experiment", "run_name", "checkpoint_dir")
 
@@ -38,8 +41,6 @@ def status_mode(progress: bool | None, stream: IO) -> str:
 
 def config_changes(cfg: Any) -> dict[str, Any]:
     """The config's values that differ from its preset's, locations left out."""
-    from evo_ued.config import changes, preset_config
-
     return {k: v for k, v in changes(preset_config(cfg.preset), cfg).items() if k not in _LOCATION_KEYS}
 
 
@@ -64,8 +65,6 @@ def banner(cfg: Any, run_id: str, experiment_id: str, checkpoints: str, resumed_
         f"  config       preset {cfg.preset}, {cfg.updates} updates; differs from the preset in: {shown}",
     ]
     if student is not None:
-        from evo_ued.common.precision import describe
-
         lines.append(f"  student      {student.backend} backend on {student.device}, precision "
                      f"{describe(student.precision, student.device)} (--precision {cfg.precision})")
     if resumed_at is None and warmup_note:
