@@ -81,3 +81,21 @@ def test_an_old_runs_stored_config_reads(tmp_path):
     _unpack(tmp_path)
     stored = json.loads(next((tmp_path / "runs" / "artifacts").rglob("config.json")).read_text(encoding="utf-8"))
     assert from_dict(stored).num_envs == 4
+
+
+def test_every_setting_is_in_one_section_of_help(capsys):
+    import dataclasses
+
+    import pytest
+
+    from evo_ued.config import SECTIONS, RunConfig
+    from evo_ued.experiments.run_args import parse_run_args
+
+    placed = [k for keys in SECTIONS.values() for k in keys]
+    assert sorted(placed) == sorted(f.name for f in dataclasses.fields(RunConfig) if f.name != "algo")
+    with pytest.raises(SystemExit):
+        parse_run_args(["--help"])
+    out = capsys.readouterr().out
+    at = [out.index(f"settings of {title}:") for title in SECTIONS]
+    assert at == sorted(at)
+    assert at[1] < out.index("  --capacity N", at[0]) < at[2] and at[-3] < out.index("  --ppo.lr X", at[0]) < at[-2]

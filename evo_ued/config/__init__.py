@@ -139,6 +139,26 @@ class RunConfig:
     """Folder for checkpoints, one subfolder per run id (default: beside the tracking store, <store folder>/checkpoints)."""
 
 
+# RunConfig's keys by what reads them, in --help's order: each a group of `evo-ued run --help`.
+SECTIONS: dict[str, tuple[str, ...]] = {
+    "the run": ("preset", "updates", "seed", "algorithm"),
+    "the population and its replay (evolution/)": (
+        "generator", "fitness", "selection", "capacity", "min_fill", "rank_temperature", "staleness_coef",
+        "replay_prob", "replay_schedule", "replay_refill", "new_refill", "train_on_new"),
+    "editing (operators/)": ("edit_levels", "editor", "operators", "num_edits", "parents"),
+    "a learned generator (algorithms/paired.py)": ("adversary", "adversary_blocks"),
+    "the environment (envs/)": ("num_envs", "num_steps", "grid_size", "view_size", "max_steps", "observation",
+                                "reward", "start_direction"),
+    "the student (student/)": ("device", "backend", "precision", "head_activation", "student_init", "threads",
+                               "act_threads"),
+    "PPO (--ppo.NAME; a [ppo] TOML table)": ("ppo",),
+    "held-out evaluation": ("eval_interval", "eval_mazes", "eval_episodes"),
+    "tracking, images and checkpoints (tracking/)": (
+        "image_interval", "image_count", "episode_gifs", "checkpoint_interval", "keep_checkpoints", "archive_every",
+        "status_every", "tracking_uri", "experiment", "run_name", "checkpoint_dir"),
+}
+"""Every key but ``algo`` (the algorithm's own settings, a group of their own) in exactly one section."""
+
 # Keys that may differ when a run is resumed: budgets, intervals and where things are written.
 RESUMABLE_KEYS = frozenset({
     "updates", "eval_interval", "eval_episodes", "image_interval", "image_count", "episode_gifs",

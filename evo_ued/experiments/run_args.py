@@ -80,15 +80,21 @@ def _int_or_all(text: str) -> int:
         raise argparse.ArgumentTypeError(f"invalid value {text!r}: give a count or all") from None
 
 
-def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefix: str = "") -> None:
+def _add_run_fields(parser: argparse.ArgumentParser, defaults: C.RunConfig) -> None:
+    """RunConfig's flags, one --help group per section (:data:`evo_ued.config.SECTIONS`)."""
+    for title, keys in C.SECTIONS.items():
+        _add_fields(parser.add_argument_group(f"settings of {title}"), C.RunConfig, defaults, only=keys)
+
+
+def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any, prefix: str = "",
+                only: tuple[str, ...] | None = None) -> None:
     docs = field_docs(cls)
     allowed = C.choices(cls)
     for f in dataclasses.fields(cls):
-        if f.name == "algo":  # the algorithm's own settings: _add_algorithm_settings
+        if f.name == "algo" or (only is not None and f.name not in only):  # algo: _add_algorithm_settings
             continue
         if f.name == "ppo":
-            group = parser.add_argument_group("PPO settings")
-            _add_fields(group, type(defaults.ppo), defaults.ppo, prefix="ppo.")
+            _add_fields(parser, type(defaults.ppo), defaults.ppo, prefix="ppo.")
             continue
         flag = "--" + prefix + f.name.replace("_", "-")
         dest = (prefix + f.name).replace(".", "__")
@@ -151,7 +157,7 @@ def parse_run_args(argv: Sequence[str]) -> tuple[C.RunConfig, str | None, bool |
     parser.add_argument("--trust-plugins", action="store_true",
                         help="with --resume: import the module:function plugins the checkpoint's config names "
                              "(docs/trust.md)")
-    _add_fields(parser, C.RunConfig, base)
+    _add_run_fields(parser, base)
     if resume_path is None:  # a resume keeps the run's algorithm and its settings
         _add_algorithm_settings(parser, known.algorithm or base.algorithm, base.algo)
     ns = parser.parse_args(argv)
