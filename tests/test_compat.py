@@ -5,15 +5,20 @@ configuration. The recording and how it was made: tests/data/compat-16a9ead.md."
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sqlite3
 import tarfile
 from pathlib import Path
 
+import pytest
+
 from evo_ued.algorithms import checkpoint as ckpt
 from evo_ued.algorithms.registry import make_algorithm
+from evo_ued.api import list_runs, load_metrics
 from evo_ued.cli import main
-from evo_ued.config import from_dict, to_dict
+from evo_ued.config import SECTIONS, RunConfig, from_dict, to_dict
+from evo_ued.experiments.run_args import parse_run_args
 
 FIXTURE = Path(__file__).parent / "data" / "compat-16a9ead.tar.gz"
 RECORDED_ROOT = "/tmp/fx"   # where the fixture's store was written (its paths are rewritten below)
@@ -47,8 +52,6 @@ def test_an_old_run_resumes_lists_and_reports(tmp_path, capsys, monkeypatch):
                  "--updates", "6", "--status-every", "0"]) == 0
     assert (tmp_path / "runs" / "checkpoints" / RUN_ID / "ckpt-6.pt").is_file()
 
-    from evo_ued.api import list_runs, load_metrics
-
     (row,) = list_runs(tracking_uri=uri)
     assert row["run_id"] == RUN_ID and row["state"] == "FINISHED" and row["variant"].startswith("accel")
     curves = load_metrics(RUN_ID, tracking_uri=uri)
@@ -64,8 +67,6 @@ def test_an_old_run_resumes_lists_and_reports(tmp_path, capsys, monkeypatch):
 
 
 def test_todays_flags_and_toml_keys_parse_as_before(tmp_path):
-    from evo_ued.experiments.run_args import parse_run_args
-
     toml = tmp_path / "old.toml"
     toml.write_text('preset = "accel"\nnum_envs = 8\ncapacity = 64\noperators = ["add", "remove"]\n'
                     '[ppo]\nlr = 0.0003\nminibatches = 2\n', encoding="utf-8")
@@ -84,13 +85,6 @@ def test_an_old_runs_stored_config_reads(tmp_path):
 
 
 def test_every_setting_is_in_one_section_of_help(capsys):
-    import dataclasses
-
-    import pytest
-
-    from evo_ued.config import SECTIONS, RunConfig
-    from evo_ued.experiments.run_args import parse_run_args
-
     placed = [k for keys in SECTIONS.values() for k in keys]
     assert sorted(placed) == sorted(f.name for f in dataclasses.fields(RunConfig) if f.name != "algo")
     with pytest.raises(SystemExit):

@@ -247,6 +247,10 @@ def test_level_grid_cells_and_caption():
     paired = levels_caption(describe(preset_config("paired")), 6, 4)
     assert paired.count("adv. reward") == 1 and "the adversary scored highest" in paired
     assert "not on these" in levels_caption(describe(preset_config("dr")), 6, 4)
+    from evo_ued.algorithms.contract import Description
+
+    assert levels_caption(Description("X"), 6, 4) == ("Update 6: its 4 top levels. Number above each level: the score "
+                                                      "it is ranked by.")  # an algorithm that names no score
     # >= 16 px a cell: the level's own drawing sits in the grid at GRID_TILE px a cell.
     assert GRID_TILE >= 16
     tile = render_level(levels[0], GRID_TILE)

@@ -7,7 +7,7 @@ configuration check and the loop look names up here and nowhere else; the dry ru
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 from evo_ued.common.plugins import split_list
 from evo_ued.evolution.selection import get_parents, get_selection
@@ -42,8 +42,8 @@ def resolve_plugins(generator: str, operators: str, selection: str, parents: str
                    _plugin(get_fitness, fitness, checked_fitness))
 
 
-def plugins_of(cfg) -> Plugins:  # noqa: ANN001 - a RunConfig, whose layer is above this one
-    """:func:`resolve_plugins` for a configuration's names."""
+def plugins_of(cfg: Any) -> Plugins:
+    """:func:`resolve_plugins` for a configuration's names (a RunConfig, whose layer is above this one)."""
     return resolve_plugins(cfg.generator, cfg.operators, cfg.selection, cfg.parents, cfg.fitness)
 
 

@@ -136,13 +136,14 @@ class Recorder:
         tags.update({"editor": desc.editor, "preset": cfg.preset, "variant": variant(cfg),  # report groups by it
                      "precision": algo.student.precision})  # what --precision resolved to here (params keep the flag)
         tags.update(extra_tags or {})
-        params = _params(to_dict(cfg))
+        params = _params(to_dict(cfg), cfg)
         if state is not None:
             # MLflow params are immutable: keep the original ones, record what the resume changed as tags.
             # The keys a resume may change are left out, or a second resume of a run whose budget a
             # first one raised would be refused (its checkpoint holds the raised budget).
-            params = {k: v for k, v in _params(state["config"]).items() if k not in RESUMABLE_KEYS}
-            tags.update({f"resume.{k}": str(v) for k, v in changes(from_dict(state["config"]), cfg).items()})
+            stored = from_dict(state["config"])
+            params = {k: v for k, v in _params(state["config"], stored).items() if k not in RESUMABLE_KEYS}
+            tags.update({f"resume.{k}": str(v) for k, v in changes(stored, cfg).items()})
         tracker = Tracker.start(plan.tracking_uri, plan.experiment, run_name=cfg.run_name, params=params, tags=tags,
                                 resume_run_id=state["run_id"] if state is not None else None)
         if state is None:
@@ -319,10 +320,10 @@ class Recorder:
                          cfg.tracking_uri, cfg.eval_interval)
 
 
-def _params(config: dict[str, Any]) -> dict[str, Any]:
-    """A run's params: its config (as :func:`evo_ued.config.to_dict` gives it) with the algorithm's
-    settings in effect, defaults included, as ``algo``."""
-    own = algorithm_settings(from_dict(config))
+def _params(config: dict[str, Any], cfg: RunConfig) -> dict[str, Any]:
+    """A run's params: its config as stored (``config``, :func:`evo_ued.config.to_dict` of ``cfg``) with
+    the algorithm's settings in effect, defaults included, as ``algo``."""
+    own = algorithm_settings(cfg)
     return {**config, "algo": dataclasses.asdict(own) if own is not None else {}}
 
 
@@ -403,9 +404,11 @@ def image_marks(budget: int, interval: int) -> frozenset[int]:
 def levels_caption(desc: Description, updates: int, n: int) -> str:
     """What the image grid of the top levels shows, and what the number above each level is, in the
     algorithm's own words (its description)."""
-    short, long = SCORE_NAMES.get(desc.score, (desc.score or "score", desc.score or "its score"))
-    return (f"Update {updates}: {desc.top_levels.format(n=n)}. Number above each level: its {short} ({long}), "
-            "the score it is ranked by.")
+    shown = f"Update {updates}: {desc.top_levels.format(n=n)}."
+    if not desc.score:
+        return f"{shown} Number above each level: the score it is ranked by."
+    short, long = SCORE_NAMES.get(desc.score, (desc.score, desc.score))
+    return f"{shown} Number above each level: its {short} ({long}), the score it is ranked by."
 
 
 def _log_final(tracker: Tracker, algo: Algorithm) -> None:
