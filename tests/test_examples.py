@@ -218,3 +218,15 @@ def test_a_user_algorithms_settings_are_flags_toml_keys_and_checked_once(tmp_pat
     with pytest.raises(ConfigError, match="algorithm Loop declares no settings"):
         prepare(apply_overrides(preset_config("dr"), {"algo": {"keep": 8}, "tracking_uri": f"sqlite:///{tmp_path}/s.db"},
                                 "test"))
+
+
+def test_a_decide_step_naming_no_step_is_one_line():
+    from evo_ued.algorithms.contract import AlgorithmError
+    from evo_ued.algorithms.loop import Loop
+
+    class Typo(Loop):
+        def decide(self) -> str:
+            return "replya"
+
+    with pytest.raises(AlgorithmError, match=r"Typo.decide\(\) returned 'replya'; it returns one of 'replay', 'new'"):
+        Typo(_tiny_dr()).cycle()

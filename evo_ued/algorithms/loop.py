@@ -122,7 +122,11 @@ class Loop:
         t0, steps0, updates0 = time.perf_counter(), self.env_steps, self.updates
         record: dict[str, dict] = {}
         kind = self.decide()
-        step = (self.replay_step if kind == "replay" else self.new_step)(record)
+        steps = {"replay": self.replay_step, "new": self.new_step}
+        if kind not in steps:  # a subclass's decide(): a typo would otherwise run the other step silently
+            raise AlgorithmError(f"{type(self).__name__}.decide() returned {kind!r}; it returns one of "
+                                 f"{', '.join(map(repr, steps))}")
+        step = steps[kind](record)
         # Read off the update counter rather than asked of the step, so the guard sees every update.
         trained = self.updates > updates0
         self.halloffame.update([ind for ind in step.played if ind.fitness.valid])
